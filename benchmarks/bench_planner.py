@@ -1,0 +1,123 @@
+"""Decision latency of the planner against the naive pure-Python loop, measured in the same run.
+
+States are taken from closed-loop episodes of the paper's 2-D task (all five
+targets).  Reports medians and p99 per search method and horizon, and the ratio
+of the naive loop's median to each method's median.
+
+    python benchmarks/bench_planner.py                 # H = 3, all methods, naive baseline
+    python benchmarks/bench_planner.py --horizons 1 2 3 4 5 6 8 10 --states 200 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import postgrasp as pg  # noqa: E402
+from naive import NaivePlanner  # noqa: E402
+from postgrasp.presets import TWO_DIM_TARGETS  # noqa: E402
+from postgrasp.search.registry import METHODS  # noqa: E402
+
+
+def episode_states(n: int, seed: int = 0):
+    """(pose, motors, target, previous) tuples from closed-loop 2-D episodes."""
+    cfg = pg.paper_config("2d")
+    planner, plant = pg.Planner(cfg), pg.TablePlant(cfg)
+    states = []
+    trial = 0
+    while len(states) < n:
+        target = np.array(TWO_DIM_TARGETS[trial % len(TWO_DIM_TARGETS)])
+        ep = pg.run_episode(planner, plant, target, seed=np.random.SeedSequence(seed, spawn_key=(trial,)))
+        for k in range(ep.steps):
+            prev = None if k == 0 else int(ep.actions[k - 1])
+            states.append((ep.poses[k], ep.motors[k], target, prev))
+        trial += 1
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(states), size=n, replace=False)
+    return [states[i] for i in idx]
+
+
+def time_calls(fn, states, repeat=1):
+    out = []
+    for st in states:
+        best = float("inf")
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            fn(*st)
+            best = min(best, time.perf_counter() - t0)
+        out.append(best)
+    return np.array(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--horizons", type=int, nargs="+", default=[3])
+    ap.add_argument("--methods", nargs="+", default=["auto", *METHODS])
+    ap.add_argument("--states", type=int, default=200)
+    ap.add_argument("--naive-states", type=int, default=30, help="states for the slow naive baseline")
+    ap.add_argument("--max-seconds", type=float, default=20.0, help="skip a method/horizon whose first call takes longer")
+    ap.add_argument("--json", metavar="FILE")
+    args = ap.parse_args(argv)
+
+    states = episode_states(args.states)
+    rows = []
+    for H in args.horizons:
+        cfg = pg.paper_config("2d", horizon=H)
+        naive_med = None
+        if H <= 3:
+            naive = NaivePlanner(cfg, H)
+            t = time_calls(lambda p, m, tg, pv: naive.plan(p.tolist(), m.tolist(), tg.tolist(), pv),
+                           states[: args.naive_states])
+            naive_med = float(np.median(t))
+            rows.append(dict(H=H, method="naive-python", median_us=naive_med * 1e6,
+                             p99_us=float(np.percentile(t, 99)) * 1e6, ratio=1.0, peak_mb=None,
+                             n=len(t)))
+        for method in args.methods:
+            try:
+                planner = pg.Planner(cfg, search=method)
+            except pg.PostgraspError as exc:
+                rows.append(dict(H=H, method=method, error=str(exc)))
+                continue
+            t0 = time.perf_counter()
+            tracemalloc.start()
+            planner.plan(*states[0])
+            _, peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            first = time.perf_counter() - t0
+            if first > args.max_seconds:
+                rows.append(dict(H=H, method=method, error=f"first decision took {first:.1f} s; skipped"))
+                continue
+            n = args.states if first < 0.05 else max(5, int(args.max_seconds / max(first, 1e-6)))
+            t = time_calls(planner.plan, states[:n], repeat=3 if first < 0.01 else 1)
+            med = float(np.median(t))
+            rows.append(dict(H=H, method=f"{method} ({planner.search.name})" if method == "auto" else method,
+                             median_us=med * 1e6, p99_us=float(np.percentile(t, 99)) * 1e6,
+                             ratio=(naive_med / med) if naive_med else None, peak_mb=peak / 2**20, n=len(t)))
+        sys.stderr.write(f"H = {H} done\n")
+
+    print(f"# decision latency, paper 2-D task, states from closed-loop episodes ({platform.processor() or platform.machine()}, "
+          f"numpy {np.__version__})\n")
+    print("| H | method | median (µs) | p99 (µs) | naive / method | peak memory (MB) | states |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        if "error" in r:
+            print(f"| {r['H']} | {r['method']} | – | – | – | – | {r['error']} |")
+            continue
+        ratio = f"{r['ratio']:.0f}×" if r["ratio"] else "–"
+        peak = f"{r['peak_mb']:.1f}" if r["peak_mb"] is not None else "–"
+        print(f"| {r['H']} | {r['method']} | {r['median_us']:.0f} | {r['p99_us']:.0f} | {ratio} | {peak} | {r['n']} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

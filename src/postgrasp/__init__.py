@@ -1,0 +1,43 @@
+"""postgrasp: post-grasp pose adjustment for tendon-driven underactuated hands.
+
+Finite-action-set receding-horizon planning of motor references (Hu & Li).
+"""
+
+from .costs import TERM_NAMES
+from .episode import Episode, run_episode
+from .errors import ConfigError, InfeasibleError, PlantError, PostgraspError, SearchError
+from .metrics import Metrics, episode_metrics
+from .planner import Plan, Planner
+from .plants import Observation, Plant, TablePlant
+from .presets import paper_config, preset
+from .problem import ActionSet, Config, CostWeights, EffectTable, GraspFloor, MotorRange, PlantSpec, Task
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ActionSet",
+    "Config",
+    "ConfigError",
+    "CostWeights",
+    "EffectTable",
+    "Episode",
+    "GraspFloor",
+    "InfeasibleError",
+    "Metrics",
+    "MotorRange",
+    "Observation",
+    "Plan",
+    "Planner",
+    "Plant",
+    "PlantError",
+    "PlantSpec",
+    "PostgraspError",
+    "SearchError",
+    "TERM_NAMES",
+    "TablePlant",
+    "Task",
+    "episode_metrics",
+    "paper_config",
+    "preset",
+    "run_episode",
+]

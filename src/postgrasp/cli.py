@@ -1,0 +1,334 @@
+"""The ``postgrasp`` command: a thin layer over the library.
+
+Every command parses its arguments, calls the library, prints, and returns an
+exit code.  Any :class:`~postgrasp.errors.PostgraspError` (and any bad
+argument) becomes one line on stderr and exit code 2; output files are written
+only once everything they hold has been computed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ConfigError, PostgraspError
+
+EXAMPLES = {
+    "reproduce": """examples:
+  postgrasp reproduce                      # one run of the paper's protocol, to results/
+  postgrasp reproduce --repeats 20 --seed 7 --out runs/r20
+""",
+    "simulate": """examples:
+  postgrasp simulate --preset paper-2d --target 15 -8
+  postgrasp simulate --preset paper-tilt --target 20 --seed 3 --plot tilt20.png
+  postgrasp config show paper-2d > my.toml   # edit, then:
+  postgrasp simulate --config my.toml --target 10 5 --out episode.json
+""",
+    "config": """examples:
+  postgrasp config show paper-2d > my.toml
+  postgrasp config check my.toml
+""",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit code 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="postgrasp",
+        description="Post-grasp pose adjustment for tendon-driven underactuated hands: "
+        "finite-action-set receding-horizon planning of motor references.",
+        epilog="examples:\n  postgrasp reproduce\n  postgrasp simulate --preset paper-2d --target 15 -8\n"
+        "  postgrasp config show paper-2d\n\nRun 'postgrasp COMMAND --help' for a command's options.",
+        formatter_class=_Formatter,
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    r = sub.add_parser(
+        "reproduce",
+        help="run the paper's protocol; write Tables 2 and 3, the horizon comparison and Figs. 1-2",
+        description="Run the paper's protocol R times (6 tilt targets and 5 2-D targets, 20 trials each, "
+        "H = 3, and the 2-D task with H = 1), print the tables next to the paper's values and "
+        "write results.json, table2.md, table3.md, horizon.md, fig1.png and fig2.png to DIR.",
+        epilog=EXAMPLES["reproduce"],
+        formatter_class=_Formatter,
+    )
+    r.add_argument("--repeats", type=int, default=1, metavar="R", help="independent runs of the protocol (default 1)")
+    r.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
+    r.add_argument("--out", default="results", metavar="DIR", help="output folder (default results/)")
+    r.add_argument("--trials", type=int, default=20, metavar="N", help="trials per target (default 20, as the paper)")
+    r.add_argument("--search", default="auto", metavar="METHOD", help="search method (default auto)")
+    r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    s = sub.add_parser(
+        "simulate",
+        help="run one closed-loop episode on the table plant and print its steps",
+        description="Run one episode from a config file or a preset on the paper's stochastic table plant "
+        "(eq. 3) and print each step.",
+        epilog=EXAMPLES["simulate"],
+        formatter_class=_Formatter,
+    )
+    src = s.add_mutually_exclusive_group(required=True)
+    src.add_argument("--config", metavar="FILE", help="a TOML config (see 'postgrasp config show')")
+    src.add_argument("--preset", metavar="NAME", help="paper-2d or paper-tilt")
+    s.add_argument("--target", type=float, nargs="+", metavar="DEG", help="target pose, one value per axis")
+    s.add_argument("--seed", type=int, default=0, metavar="S", help="plant seed (default 0)")
+    s.add_argument("--horizon", type=int, metavar="H", help="override the config's horizon")
+    s.add_argument("--search", metavar="METHOD", help="override the config's search method")
+    s.add_argument("--plot", metavar="PNG", help="write the episode figure")
+    s.add_argument("--out", metavar="JSON", help="write the episode as JSON")
+
+    c = sub.add_parser(
+        "config",
+        help="show a preset as an editable TOML config, or check a config file",
+        description="Print a preset as a TOML config to copy and edit, or validate a config file.",
+        epilog=EXAMPLES["config"],
+        formatter_class=_Formatter,
+    )
+    csub = c.add_subparsers(dest="action", metavar="ACTION", parser_class=_Parser)
+    cs = csub.add_parser("show", help="print a preset as TOML", epilog=EXAMPLES["config"], formatter_class=_Formatter)
+    cs.add_argument("name", help="paper-2d or paper-tilt")
+    cc = csub.add_parser("check", help="validate a config file", epilog=EXAMPLES["config"], formatter_class=_Formatter)
+    cc.add_argument("file")
+    return p
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _write_atomic(path: Path, data: bytes | str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(raw)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _check_output_path(field: str, path: str | None, suffix: str | None = None) -> Path | None:
+    if path is None:
+        return None
+    p = Path(path)
+    if p.exists() and p.is_dir():
+        raise ConfigError(field, path, "is a folder, not a file")
+    if suffix and p.suffix.lower() != suffix:
+        raise ConfigError(field, path, f"must end in {suffix}")
+    return p
+
+
+class Progress:
+    """Progress on stderr: a rewritten line on a terminal, a few lines otherwise."""
+
+    def __init__(self, label: str, enabled: bool = True):
+        self.label = label
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+        self.last = -1
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        pct = int(100 * done / max(total, 1))
+        if self.tty:
+            sys.stderr.write(f"\r{self.label}: {done}/{total} trials ({pct} %), {time.perf_counter() - self.t0:.1f} s")
+            if done == total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        elif pct // 10 != self.last // 10 or done == total:
+            self.last = pct
+            print(f"{self.label}: {done}/{total} trials ({pct} %)", file=sys.stderr, flush=True)
+
+
+def _load(args) -> "object":
+    from .io.config import load_config
+    from .presets import preset
+
+    cfg = load_config(args.config) if args.config else preset(args.preset)
+    changes = {}
+    if getattr(args, "horizon", None) is not None:
+        changes["horizon"] = args.horizon
+    if getattr(args, "search", None) is not None:
+        changes["search"] = args.search
+    if changes:
+        try:
+            cfg = cfg.replace(**changes)
+        except ConfigError as exc:
+            flag = {"planner.horizon": "--horizon", "planner.search": "--search"}.get(exc.field, exc.field)
+            raise ConfigError(flag, exc.value, exc.reason) from None
+    return cfg
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def cmd_reproduce(args) -> int:
+    from .experiments import aggregate, paper_protocol, run_trial, run_trials
+    from .io.results import horizon_markdown, table2_markdown, table3_markdown, to_json
+    from .plots import figure_png
+    from .presets import paper_config
+
+    if args.repeats < 1:
+        raise ConfigError("--repeats", args.repeats, "must be >= 1")
+    if args.trials < 1:
+        raise ConfigError("--trials", args.trials, "must be >= 1")
+    if args.seed < 0:
+        raise ConfigError("--seed", args.seed, "must be >= 0")
+    from .problem import SEARCH_METHODS
+
+    if args.search not in SEARCH_METHODS:
+        raise ConfigError("--search", args.search, f"must be one of {', '.join(SEARCH_METHODS)}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", args.out, "exists and is not a folder")
+
+    t0 = time.perf_counter()
+    specs = paper_protocol(args.repeats, args.seed, args.trials, args.search)
+    results = run_trials(specs, progress=Progress("reproduce", not args.quiet))
+    doc = aggregate(results, args.repeats, args.seed, args.trials)
+    doc["search"] = args.search
+    files: dict[str, bytes | str] = {
+        "results.json": to_json(doc),
+        "table2.md": table2_markdown(doc),
+        "table3.md": table3_markdown(doc),
+        "horizon.md": horizon_markdown(doc),
+    }
+    # Representative episodes: trial 0 of repeat 0 for the 20° and [15, -8] targets.
+    fig1 = run_trial(replace(_first(specs, "single_axis", (20.0,)), keep_episode=True))
+    fig2 = run_trial(replace(_first(specs, "two_dim", (15.0, -8.0)), keep_episode=True))
+    files["fig1.png"] = figure_png(fig1.episode, paper_config("tilt"), "Fig. 1 — single-axis adjustment, target 20°")
+    files["fig2.png"] = figure_png(fig2.episode, paper_config("2d"), "Fig. 2 — 2-D adjustment, target [15°, −8°]")
+    for name, data in files.items():
+        _write_atomic(out / name, data)
+    print(files["table2.md"])
+    print(files["table3.md"])
+    print(files["horizon.md"])
+    ok = "all trials reached the threshold" if doc["all_trials_succeeded"] else "SOME TRIALS FAILED"
+    lo, hi = doc["motor_range_seen"]
+    print(f"{doc['total_trials']} trials, {ok}; motor references seen in [{lo:g}, {hi:g}]°; "
+          f"{time.perf_counter() - t0:.1f} s; wrote {', '.join(files)} to {out}/")
+    return 0
+
+
+def _first(specs, group, target):
+    return next(s for s in specs if s.group == group and s.target == target)
+
+
+def cmd_simulate(args) -> int:
+    from .episode import run_episode
+    from .metrics import episode_metrics
+    from .planner import Planner
+    from .plants.table import TablePlant
+    from .plots import figure_png
+    from .problem import check_pose
+
+    cfg = _load(args)
+    plot = _check_output_path("--plot", args.plot, ".png")
+    outp = _check_output_path("--out", args.out, ".json")
+    if args.target is None:
+        if cfg.task.target is None:
+            raise ConfigError("--target", None, "is required (the config has no task.target)")
+        target = cfg.task.target
+    else:
+        target = check_pose("--target", args.target, cfg.n_axes)
+    if args.seed < 0:
+        raise ConfigError("--seed", args.seed, "must be >= 0")
+    if cfg.plant.kind != "table":
+        raise ConfigError("plant.kind", cfg.plant.kind, "simulate runs the table plant; this plant kind is not available here")
+    planner = Planner(cfg)
+    plant = TablePlant(cfg)
+    names = cfg.actions.names
+    axes = cfg.effects.axes
+    print(f"# {cfg.name}: H = {planner.horizon}, search = {planner.search.name}, target = {list(map(float, target))}")
+    print("  k  " + "  ".join(f"{a:>9}" for a in axes) + "   error  action        cost  motors")
+
+    def show(k, plan, obs):
+        pose = obs.pose
+        err = float(np.linalg.norm(target - pose))
+        print(f"{k + 1:3d}  " + "  ".join(f"{v:9.3f}" for v in pose) + f"  {err:6.3f}  {names[plan.first]:>6}"
+              f"  {plan.cost:10.3f}  " + " ".join(f"{m:g}" for m in obs.motors))
+
+    s0 = cfg.task.initial_pose
+    print(f"{0:3d}  " + "  ".join(f"{v:9.3f}" for v in s0) + f"  {float(np.linalg.norm(target - s0)):6.3f}")
+    ep = run_episode(planner, plant, target, seed=args.seed, on_step=show)
+    m = episode_metrics(ep)
+    print(f"# {'success' if m.success else 'FAILED (max steps)'}: steps {m.steps}, final error {m.final_error:.3f}°, "
+          f"average error {m.average_error:.3f}°, action energy {m.action_energy:g}, switches {m.switches}")
+    if outp is not None:
+        doc = {
+            "config": cfg.name,
+            "horizon": planner.horizon,
+            "seed": args.seed,
+            "target": list(map(float, target)),
+            "metrics": m.as_dict(),
+            "poses": ep.poses.tolist(),
+            "motors": ep.motors.tolist(),
+            "actions": ep.actions.tolist(),
+            "action_names": [names[a] for a in ep.actions],
+            "costs": ep.costs.tolist(),
+        }
+        _write_atomic(outp, json.dumps(doc, indent=2) + "\n")
+    if plot is not None:
+        _write_atomic(plot, figure_png(ep, cfg, f"{cfg.name}, target {list(map(float, target))}"))
+    return 0
+
+
+def cmd_config(args) -> int:
+    from .io.config import dump_config, load_config
+    from .presets import preset
+
+    if args.action == "show":
+        sys.stdout.write(dump_config(preset(args.name)))
+        return 0
+    if args.action == "check":
+        cfg = load_config(args.file)
+        print(f"{args.file}: ok ({cfg.actions.n_actions} actions, {cfg.actions.n_motors} motors, "
+              f"{cfg.n_axes} pose axes, H = {cfg.horizon})")
+        return 0
+    raise ConfigError("config", args.action, "needs an action: show or check")
+
+
+COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "config": cmd_config}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return COMMANDS[args.command](args)
+    except PostgraspError as exc:
+        print(f"postgrasp {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"postgrasp {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

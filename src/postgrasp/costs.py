@@ -1,0 +1,220 @@
+"""The cost terms of eq. (4), one small class each.
+
+A sequence's cost is a sum of *stage* costs, one per predicted step
+h = 0..H−1: stage h sees the action a_h, the previous action a_{h−1} (the last
+executed action for h = 0, or none) and the predicted state after the action,
+ŝ_{h+1} and m̂_{h+1}.  Every term is written in this stage form, vectorised
+over N candidates, so that every search method (exhaustive, branch-and-bound,
+dynamic programming) evaluates exactly the same arithmetic.
+
+All terms are non-negative, which makes branch-and-bound exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .problem import Config
+
+__all__ = [
+    "CostTerm",
+    "PoseError",
+    "ActionMagnitude",
+    "MotorLimitMargin",
+    "GraspMargin",
+    "Switching",
+    "TERM_NAMES",
+    "build_terms",
+]
+
+#: Names of the terms, in the order of eq. (4).
+TERM_NAMES = ("pose_error", "action_magnitude", "motor_limit", "grasp_margin", "switching")
+
+NO_ACTION = -1  # marks "no previous action"
+
+
+class CostTerm:
+    """One weighted, non-negative term of the sequence cost.
+
+    Subclasses implement :meth:`stage`.
+    """
+
+    name: str = ""
+
+    def __init__(self, weight: float):
+        self.weight = float(weight)
+
+    def stage(
+        self,
+        target: np.ndarray,
+        pose_next: np.ndarray,
+        motors_next: np.ndarray,
+        action: np.ndarray,
+        previous: np.ndarray,
+    ) -> np.ndarray:
+        """Weighted stage cost of N candidates.
+
+        Parameters
+        ----------
+        target : ndarray, shape (D,)
+            s_d.
+        pose_next : ndarray, shape (N, D)
+            ŝ_{h+1}.
+        motors_next : ndarray, shape (N, M)
+            m̂_{h+1}.
+        action : ndarray of int, shape (N,)
+            a_h.
+        previous : ndarray of int, shape (N,)
+            a_{h−1}, or ``-1`` where there is none.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+        """
+        raise NotImplementedError
+
+
+class PoseError(CostTerm):
+    """λ_e ‖s_d − ŝ_{h+1}‖²_Q."""
+
+    name = "pose_error"
+
+    def __init__(self, weight: float, Q: np.ndarray):
+        super().__init__(weight)
+        self.Q = np.asarray(Q, dtype=float)
+        self.identity = bool(np.array_equal(self.Q, np.eye(self.Q.shape[0])))
+
+    def stage(self, target, pose_next, motors_next, action, previous):
+        err = target - pose_next
+        if self.identity:
+            q = np.einsum("nd,nd->n", err, err)
+        else:
+            q = np.einsum("nd,de,ne->n", err, self.Q, err)
+        return self.weight * q
+
+
+class ActionMagnitude(CostTerm):
+    """λ_θ ‖σ_{a_h}‖² (eq. 2's ‖a‖²/‖δ‖²)."""
+
+    name = "action_magnitude"
+
+    def __init__(self, weight: float, sigma: np.ndarray):
+        super().__init__(weight)
+        self.per_action = self.weight * np.einsum("am,am->a", sigma, sigma)
+
+    def stage(self, target, pose_next, motors_next, action, previous):
+        return self.per_action[action]
+
+
+class MotorLimitMargin(CostTerm):
+    """λ_l Σ_j [(max(0, lo + c − m̂_j)/c)² + (max(0, m̂_j − (hi − c))/c)²]."""
+
+    name = "motor_limit"
+
+    def __init__(self, weight: float, lower: float, upper: float, margin: float):
+        super().__init__(weight)
+        self.low = lower + margin
+        self.high = upper - margin
+        self.margin = margin
+
+    def stage(self, target, pose_next, motors_next, action, previous):
+        under = np.maximum(0.0, self.low - motors_next) / self.margin
+        over = np.maximum(0.0, motors_next - self.high) / self.margin
+        return self.weight * (np.einsum("nm,nm->n", under, under) + np.einsum("nm,nm->n", over, over))
+
+
+class GraspMargin(CostTerm):
+    """λ_s Σ_{j ∈ support} (max(0, g_j − m̂_j)/δ)²: closure floors on support motors."""
+
+    name = "grasp_margin"
+
+    def __init__(self, weight: float, support: tuple[int, ...], floor: np.ndarray, step: float):
+        super().__init__(weight)
+        self.support = np.asarray(support, dtype=int)
+        self.floor = np.asarray(floor, dtype=float)
+        self.step = float(step)
+
+    def stage(self, target, pose_next, motors_next, action, previous):
+        if self.support.size == 0:
+            return np.zeros(motors_next.shape[0])
+        short = np.maximum(0.0, self.floor - motors_next[:, self.support]) / self.step
+        return self.weight * np.einsum("nm,nm->n", short, short)
+
+
+class Switching(CostTerm):
+    """λ_c ‖σ_{a_h} − σ_{a_{h−1}}‖², zero where there is no previous action."""
+
+    name = "switching"
+
+    def __init__(self, weight: float, sigma: np.ndarray):
+        super().__init__(weight)
+        diff = sigma[:, None, :] - sigma[None, :, :]
+        A = sigma.shape[0]
+        # Row ``A`` (index -1) is "no previous action": zero cost.
+        table = np.zeros((A + 1, A))
+        table[:A] = self.weight * np.einsum("bam,bam->ba", diff, diff)
+        self.table = table  # table[previous, action]
+
+    def stage(self, target, pose_next, motors_next, action, previous):
+        return self.table[previous, action]
+
+
+def build_terms(cfg: Config) -> tuple[CostTerm, ...]:
+    """The five terms of eq. (4) for a config, in :data:`TERM_NAMES` order."""
+    w = cfg.weights
+    sigma = cfg.actions.sigma
+    return (
+        PoseError(w.pose, cfg.task.Q),
+        ActionMagnitude(w.magnitude, sigma),
+        MotorLimitMargin(w.limit, cfg.motors.lower, cfg.motors.upper, cfg.motors.margin),
+        GraspMargin(w.stability, cfg.grasp.support, cfg.grasp.floor, cfg.actions.step),
+        Switching(w.switching, sigma),
+    )
+
+
+@dataclass(frozen=True)
+class SequenceCost:
+    """Cost of one sequence, evaluated stage by stage."""
+
+    total: float
+    terms: dict[str, float]
+    poses: np.ndarray  # (H+1, D): ŝ_0..ŝ_H
+    motors: np.ndarray  # (H+1, M)
+    feasible: bool
+
+
+def evaluate_sequence(
+    cfg: Config,
+    terms: tuple[CostTerm, ...],
+    pose: np.ndarray,
+    motors: np.ndarray,
+    target: np.ndarray,
+    sequence: tuple[int, ...],
+    previous: int | None,
+) -> SequenceCost:
+    """Evaluate one sequence term by term (used for a plan's breakdown)."""
+    mu = cfg.effects.mu
+    incr = cfg.actions.increments
+    s = np.array(pose, dtype=float)
+    m = np.array(motors, dtype=float)
+    poses = [s.copy()]
+    mots = [m.copy()]
+    per = {t.name: 0.0 for t in terms}
+    prev = NO_ACTION if previous is None else int(previous)
+    feasible = True
+    for a in sequence:
+        s = s + mu[a]
+        m = m + incr[a]
+        if np.any(m < cfg.motors.lower) or np.any(m > cfg.motors.upper):
+            feasible = False
+        poses.append(s.copy())
+        mots.append(m.copy())
+        act = np.array([a])
+        pv = np.array([prev])
+        for t in terms:
+            per[t.name] += float(t.stage(target, s[None, :], m[None, :], act, pv)[0])
+        prev = a
+    total = float(sum(per[t.name] for t in terms))
+    return SequenceCost(total, per, np.array(poses), np.array(mots), feasible)

@@ -1,0 +1,58 @@
+"""The exception family of postgrasp.
+
+Every error the library raises on purpose derives from :class:`PostgraspError`.
+The CLI turns each into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "PostgraspError",
+    "ConfigError",
+    "InfeasibleError",
+    "SearchError",
+    "PlantError",
+]
+
+
+class PostgraspError(Exception):
+    """Base class of every error postgrasp raises on purpose."""
+
+
+class ConfigError(PostgraspError, ValueError):
+    """A configuration value is invalid.
+
+    Parameters
+    ----------
+    field : str
+        Dotted name of the offending field, e.g. ``"weights.pose"``.
+    value : object
+        The offending value, as given.
+    reason : str
+        What is wrong with it.
+    """
+
+    def __init__(self, field: str, value: object, reason: str):
+        self.field = field
+        self.value = value
+        self.reason = reason
+        super().__init__(f"{field} = {_short(value)}: {reason}")
+
+
+class InfeasibleError(PostgraspError):
+    """No action sequence keeps the motor references inside their range."""
+
+
+class SearchError(PostgraspError, ValueError):
+    """A search method was asked for a problem on which it is not exact."""
+
+
+class PlantError(PostgraspError):
+    """A plant could not carry out a request (lost grasp, bad action, ...)."""
+
+
+def _short(value: object, limit: int = 80) -> str:
+    text = repr(value)
+    if len(text) > limit:
+        text = text[: limit - 3] + "..."
+    return text

@@ -1,0 +1,135 @@
+"""One receding-horizon decision: search the sequences, return a :class:`Plan`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .costs import evaluate_sequence
+from .errors import ConfigError
+from .problem import Config, check_pose
+from .search import Model, make_search
+
+__all__ = ["Plan", "Planner"]
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The result of one decision.
+
+    Attributes
+    ----------
+    actions : tuple of int
+        The optimal sequence a_0..a_{H−1} (action indices).
+    cost : float
+        Its total cost J of eq. (4); equals ``sum(terms.values())``.
+    terms : dict of str to float
+        The weighted cost of each term over the horizon.
+    poses : ndarray, shape (H+1, D)
+        Predicted poses ŝ_0..ŝ_H (ŝ_0 is the observed pose).
+    motors : ndarray, shape (H+1, M)
+        Predicted motor references m̂_0..m̂_H.
+    method : str
+        The search method that found it.
+    nodes : int
+        Work the search did (prefixes or states evaluated).
+    """
+
+    actions: tuple[int, ...]
+    cost: float
+    terms: dict[str, float]
+    poses: np.ndarray
+    motors: np.ndarray
+    method: str
+    nodes: int
+
+    @property
+    def first(self) -> int:
+        """The action to execute now, ``actions[0]``."""
+        return self.actions[0]
+
+
+class Planner:
+    """Receding-horizon planner over a finite action set.
+
+    Parameters
+    ----------
+    cfg : Config
+        The problem (see :func:`postgrasp.paper_config`).
+    search : str, optional
+        ``"auto"`` (default: ``cfg.search``), ``"exhaustive"``,
+        ``"branch_and_bound"`` or ``"dp"``.
+    horizon : int, optional
+        Overrides ``cfg.horizon``.
+
+    Examples
+    --------
+    >>> import postgrasp as pg
+    >>> planner = pg.Planner(pg.paper_config("2d"))
+    >>> plan = planner.plan([0.0, 0.0], [45.0] * 5, [10.0, 5.0])
+    >>> plan.first
+    9
+    """
+
+    def __init__(self, cfg: Config, search: str | None = None, horizon: int | None = None):
+        if horizon is not None:
+            cfg = cfg.replace(horizon=horizon)
+        self.cfg = cfg
+        self.model = Model(cfg)
+        self.search = make_search(self.model, cfg.search if search is None else search)
+
+    @property
+    def horizon(self) -> int:
+        """The prediction horizon H."""
+        return self.model.horizon
+
+    def plan(self, pose, motors, target, previous: int | None = None) -> Plan:
+        """Plan from the observed pose and motor references.
+
+        Parameters
+        ----------
+        pose : array_like, shape (D,)
+            Observed pose s_k, degrees.
+        motors : array_like, shape (M,)
+            Current motor references m_k, degrees.
+        target : array_like, shape (D,)
+            Desired pose s_d, degrees.
+        previous : int or None
+            The last executed action (for the switching term), None before the first.
+
+        Returns
+        -------
+        Plan
+
+        Raises
+        ------
+        postgrasp.errors.ConfigError
+            An input of the wrong length, non-finite, or a bad ``previous``.
+        postgrasp.errors.InfeasibleError
+            No sequence keeps every motor inside its range.
+        """
+        D, M, A = self.model.n_axes, self.model.n_motors, self.model.n_actions
+        s = check_pose("pose", pose, D)
+        t = check_pose("target", target, D)
+        try:
+            m = np.array(motors, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ConfigError("motors", motors, "must be a list of numbers") from None
+        if m.shape != (M,) or not np.all(np.isfinite(m)):
+            raise ConfigError("motors", np.asarray(motors).tolist(), f"must be {M} finite numbers, one per motor")
+        if previous is not None:
+            if isinstance(previous, bool) or not isinstance(previous, (int, np.integer)) or not 0 <= previous < A:
+                raise ConfigError("previous", previous, f"must be None or an action index in 0..{A - 1}")
+            previous = int(previous)
+        result = self.search.solve(s, m, t, previous)
+        ev = evaluate_sequence(self.cfg, self.model.terms, s, m, t, result.sequence, previous)
+        return Plan(
+            actions=result.sequence,
+            cost=ev.total,
+            terms=ev.terms,
+            poses=ev.poses,
+            motors=ev.motors,
+            method=self.search.name,
+            nodes=result.nodes,
+        )

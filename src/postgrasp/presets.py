@@ -1,0 +1,96 @@
+"""The paper's settings (Table 1 and Section 2.3) as ready configs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ConfigError
+from .problem import ActionSet, Config, CostWeights, EffectTable, GraspFloor, MotorRange, PlantSpec, Task
+
+__all__ = ["paper_config", "PRESETS", "preset", "PAPER_SIGMA", "PAPER_MU"]
+
+MOTORS = ("thumb", "index", "middle", "ring", "pinky")
+
+#: Table 1, σ over (thumb, index, middle, ring, pinky).
+PAPER_SIGMA = np.array(
+    [
+        [0, 0, 0, 0, 0],
+        [1, 0, 0, 0, 0],
+        [0, 1, 0, 0, 0],
+        [0, 0, 1, 0, 0],
+        [-1, 0, 0, 0, 0],
+        [0, -1, 0, 0, 0],
+        [0, 0, -1, 0, 0],
+        [1, -1, 0, 0, 0],
+        [-1, 1, 0, 0, 0],
+        [0, 1, -1, 0, 0],
+        [0, -1, 1, 0, 0],
+    ],
+    dtype=float,
+)
+
+#: Table 1, nominal effects (tilt, rotation) in degrees per action.
+PAPER_MU = np.array(
+    [
+        [0.0, 0.0],
+        [0.4, -0.8],
+        [0.9, 0.5],
+        [0.7, -0.3],
+        [-0.4, 0.8],
+        [-0.9, -0.5],
+        [-0.7, 0.3],
+        [1.0, -1.2],
+        [-1.0, 1.2],
+        [1.3, 0.8],
+        [-1.3, -0.8],
+    ]
+)
+
+#: Paper targets, Section 3.
+TILT_TARGETS = ((10.0,), (15.0,), (20.0,), (-10.0,), (-15.0,), (-20.0,))
+TWO_DIM_TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0), (-15.0, -10.0), (20.0, 0.0))
+
+
+def paper_config(task: str = "2d", horizon: int = 3) -> Config:
+    """The paper's problem.
+
+    Parameters
+    ----------
+    task : {"2d", "tilt"}
+        ``"2d"``: pose (tilt, rotation), threshold 1.5°; ``"tilt"``: pose (tilt,),
+        threshold 1.0°, only the tilt column of Table 1.
+    horizon : int
+        Prediction horizon H (the paper: 3; its comparison: 1).
+
+    Returns
+    -------
+    Config
+    """
+    if task not in ("2d", "tilt"):
+        raise ConfigError("task", task, 'must be "2d" or "tilt"')
+    two = task == "2d"
+    mu = PAPER_MU if two else PAPER_MU[:, :1]
+    axes = ("tilt", "rotation") if two else ("tilt",)
+    return Config(
+        actions=ActionSet(PAPER_SIGMA, step=3.0, names=tuple(f"a{i}" for i in range(11)), motors=MOTORS),
+        effects=EffectTable(mu, axes=axes),
+        motors=MotorRange(lower=0.0, upper=90.0, initial=np.full(5, 45.0), margin=3.0),
+        weights=CostWeights(pose=1.0, magnitude=0.05, limit=50.0, stability=10.0, switching=0.1),
+        task=Task(initial_pose=np.zeros(len(axes)), threshold=1.5 if two else 1.0, max_steps=50),
+        grasp=GraspFloor(support=(3, 4), floor=np.array([45.0, 45.0])),
+        horizon=horizon,
+        search="auto",
+        plant=PlantSpec(kind="table", effect_error=0.1, noise_sd=0.1),
+        name=f"paper-{task}",
+    )
+
+
+PRESETS = {"paper-2d": lambda: paper_config("2d"), "paper-tilt": lambda: paper_config("tilt")}
+
+
+def preset(name: str) -> Config:
+    """A named preset: ``paper-2d`` or ``paper-tilt``."""
+    try:
+        return PRESETS[name]()
+    except KeyError:
+        raise ConfigError("preset", name, f"must be one of {', '.join(PRESETS)}") from None

@@ -1,0 +1,428 @@
+"""The problem model: immutable, validated nouns of the method.
+
+Every class here checks its values on construction and raises
+:class:`~postgrasp.errors.ConfigError` naming the field (as it is spelled in a
+config file) and the value.  Angles are in degrees.
+
+Shapes: ``sigma`` is (A, M) for A actions over M motors, ``mu`` is (A, D) for
+D pose axes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ConfigError
+
+__all__ = [
+    "ActionSet",
+    "EffectTable",
+    "MotorRange",
+    "GraspFloor",
+    "CostWeights",
+    "Task",
+    "PlantSpec",
+    "Config",
+]
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _float(name: str, value: object, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(name, value, "must be a number")
+    out = float(value)
+    if not np.isfinite(out):
+        raise ConfigError(name, value, "must be finite")
+    if positive and out <= 0:
+        raise ConfigError(name, value, "must be > 0")
+    if nonneg and out < 0:
+        raise ConfigError(name, value, "must be >= 0")
+    return out
+
+
+def _int(name: str, value: object, *, minimum: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError(name, value, "must be an integer")
+    out = int(value)
+    if minimum is not None and out < minimum:
+        raise ConfigError(name, value, f"must be >= {minimum}")
+    return out
+
+
+def _matrix(name: str, value: object, ndim: int) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(name, value, f"must be a {ndim}-D array of numbers") from None
+    if arr.ndim != ndim or arr.size == 0:
+        shape = "a non-empty list" if ndim == 1 else "a non-empty list of equal-length rows"
+        raise ConfigError(name, value, f"must be {shape} (got shape {arr.shape})")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(name, value, "must contain only finite numbers")
+    arr.setflags(write=False)
+    return arr
+
+
+def _names(name: str, value: object, count: int, default_prefix: str) -> tuple[str, ...]:
+    if value is None:
+        return tuple(f"{default_prefix}{i}" for i in range(count))
+    if isinstance(value, str) or not all(isinstance(v, str) for v in value):  # type: ignore[union-attr]
+        raise ConfigError(name, value, "must be a list of strings")
+    names = tuple(value)  # type: ignore[arg-type]
+    if len(names) != count:
+        raise ConfigError(name, value, f"must have {count} entries (got {len(names)})")
+    if len(set(names)) != len(names):
+        raise ConfigError(name, value, "must not repeat a name")
+    return names
+
+
+# ----------------------------------------------------------------------------- nouns
+
+
+@dataclass(frozen=True, eq=False)
+class ActionSet:
+    """A finite set of normalised motor-reference increments.
+
+    Parameters
+    ----------
+    sigma : array_like, shape (A, M)
+        Row ``a`` is the normalised increment of action ``a``; the increment in
+        degrees is ``step * sigma[a]``.
+    step : float
+        The basic action step δ in degrees (> 0).
+    names : sequence of str, optional
+        Action names, default ``a0 .. a{A-1}``.
+    motors : sequence of str, optional
+        Motor names, default ``m0 .. m{M-1}``.
+    """
+
+    sigma: np.ndarray
+    step: float = 3.0
+    names: tuple[str, ...] | None = None
+    motors: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        sigma = _matrix("actions.sigma", self.sigma, 2)
+        object.__setattr__(self, "sigma", sigma)
+        object.__setattr__(self, "step", _float("actions.step", self.step, positive=True))
+        object.__setattr__(self, "names", _names("actions.names", self.names, sigma.shape[0], "a"))
+        object.__setattr__(self, "motors", _names("actions.motors", self.motors, sigma.shape[1], "m"))
+
+    @property
+    def n_actions(self) -> int:
+        """Number of actions A."""
+        return int(self.sigma.shape[0])
+
+    @property
+    def n_motors(self) -> int:
+        """Number of motors M."""
+        return int(self.sigma.shape[1])
+
+    @property
+    def increments(self) -> np.ndarray:
+        """Increments in degrees, ``step * sigma``, shape (A, M)."""
+        return self.step * self.sigma
+
+    def opposites(self) -> np.ndarray | None:
+        """Index of each action's exact opposite (``sigma[b] == -sigma[a]``), or None.
+
+        Returns an int array of shape (A,) when every action has an exact
+        opposite in ``sigma`` (the zero action is its own), else None.
+        """
+        out = np.empty(self.n_actions, dtype=int)
+        for a in range(self.n_actions):
+            match = np.flatnonzero(np.all(self.sigma == -self.sigma[a], axis=1))
+            if match.size == 0:
+                return None
+            out[a] = match[0]
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class EffectTable:
+    """The action-effect table: the nominal pose change of each action.
+
+    Parameters
+    ----------
+    mu : array_like, shape (A, D)
+        Row ``a`` is the predicted change of the pose (degrees) when action
+        ``a`` is executed.
+    axes : sequence of str, optional
+        Pose axis names, default ``("tilt",)`` for D = 1 and
+        ``("tilt", "rotation")`` for D = 2.
+    """
+
+    mu: np.ndarray
+    axes: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        mu = _matrix("effects.mu", self.mu, 2)
+        object.__setattr__(self, "mu", mu)
+        default = {1: ("tilt",), 2: ("tilt", "rotation"), 3: ("tilt", "rotation", "twist")}
+        axes = self.axes if self.axes is not None else default.get(mu.shape[1])
+        object.__setattr__(self, "axes", _names("effects.axes", axes, mu.shape[1], "s"))
+
+    @property
+    def n_actions(self) -> int:
+        """Number of actions A (rows)."""
+        return int(self.mu.shape[0])
+
+    @property
+    def n_axes(self) -> int:
+        """Number of pose axes D (columns)."""
+        return int(self.mu.shape[1])
+
+
+@dataclass(frozen=True, eq=False)
+class MotorRange:
+    """Motor-reference limits, initial references and the limit margin.
+
+    Parameters
+    ----------
+    lower, upper : float
+        The allowable range of every motor reference, degrees, ``lower < upper``.
+    initial : array_like, shape (M,)
+        Initial references m₀, inside the range.
+    margin : float
+        The margin ``c`` of P_lim in degrees (> 0, at most half the range).
+    """
+
+    lower: float = 0.0
+    upper: float = 90.0
+    initial: np.ndarray = field(default_factory=lambda: np.full(5, 45.0))
+    margin: float = 3.0
+
+    def __post_init__(self) -> None:
+        lower = _float("motors.lower", self.lower)
+        upper = _float("motors.upper", self.upper)
+        if not lower < upper:
+            raise ConfigError("motors.upper", self.upper, f"must be greater than motors.lower = {lower:g}")
+        initial = _matrix("motors.initial", self.initial, 1)
+        bad = np.flatnonzero((initial < lower) | (initial > upper))
+        if bad.size:
+            raise ConfigError(
+                f"motors.initial[{bad[0]}]", float(initial[bad[0]]), f"must lie in [{lower:g}, {upper:g}]"
+            )
+        margin = _float("motors.margin", self.margin, positive=True)
+        if margin > (upper - lower) / 2:
+            raise ConfigError("motors.margin", self.margin, "must be at most half the motor range")
+        object.__setattr__(self, "lower", lower)
+        object.__setattr__(self, "upper", upper)
+        object.__setattr__(self, "initial", initial)
+        object.__setattr__(self, "margin", margin)
+
+
+@dataclass(frozen=True, eq=False)
+class GraspFloor:
+    """The grasp-margin definition of P_stab: closure floors on support motors.
+
+    Parameters
+    ----------
+    support : sequence of int
+        Indices of the support motors (ring and pinky in the paper).
+    floor : array_like, shape (len(support),)
+        Closure floor ``g_j`` (degrees) of each support motor.
+    """
+
+    support: tuple[int, ...] = ()
+    floor: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self) -> None:
+        support = tuple(_int("grasp.support", s, minimum=0) for s in self.support)
+        if len(set(support)) != len(support):
+            raise ConfigError("grasp.support", list(self.support), "must not repeat a motor")
+        floor = np.array(self.floor, dtype=float).reshape(-1)
+        if floor.shape != (len(support),):
+            raise ConfigError("grasp.floor", self.floor, f"must have {len(support)} entries, one per support motor")
+        if not np.all(np.isfinite(floor)):
+            raise ConfigError("grasp.floor", self.floor, "must contain only finite numbers")
+        floor.setflags(write=False)
+        object.__setattr__(self, "support", support)
+        object.__setattr__(self, "floor", floor)
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """The weights λ of eq. (4); all >= 0.
+
+    Attributes
+    ----------
+    pose : float
+        λ_e, pose error.
+    magnitude : float
+        λ_θ, action magnitude.
+    limit : float
+        λ_l, motor-limit margin P_lim.
+    stability : float
+        λ_s, grasp margin P_stab.
+    switching : float
+        λ_c, action switching P_chg.
+    """
+
+    pose: float = 1.0
+    magnitude: float = 0.05
+    limit: float = 50.0
+    stability: float = 10.0
+    switching: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("pose", "magnitude", "limit", "stability", "switching"):
+            object.__setattr__(self, name, _float(f"weights.{name}", getattr(self, name), nonneg=True))
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """The pose-adjustment task: start, stop rule and pose-error metric.
+
+    Parameters
+    ----------
+    initial_pose : array_like, shape (D,)
+        s₀, degrees.
+    threshold : float
+        Success when ``‖s_d − s_k‖₂ < threshold`` (degrees, > 0).
+    max_steps : int
+        Failure when this many actions were executed without success.
+    Q : array_like, shape (D, D), optional
+        Pose-error weight, symmetric positive semi-definite; default identity.
+    target : array_like, shape (D,), optional
+        A default target s_d; episodes may be given another.
+    """
+
+    initial_pose: np.ndarray
+    threshold: float = 1.0
+    max_steps: int = 50
+    Q: np.ndarray | None = None
+    target: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        s0 = _matrix("task.initial_pose", self.initial_pose, 1)
+        d = s0.shape[0]
+        object.__setattr__(self, "initial_pose", s0)
+        object.__setattr__(self, "threshold", _float("task.threshold", self.threshold, positive=True))
+        object.__setattr__(self, "max_steps", _int("task.max_steps", self.max_steps, minimum=0))
+        Q = np.eye(d) if self.Q is None else _matrix("task.Q", self.Q, 2)
+        if Q.shape != (d, d):
+            raise ConfigError("task.Q", _tolist(self.Q), f"must be {d}x{d}, one row per pose axis")
+        if not np.allclose(Q, Q.T):
+            raise ConfigError("task.Q", _tolist(self.Q), "must be symmetric")
+        if np.min(np.linalg.eigvalsh(Q)) < -1e-12:
+            raise ConfigError("task.Q", _tolist(self.Q), "must be positive semi-definite")
+        Q = np.array(Q)
+        Q.setflags(write=False)
+        object.__setattr__(self, "Q", Q)
+        if self.target is not None:
+            object.__setattr__(self, "target", check_pose("task.target", self.target, d))
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """Which plant runs the closed loop and its options.
+
+    Attributes
+    ----------
+    kind : str
+        ``"table"`` for the paper's stochastic table plant (eq. 3).
+    effect_error : float
+        Maximum proportional action-effect error; ρ_k ~ U(−e, e).
+    noise_sd : float
+        Standard deviation ξ of the per-step pose noise, degrees.
+    """
+
+    kind: str = "table"
+    effect_error: float = 0.1
+    noise_sd: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.kind not in PLANT_KINDS:
+            raise ConfigError("plant.kind", self.kind, f"must be one of {', '.join(PLANT_KINDS)}")
+        object.__setattr__(self, "effect_error", _float("plant.effect_error", self.effect_error, nonneg=True))
+        object.__setattr__(self, "noise_sd", _float("plant.noise_sd", self.noise_sd, nonneg=True))
+
+
+PLANT_KINDS = ("table", "mujoco")
+SEARCH_METHODS = ("auto", "exhaustive", "branch_and_bound", "dp")
+
+
+@dataclass(frozen=True, eq=False)
+class Config:
+    """A complete problem: everything a planner and a plant need.
+
+    Construct from a preset (:func:`postgrasp.paper_config`) or a TOML file
+    (:func:`postgrasp.load_config`); change parts with :meth:`replace`.
+    """
+
+    actions: ActionSet
+    effects: EffectTable
+    motors: MotorRange
+    weights: CostWeights
+    task: Task
+    grasp: GraspFloor = field(default_factory=GraspFloor)
+    horizon: int = 3
+    search: str = "auto"
+    plant: PlantSpec = field(default_factory=PlantSpec)
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "horizon", _int("planner.horizon", self.horizon, minimum=1))
+        if self.search not in SEARCH_METHODS:
+            raise ConfigError("planner.search", self.search, f"must be one of {', '.join(SEARCH_METHODS)}")
+        A, M = self.actions.sigma.shape
+        if self.effects.n_actions != A:
+            raise ConfigError(
+                "effects.mu",
+                _tolist(self.effects.mu),
+                f"must have {A} rows, one per action in actions.sigma (got {self.effects.n_actions})",
+            )
+        if self.motors.initial.shape[0] != M:
+            raise ConfigError(
+                "motors.initial",
+                _tolist(self.motors.initial),
+                f"must have {M} entries, one per column of actions.sigma",
+            )
+        if self.task.initial_pose.shape[0] != self.effects.n_axes:
+            raise ConfigError(
+                "task.initial_pose",
+                _tolist(self.task.initial_pose),
+                f"must have {self.effects.n_axes} entries, one per column of effects.mu",
+            )
+        for j in self.grasp.support:
+            if j >= M:
+                raise ConfigError("grasp.support", list(self.grasp.support), f"motor index {j} is not below {M}")
+
+    @property
+    def n_axes(self) -> int:
+        """Pose dimension D."""
+        return self.effects.n_axes
+
+    def replace(self, **changes: object) -> "Config":
+        """A copy with some fields replaced (validated again)."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+def check_pose(name: str, value: object, dim: int) -> np.ndarray:
+    """Validate a pose-like vector of length ``dim`` and return it as float64."""
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError(name, value, "must be a list of numbers") from None
+    if arr.shape != (dim,):
+        raise ConfigError(name, _tolist(value), f"must have {dim} entries, one per pose axis (got {arr.size})")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(name, _tolist(value), "must contain only finite numbers")
+    return arr
+
+
+def _tolist(value: object) -> object:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
+
+
+def as_sequence(values: Sequence[float] | np.ndarray) -> list[float]:
+    """A plain list of floats (for printing and config files)."""
+    return [float(v) for v in np.asarray(values, dtype=float).reshape(-1)]

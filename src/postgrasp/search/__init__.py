@@ -1,0 +1,18 @@
+"""Exact searches over action sequences, all with one signature.
+
+Every method returns the sequence of least cost among the feasible sequences
+of length H, ties (costs within :data:`TIE_RTOL`) going to the
+lexicographically smallest sequence of action indices.
+"""
+
+from .base import TIE_RTOL, Model, SearchMethod, SearchResult, tie_tolerance
+from .exhaustive import Exhaustive
+
+__all__ = ["TIE_RTOL", "Model", "SearchMethod", "SearchResult", "tie_tolerance", "Exhaustive", "make_search"]
+
+
+def make_search(model: Model, method: str) -> SearchMethod:
+    """Build the search method ``method`` for ``model``."""
+    from .registry import make
+
+    return make(model, method)

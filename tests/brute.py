@@ -1,0 +1,62 @@
+"""A plain brute-force reference planner, written independently of postgrasp.
+
+It enumerates every sequence with itertools.product and evaluates the cost of
+DESIGN.md, "The method, exactly", with scalar Python arithmetic.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+TIE_RTOL = 1e-9
+
+
+def sequence_cost(cfg, pose, motors, target, seq, previous):
+    """Cost of ``seq`` or None if infeasible."""
+    sigma = cfg.actions.sigma.tolist()
+    mu = cfg.effects.mu.tolist()
+    step = cfg.actions.step
+    lo, hi, c = cfg.motors.lower, cfg.motors.upper, cfg.motors.margin
+    Q = cfg.task.Q.tolist()
+    w = cfg.weights
+    support = list(cfg.grasp.support)
+    floor = cfg.grasp.floor.tolist()
+    D, M = len(pose), len(motors)
+    s = list(pose)
+    m = list(motors)
+    total = 0.0
+    prev = previous
+    for a in seq:
+        s = [s[d] + mu[a][d] for d in range(D)]
+        m = [m[j] + step * sigma[a][j] for j in range(M)]
+        if any(v < lo or v > hi for v in m):
+            return None
+        e = [target[d] - s[d] for d in range(D)]
+        total += w.pose * sum(e[i] * Q[i][j] * e[j] for i in range(D) for j in range(D))
+        total += w.magnitude * sum(x * x for x in sigma[a])
+        lim = 0.0
+        for v in m:
+            lim += (max(0.0, lo + c - v) / c) ** 2 + (max(0.0, v - (hi - c)) / c) ** 2
+        total += w.limit * lim
+        total += w.stability * sum((max(0.0, floor[i] - m[j]) / step) ** 2 for i, j in enumerate(support))
+        if prev is not None:
+            total += w.switching * sum((sigma[a][j] - sigma[prev][j]) ** 2 for j in range(M))
+        prev = a
+    return total
+
+
+def brute_plan(cfg, pose, motors, target, previous, horizon=None):
+    """(best sequence, best cost) or None when nothing is feasible."""
+    H = cfg.horizon if horizon is None else horizon
+    A = cfg.actions.n_actions
+    costs = []
+    for seq in itertools.product(range(A), repeat=H):
+        J = sequence_cost(cfg, pose, motors, target, seq, previous)
+        if J is not None:
+            costs.append((J, seq))
+    if not costs:
+        return None
+    best = min(J for J, _ in costs)
+    tol = TIE_RTOL * max(1.0, abs(best))
+    tied = [seq for J, seq in costs if J <= best + tol]
+    return min(tied), best

@@ -1,0 +1,106 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from postgrasp.cli import main
+from postgrasp.io import dump_config
+from postgrasp.presets import paper_config
+
+
+def run(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "postgrasp", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
+
+
+def test_reproduce_writes_everything(tmp_path):
+    out = tmp_path / "res"
+    p = run("reproduce", "--trials", "2", "--out", str(out), "--seed", "4")
+    assert p.returncode == 0, p.stderr
+    names = {f.name for f in out.iterdir()}
+    assert names == {"results.json", "table2.md", "table3.md", "horizon.md", "fig1.png", "fig2.png"}
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["repeats"] == 1 and doc["seed"] == 4 and doc["trials"] == 2
+    assert doc["single_axis"][0]["final_error"]["sd"] == 0.0
+    assert "Table 2" in p.stdout and "(0.50)" in p.stdout and "(3.70)" in p.stdout
+    assert "trials" in p.stderr  # progress
+    assert (out / "fig1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulate_prints_steps_and_writes(tmp_path):
+    js, png = tmp_path / "e.json", tmp_path / "e.png"
+    p = run("simulate", "--preset", "paper-2d", "--target", "10", "5", "--seed", "1", "--out", str(js), "--plot", str(png))
+    assert p.returncode == 0, p.stderr
+    assert "success" in p.stdout
+    doc = json.loads(js.read_text())
+    assert doc["metrics"]["success"] and len(doc["actions"]) == doc["metrics"]["steps"]
+    assert png.stat().st_size > 10000
+
+
+def test_config_show_round_trips(tmp_path):
+    p = run("config", "show", "paper-2d")
+    assert p.returncode == 0
+    f = tmp_path / "my.toml"
+    f.write_text(p.stdout)
+    q = run("simulate", "--config", str(f), "--target", "-10", "8")
+    assert q.returncode == 0, q.stderr
+    assert run("config", "check", str(f)).returncode == 0
+
+
+BAD = dump_config(paper_config("2d"))
+
+
+@pytest.mark.parametrize(
+    "content, extra, needle",
+    [
+        (BAD.replace("[weights]\n", "[weights]\nfoo = 1\n"), ["--target", "1", "2"], "weights.foo"),
+        (BAD.replace("    [0.4, -0.8],\n", "    [0.4],\n"), ["--target", "1", "2"], "effects.mu"),
+        (BAD.replace("    [0.4, -0.8],\n", "    [nan, -0.8],\n"), ["--target", "1", "2"], "effects.mu"),
+        (BAD.replace("step = 3.0", "step = inf"), ["--target", "1", "2"], "actions.step"),
+        (BAD.replace("lower = 0.0\nupper = 90.0", "lower = 90.0\nupper = 0.0"), ["--target", "1", "2"], "motors.upper"),
+        (BAD.replace("initial = [45.0,", "initial = [-5.0,"), ["--target", "1", "2"], "motors.initial[0]"),
+        (BAD.replace("horizon = 3", "horizon = 0"), ["--target", "1", "2"], "planner.horizon"),
+        (BAD.replace("pose = 1.0", "pose = -1.0"), ["--target", "1", "2"], "weights.pose"),
+        (BAD, ["--target", "1", "2", "3"], "--target"),
+        ("not = [toml", ["--target", "1", "2"], "config"),
+        (BAD, ["--target", "1", "2", "--horizon", "0"], "--horizon"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_no_output(tmp_path, content, extra, needle):
+    f = tmp_path / "c.toml"
+    f.write_text(content)
+    out = tmp_path / "out.json"
+    png = tmp_path / "out.png"
+    p = run("simulate", "--config", str(f), *extra, "--out", str(out), "--plot", str(png))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in p.stderr
+    assert not out.exists() and not png.exists()
+    assert f.read_text() == content  # nothing the user wrote is lost
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["reproduce", "--repeats", "0"], "--repeats"),
+        (["reproduce", "--search", "magic"], "--search"),
+        (["simulate", "--preset", "paper-3d", "--target", "1"], "preset"),
+        (["simulate", "--config", "/nonexistent.toml", "--target", "1"], "no such file"),
+        (["reproduce", "--repeats", "x"], "--repeats"),
+    ],
+)
+def test_bad_arguments(args, needle, tmp_path):
+    p = run(*args, "--out", str(tmp_path / "o")) if args[0] == "reproduce" else run(*args)
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and needle in p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_help_everywhere(capsys):
+    for args in ([], ["reproduce"], ["simulate"], ["config"], ["config", "show"]):
+        with pytest.raises(SystemExit) as e:
+            main([*args, "--help"])
+        assert e.value.code == 0
+        assert "usage:" in capsys.readouterr().out

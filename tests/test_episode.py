@@ -1,0 +1,35 @@
+import numpy as np
+
+import postgrasp as pg
+
+
+def test_episode_reaches_target_and_respects_limits():
+    cfg = pg.paper_config("2d")
+    ep = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [15, -8], seed=1)
+    assert ep.success and ep.reason == "success"
+    assert ep.errors[-1] < 1.5 and np.all(ep.errors[:-1] >= 1.5)
+    assert ep.poses.shape == (ep.steps + 1, 2) and ep.motors.shape == (ep.steps + 1, 5)
+    assert ep.terms.shape == (ep.steps, 5) and ep.latencies.shape == (ep.steps,)
+    assert ep.motors.min() >= 0 and ep.motors.max() <= 90
+    np.testing.assert_allclose(np.diff(ep.motors, axis=0), cfg.actions.increments[ep.actions])
+
+
+def test_episode_stops_at_max_steps():
+    cfg = pg.paper_config("tilt")
+    ep = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [200.0], seed=0, max_steps=5)
+    assert not ep.success and ep.reason == "max_steps" and ep.steps == 5
+
+
+def test_start_inside_threshold_executes_nothing():
+    cfg = pg.paper_config("tilt")
+    ep = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [0.5], seed=0)
+    assert ep.success and ep.steps == 0
+    m = pg.episode_metrics(ep)
+    assert m.steps == 0 and m.switches == 0 and m.action_energy == 0 and m.average_error == 0.5
+
+
+def test_seeded_episodes_are_bit_reproducible():
+    cfg = pg.paper_config("2d")
+    a = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [-10, 8], seed=42)
+    b = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [-10, 8], seed=42)
+    assert a.poses.tobytes() == b.poses.tobytes() and a.actions.tolist() == b.actions.tolist()

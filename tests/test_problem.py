@@ -1,0 +1,56 @@
+import numpy as np
+import pytest
+
+import postgrasp as pg
+
+
+def test_paper_config_shapes():
+    cfg = pg.paper_config("2d")
+    assert cfg.actions.sigma.shape == (11, 5) and cfg.effects.mu.shape == (11, 2)
+    assert pg.paper_config("tilt").effects.mu.shape == (11, 1)
+    assert cfg.horizon == 3 and pg.paper_config("2d", horizon=1).horizon == 1
+    assert cfg.task.threshold == 1.5 and pg.paper_config("tilt").task.threshold == 1.0
+    # every action has an exact opposite in sigma (DESIGN.md, "Known facts")
+    assert cfg.actions.opposites().tolist() == [0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9]
+
+
+def test_arrays_are_read_only():
+    cfg = pg.paper_config("2d")
+    with pytest.raises(ValueError):
+        cfg.effects.mu[0, 0] = 1.0
+
+
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda: pg.ActionSet([[1, 0], [0]]), "actions.sigma"),
+        (lambda: pg.ActionSet([[1, np.nan]]), "actions.sigma"),
+        (lambda: pg.ActionSet([[1.0]], step=0), "actions.step"),
+        (lambda: pg.ActionSet([[1.0]], names=["a", "b"]), "actions.names"),
+        (lambda: pg.EffectTable([[np.inf]]), "effects.mu"),
+        (lambda: pg.MotorRange(90, 0, [45.0]), "motors.upper"),
+        (lambda: pg.MotorRange(0, 90, [95.0]), "motors.initial[0]"),
+        (lambda: pg.MotorRange(0, 90, [45.0], margin=-1), "motors.margin"),
+        (lambda: pg.CostWeights(pose=-1), "weights.pose"),
+        (lambda: pg.CostWeights(switching=float("nan")), "weights.switching"),
+        (lambda: pg.Task([0.0], threshold=0), "task.threshold"),
+        (lambda: pg.Task([0.0, 0.0], Q=[[1, 2], [0, 1]]), "task.Q"),
+        (lambda: pg.Task([0.0, 0.0], Q=[[1, 0], [0, -1]]), "task.Q"),
+        (lambda: pg.paper_config("2d").replace(horizon=0), "planner.horizon"),
+        (lambda: pg.paper_config("2d").replace(search="fast"), "planner.search"),
+        (lambda: pg.paper_config("2d").replace(effects=pg.EffectTable(np.zeros((10, 2)))), "effects.mu"),
+        (lambda: pg.paper_config("2d").replace(task=pg.Task([0.0])), "task.initial_pose"),
+        (lambda: pg.PlantSpec(kind="robot"), "plant.kind"),
+        (lambda: pg.paper_config("3d"), "task"),
+    ],
+)
+def test_validation_names_the_field(make, field):
+    with pytest.raises(pg.ConfigError) as err:
+        make()
+    assert err.value.field == field
+    assert str(err.value).startswith(field + " = ")
+    assert "\n" not in str(err.value)
+
+
+def test_opposites_absent():
+    assert pg.ActionSet([[1.0], [2.0]]).opposites() is None
