@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -20,6 +18,9 @@ from typing import Sequence
 
 import numpy as np
 
+from .cliutil import Progress
+from .cliutil import check_output_path as _check_output_path
+from .cliutil import write_atomic as _write_atomic
 from .errors import ConfigError, PostgraspError
 
 EXAMPLES = {
@@ -93,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, metavar="S", help="plant seed (default 0)")
     s.add_argument("--horizon", type=int, metavar="H", help="override the config's horizon")
     s.add_argument("--search", metavar="METHOD", help="override the config's search method")
+    s.add_argument("--plant", metavar="KIND", help="override the config's plant kind (table, mujoco)")
     s.add_argument("--plot", metavar="PNG", help="write the episode figure")
     s.add_argument("--out", metavar="JSON", help="write the episode as JSON")
 
@@ -108,59 +110,31 @@ def build_parser() -> argparse.ArgumentParser:
     cs.add_argument("name", help="paper-2d or paper-tilt")
     cc = csub.add_parser("check", help="validate a config file", epilog=EXAMPLES["config"], formatter_class=_Formatter)
     cc.add_argument("file")
+
+    # Commands of optional back-ends live in postgrasp.commands.<name>, each with
+    # ``register(sub, parser_class, formatter_class)`` adding subparsers that set ``func``.
+    import importlib
+
+    for mod in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name == mod:
+                continue
+            raise
+        module.register(sub, _Parser, _Formatter)
     return p
+
+
+#: Modules that add subcommands (see ``build_parser``); they import their back-ends lazily.
+COMMAND_MODULES = (
+    "postgrasp.commands.study",
+    "postgrasp.commands.mujoco",
+    "postgrasp.commands.hardware",
+)
 
 
 # ----------------------------------------------------------------------------- helpers
-
-
-def _write_atomic(path: Path, data: bytes | str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    raw = data.encode("utf-8") if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(raw)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _check_output_path(field: str, path: str | None, suffix: str | None = None) -> Path | None:
-    if path is None:
-        return None
-    p = Path(path)
-    if p.exists() and p.is_dir():
-        raise ConfigError(field, path, "is a folder, not a file")
-    if suffix and p.suffix.lower() != suffix:
-        raise ConfigError(field, path, f"must end in {suffix}")
-    return p
-
-
-class Progress:
-    """Progress on stderr: a rewritten line on a terminal, a few lines otherwise."""
-
-    def __init__(self, label: str, enabled: bool = True):
-        self.label = label
-        self.enabled = enabled
-        self.tty = sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-        self.last = -1
-
-    def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
-            return
-        pct = int(100 * done / max(total, 1))
-        if self.tty:
-            sys.stderr.write(f"\r{self.label}: {done}/{total} trials ({pct} %), {time.perf_counter() - self.t0:.1f} s")
-            if done == total:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
-        elif pct // 10 != self.last // 10 or done == total:
-            self.last = pct
-            print(f"{self.label}: {done}/{total} trials ({pct} %)", file=sys.stderr, flush=True)
 
 
 def _load(args) -> "object":
@@ -173,6 +147,13 @@ def _load(args) -> "object":
         changes["horizon"] = args.horizon
     if getattr(args, "search", None) is not None:
         changes["search"] = args.search
+    if getattr(args, "plant", None) is not None:
+        from dataclasses import replace as _replace
+
+        try:
+            changes["plant"] = _replace(cfg.plant, kind=args.plant)
+        except ConfigError as exc:
+            raise ConfigError("--plant", exc.value, exc.reason) from None
     if changes:
         try:
             cfg = cfg.replace(**changes)
@@ -241,7 +222,7 @@ def cmd_simulate(args) -> int:
     from .episode import run_episode
     from .metrics import episode_metrics
     from .planner import Planner
-    from .plants.table import TablePlant
+    from .plants import make_plant
     from .plots import figure_png
     from .problem import check_pose
 
@@ -256,10 +237,8 @@ def cmd_simulate(args) -> int:
         target = check_pose("--target", args.target, cfg.n_axes)
     if args.seed < 0:
         raise ConfigError("--seed", args.seed, "must be >= 0")
-    if cfg.plant.kind != "table":
-        raise ConfigError("plant.kind", cfg.plant.kind, "simulate runs the table plant; this plant kind is not available here")
     planner = Planner(cfg)
-    plant = TablePlant(cfg)
+    plant = make_plant(cfg, seed=args.seed)
     names = cfg.actions.names
     axes = cfg.effects.axes
     print(f"# {cfg.name}: H = {planner.horizon}, search = {planner.search.name}, target = {list(map(float, target))}")
@@ -320,8 +299,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    func = COMMANDS.get(args.command) or getattr(args, "func", None)
     try:
-        return COMMANDS[args.command](args)
+        return func(args)
     except PostgraspError as exc:
         print(f"postgrasp {args.command}: error: {exc}", file=sys.stderr)
         return 2

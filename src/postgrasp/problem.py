@@ -330,18 +330,26 @@ class PlantSpec:
     effect_error : float
         Maximum proportional action-effect error; ρ_k ~ U(−e, e).
     noise_sd : float
-        Standard deviation ξ of the per-step pose noise, degrees.
+        Standard deviation ξ of the per-step pose noise, degrees (for a
+        physics plant: the observation noise).
+    options : dict
+        Back-end specific options (the ``[plant.options]`` table), validated
+        by the back-end that reads them.
     """
 
     kind: str = "table"
     effect_error: float = 0.1
     noise_sd: float = 0.1
+    options: dict = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
         if self.kind not in PLANT_KINDS:
             raise ConfigError("plant.kind", self.kind, f"must be one of {', '.join(PLANT_KINDS)}")
         object.__setattr__(self, "effect_error", _float("plant.effect_error", self.effect_error, nonneg=True))
         object.__setattr__(self, "noise_sd", _float("plant.noise_sd", self.noise_sd, nonneg=True))
+        if not isinstance(self.options, dict):
+            raise ConfigError("plant.options", self.options, "must be a table")
+        object.__setattr__(self, "options", dict(self.options))
 
 
 PLANT_KINDS = ("table", "mujoco")

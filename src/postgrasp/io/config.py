@@ -38,7 +38,7 @@ _SCHEMA: dict[str, tuple[str, ...]] = {
     "weights": ("pose", "magnitude", "limit", "stability", "switching"),
     "task": ("initial_pose", "threshold", "max_steps", "Q", "target"),
     "planner": ("horizon", "search"),
-    "plant": ("kind", "effect_error", "noise_sd"),
+    "plant": ("kind", "effect_error", "noise_sd", "options"),
 }
 _TOP = ("name",)
 _REQUIRED = {"actions": ("sigma",), "effects": ("mu",)}
@@ -197,6 +197,8 @@ def config_to_dict(cfg: Config) -> dict[str, Any]:
     out["task"] = task
     out["planner"] = {"horizon": cfg.horizon, "search": cfg.search}
     out["plant"] = {"kind": cfg.plant.kind, "effect_error": cfg.plant.effect_error, "noise_sd": cfg.plant.noise_sd}
+    if cfg.plant.options:
+        out["plant"]["options"] = dict(cfg.plant.options)
     return out
 
 
@@ -221,12 +223,20 @@ def dump_config(cfg: Config) -> str:
         lines.append("")
         lines.append(f"# {_COMMENTS[section]}")
         lines.append(f"[{section}]")
+        subtables = {k: v for k, v in values.items() if isinstance(v, dict)}
         for key, value in values.items():
+            if isinstance(value, dict):
+                continue
             if isinstance(value, list) and value and isinstance(value[0], list):
                 rows = ",\n".join(f"    {_toml(r)}" for r in value)
                 lines.append(f"{key} = [\n{rows},\n]")
             else:
                 lines.append(f"{key} = {_toml(value)}")
+        for key, table in subtables.items():
+            lines.append("")
+            lines.append(f"[{section}.{key}]")
+            for k, v in table.items():
+                lines.append(f"{k} = {_toml(v)}")
     return "\n".join(lines) + "\n"
 
 

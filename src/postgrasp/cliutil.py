@@ -1,0 +1,64 @@
+"""Helpers shared by the CLI commands: atomic writes, output checks, progress."""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .errors import ConfigError
+
+__all__ = ["write_atomic", "check_output_path", "Progress"]
+
+
+def write_atomic(path: Path, data: bytes | str) -> None:
+    """Write ``data`` to ``path`` all at once (temp file + rename): no partial file, ever."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(raw)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def check_output_path(field: str, path: str | None, suffix: str | None = None) -> Path | None:
+    """Validate an output path given on the command line before any work starts."""
+    if path is None:
+        return None
+    p = Path(path)
+    if p.exists() and p.is_dir():
+        raise ConfigError(field, path, "is a folder, not a file")
+    if suffix and p.suffix.lower() != suffix:
+        raise ConfigError(field, path, f"must end in {suffix}")
+    return p
+
+
+class Progress:
+    """Progress on stderr: a rewritten line on a terminal, a few lines otherwise."""
+
+    def __init__(self, label: str, enabled: bool = True):
+        self.label = label
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+        self.last = -1
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        pct = int(100 * done / max(total, 1))
+        if self.tty:
+            sys.stderr.write(f"\r{self.label}: {done}/{total} trials ({pct} %), {time.perf_counter() - self.t0:.1f} s")
+            if done == total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        elif pct // 10 != self.last // 10 or done == total:
+            self.last = pct
+            print(f"{self.label}: {done}/{total} trials ({pct} %)", file=sys.stderr, flush=True)
