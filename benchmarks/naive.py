@@ -26,13 +26,14 @@ class NaivePlanner:
         best, best_seq = float("inf"), None
         for seq in itertools.product(range(self.A), repeat=self.H):
             s = list(pose)
-            m = list(motors)
+            csum = [0.0] * M
             J = 0.0
             prev = previous
             ok = True
             for a in seq:
                 s = [s[d] + mu[a][d] for d in range(D)]
-                m = [m[j] + step * sigma[a][j] for j in range(M)]
+                csum = [csum[j] + sigma[a][j] for j in range(M)]
+                m = [motors[j] + step * csum[j] for j in range(M)]
                 if any(v < lo or v > hi for v in m):
                     ok = False
                     break

@@ -23,12 +23,13 @@ def sequence_cost(cfg, pose, motors, target, seq, previous):
     floor = cfg.grasp.floor.tolist()
     D, M = len(pose), len(motors)
     s = list(pose)
-    m = list(motors)
+    csum = [0.0] * M
     total = 0.0
     prev = previous
     for a in seq:
         s = [s[d] + mu[a][d] for d in range(D)]
-        m = [m[j] + step * sigma[a][j] for j in range(M)]
+        csum = [csum[j] + sigma[a][j] for j in range(M)]
+        m = [motors[j] + step * csum[j] for j in range(M)]  # m̂_h = m_k + δ Σσ, as defined
         if any(v < lo or v > hi for v in m):
             return None
         e = [target[d] - s[d] for d in range(D)]

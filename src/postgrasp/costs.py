@@ -194,27 +194,26 @@ def evaluate_sequence(
     sequence: tuple[int, ...],
     previous: int | None,
 ) -> SequenceCost:
-    """Evaluate one sequence term by term (used for a plan's breakdown)."""
+    """Evaluate one sequence term by term (a plan's breakdown).
+
+    The H stages are evaluated as H rows of one vectorised call per term.
+    """
+    seq = np.asarray(sequence, dtype=np.int64)
+    poses = np.empty((seq.size + 1, pose.shape[0]))
+    poses[0] = pose
+    mots = np.empty((seq.size + 1, motors.shape[0]))
+    mots[0] = motors
     mu = cfg.effects.mu
-    incr = cfg.actions.increments
-    s = np.array(pose, dtype=float)
-    m = np.array(motors, dtype=float)
-    poses = [s.copy()]
-    mots = [m.copy()]
-    per = {t.name: 0.0 for t in terms}
-    prev = NO_ACTION if previous is None else int(previous)
-    feasible = True
-    for a in sequence:
-        s = s + mu[a]
-        m = m + incr[a]
-        if np.any(m < cfg.motors.lower) or np.any(m > cfg.motors.upper):
-            feasible = False
-        poses.append(s.copy())
-        mots.append(m.copy())
-        act = np.array([a])
-        pv = np.array([prev])
-        for t in terms:
-            per[t.name] += float(t.stage(target, s[None, :], m[None, :], act, pv)[0])
-        prev = a
-    total = float(sum(per[t.name] for t in terms))
-    return SequenceCost(total, per, np.array(poses), np.array(mots), feasible)
+    sigma = cfg.actions.sigma
+    csum = np.zeros(motors.shape[0])
+    for h, a in enumerate(sequence):
+        poses[h + 1] = poses[h] + mu[a]
+        csum = csum + sigma[a]
+        mots[h + 1] = motors + cfg.actions.step * csum  # m̂_h = m_k + δ Σ_{j<h} σ_{a_j}
+    prev = np.empty_like(seq)
+    prev[0] = NO_ACTION if previous is None else int(previous)
+    prev[1:] = seq[:-1]
+    per = {t.name: float(t.stage(target, poses[1:], mots[1:], seq, prev).sum()) for t in terms}
+    total = float(sum(per.values()))
+    feasible = bool(np.all((mots >= cfg.motors.lower) & (mots <= cfg.motors.upper)))
+    return SequenceCost(total, per, poses, mots, feasible)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable
 
 import numpy as np
 
-from .costs import evaluate_sequence
+from .costs import SequenceCost, evaluate_sequence
 from .errors import ConfigError
-from .problem import Config, check_pose
+from .problem import Config
 from .search import Model, make_search
 
 __all__ = ["Plan", "Planner"]
@@ -23,31 +25,46 @@ class Plan:
     actions : tuple of int
         The optimal sequence a_0..a_{H−1} (action indices).
     cost : float
-        Its total cost J of eq. (4); equals ``sum(terms.values())``.
-    terms : dict of str to float
-        The weighted cost of each term over the horizon.
-    poses : ndarray, shape (H+1, D)
-        Predicted poses ŝ_0..ŝ_H (ŝ_0 is the observed pose).
-    motors : ndarray, shape (H+1, M)
-        Predicted motor references m̂_0..m̂_H.
+        Its total cost J of eq. (4), as the search computed it.
     method : str
         The search method that found it.
     nodes : int
         Work the search did (prefixes or states evaluated).
+    terms : dict of str to float
+        The weighted cost of each term over the horizon (computed on first
+        access); ``sum(terms.values())`` equals ``cost`` up to rounding.
+    poses : ndarray, shape (H+1, D)
+        Predicted poses ŝ_0..ŝ_H (ŝ_0 is the observed pose), on first access.
+    motors : ndarray, shape (H+1, M)
+        Predicted motor references m̂_0..m̂_H, on first access.
     """
 
     actions: tuple[int, ...]
     cost: float
-    terms: dict[str, float]
-    poses: np.ndarray
-    motors: np.ndarray
     method: str
     nodes: int
+    _breakdown: Callable[[], SequenceCost] = field(repr=False, compare=False)
 
     @property
     def first(self) -> int:
         """The action to execute now, ``actions[0]``."""
         return self.actions[0]
+
+    @cached_property
+    def _evaluated(self) -> SequenceCost:
+        return self._breakdown()
+
+    @property
+    def terms(self) -> dict[str, float]:
+        return self._evaluated.terms
+
+    @property
+    def poses(self) -> np.ndarray:
+        return self._evaluated.poses
+
+    @property
+    def motors(self) -> np.ndarray:
+        return self._evaluated.motors
 
 
 class Planner:
@@ -110,26 +127,31 @@ class Planner:
             No sequence keeps every motor inside its range.
         """
         D, M, A = self.model.n_axes, self.model.n_motors, self.model.n_actions
-        s = check_pose("pose", pose, D)
-        t = check_pose("target", target, D)
-        try:
-            m = np.array(motors, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise ConfigError("motors", motors, "must be a list of numbers") from None
-        if m.shape != (M,) or not np.all(np.isfinite(m)):
-            raise ConfigError("motors", np.asarray(motors).tolist(), f"must be {M} finite numbers, one per motor")
+        s = _vector("pose", pose, D, "one per pose axis")
+        t = _vector("target", target, D, "one per pose axis")
+        m = _vector("motors", motors, M, "one per motor")
         if previous is not None:
             if isinstance(previous, bool) or not isinstance(previous, (int, np.integer)) or not 0 <= previous < A:
                 raise ConfigError("previous", previous, f"must be None or an action index in 0..{A - 1}")
             previous = int(previous)
         result = self.search.solve(s, m, t, previous)
-        ev = evaluate_sequence(self.cfg, self.model.terms, s, m, t, result.sequence, previous)
+        cfg, terms, seq = self.cfg, self.model.terms, result.sequence
         return Plan(
-            actions=result.sequence,
-            cost=ev.total,
-            terms=ev.terms,
-            poses=ev.poses,
-            motors=ev.motors,
+            actions=seq,
+            cost=result.cost,
             method=self.search.name,
             nodes=result.nodes,
+            _breakdown=lambda: evaluate_sequence(cfg, terms, s, m, t, seq, previous),
         )
+
+def _vector(name: str, value, size: int, what: str) -> np.ndarray:
+    """A finite float64 vector of length ``size`` (a fast path for ndarrays)."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError(name, value, "must be a list of numbers") from None
+    if arr.shape[0] != size:
+        raise ConfigError(name, arr.tolist(), f"must have {size} entries, {what} (got {arr.shape[0]})")
+    if not np.isfinite(arr).all():
+        raise ConfigError(name, arr.tolist(), "must contain only finite numbers")
+    return arr

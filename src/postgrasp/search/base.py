@@ -1,13 +1,17 @@
-"""What every search method shares: the compiled model and the result."""
+"""What every search method shares: the compiled model, bounds and the result."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from ..costs import NO_ACTION, CostTerm, build_terms
+from ..errors import InfeasibleError
 from ..problem import Config
+
+__all__ = ["TIE_RTOL", "tie_tolerance", "Model", "SearchResult", "SearchMethod", "pick_first_min"]
 
 #: Relative tolerance under which two sequence costs count as tied.
 TIE_RTOL = 1e-9
@@ -16,6 +20,14 @@ TIE_RTOL = 1e-9
 def tie_tolerance(best: float) -> float:
     """Absolute tolerance of ties around the best cost ``best``."""
     return TIE_RTOL * max(1.0, abs(best))
+
+
+def pick_first_min(cost: np.ndarray) -> int:
+    """Index of the first entry within the tie tolerance of the minimum (``inf`` = infeasible)."""
+    best = float(cost.min())
+    if not np.isfinite(best):
+        raise InfeasibleError("no action sequence keeps every motor reference inside its range")
+    return int(np.argmax(cost <= best + tie_tolerance(best)))
 
 
 class Model:
@@ -35,11 +47,16 @@ class Model:
         self.mu = np.ascontiguousarray(cfg.effects.mu, dtype=float)
         self.sigma = np.ascontiguousarray(cfg.actions.sigma, dtype=float)
         self.incr = np.ascontiguousarray(cfg.actions.increments, dtype=float)
+        self.step = cfg.actions.step
         self.n_actions, self.n_motors = self.sigma.shape
         self.n_axes = self.mu.shape[1]
         self.lower = cfg.motors.lower
         self.upper = cfg.motors.upper
         self.terms: tuple[CostTerm, ...] = build_terms(cfg)
+        self.weights = cfg.weights
+        self.Q = np.array(cfg.task.Q, dtype=float)
+        #: True when the effects are a constant table (the state after a prefix depends only on its counts).
+        self.constant_table = True
 
     def stage_cost(self, target, pose_next, motors_next, action, previous) -> np.ndarray:
         """Sum of the weighted stage costs of all terms, shape (N,)."""
@@ -55,6 +72,51 @@ class Model:
     @staticmethod
     def previous_index(previous: int | None) -> int:
         return NO_ACTION if previous is None else int(previous)
+
+    # ------------------------------------------------------------------ bounds
+
+    @cached_property
+    def max_step_q(self) -> float:
+        """max_a ‖μ_a‖_Q: the largest one-step pose change in the Q-(semi)norm."""
+        q = np.einsum("ad,de,ae->a", self.mu, self.Q, self.mu)
+        return float(np.sqrt(np.max(np.maximum(q, 0.0))))
+
+    def pose_lower_bound(self, target: np.ndarray, poses: np.ndarray, remaining: int) -> np.ndarray:
+        """Admissible bound on the pose-error cost of the ``remaining`` stages, shape (N,).
+
+        After j more actions the error is at least ``‖s_d − ŝ‖_Q − j·max_a ‖μ_a‖_Q``
+        (triangle inequality in the Q-seminorm), so the remaining pose error is at
+        least ``λ_e Σ_j max(0, d − j r)²``.  Every other term is non-negative.
+        """
+        if remaining <= 0 or self.weights.pose == 0.0:
+            return np.zeros(poses.shape[0])
+        err = target - poses
+        d = np.sqrt(np.maximum(np.einsum("nd,de,ne->n", err, self.Q, err), 0.0))
+        steps = self.max_step_q * np.arange(1, remaining + 1)
+        gap = np.maximum(0.0, d[:, None] - steps[None, :])
+        return self.weights.pose * np.einsum("nj,nj->n", gap, gap)
+
+    def greedy_bound(self, pose, motors, target, previous: int | None) -> float:
+        """Cost of the greedy feasible sequence (an upper bound on the optimum), or inf."""
+        A = self.n_actions
+        acts = np.arange(A)
+        s = np.asarray(pose, dtype=float)
+        m = np.asarray(motors, dtype=float)
+        csum = np.zeros(self.n_motors)
+        prev = self.previous_index(previous)
+        total = 0.0
+        for _ in range(self.horizon):
+            sn = s[None, :] + self.mu
+            cn = csum[None, :] + self.sigma
+            mn = m + self.step * cn
+            c = self.stage_cost(target, sn, mn, acts, np.full(A, prev))
+            c = np.where(self.feasible(mn), c, np.inf)
+            a = int(np.argmin(c))
+            if not np.isfinite(c[a]):
+                return float("inf")
+            total += float(c[a])
+            s, csum, prev = sn[a], cn[a], a
+        return total
 
 
 @dataclass(frozen=True)
@@ -77,7 +139,11 @@ class SearchResult:
 
 
 class SearchMethod:
-    """Base class of the searches: ``solve(pose, motors, target, previous)``."""
+    """Base class of the searches: ``solve(pose, motors, target, previous)``.
+
+    Inputs are validated float64 arrays: pose (D,), motors (M,), target (D,);
+    ``previous`` is an action index or None.
+    """
 
     name = ""
 
@@ -95,3 +161,11 @@ class SearchMethod:
             When no sequence keeps the motors in range.
         """
         raise NotImplementedError
+
+    def solve_batch(self, poses, motors, targets, previous) -> list[SearchResult]:
+        """Solve B independent decisions; ``previous`` is a list (None allowed).
+
+        The default solves them one by one; methods that can do better override it.
+        Each result equals the single-state :meth:`solve` on the same inputs.
+        """
+        return [self.solve(poses[b], motors[b], targets[b], previous[b]) for b in range(len(poses))]

@@ -4,28 +4,150 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InfeasibleError
-from .base import Model, SearchMethod, SearchResult, tie_tolerance
+from ..errors import SearchError
+from .base import Model, SearchMethod, SearchResult, pick_first_min
+
+#: Largest number of sequences the exhaustive search will enumerate.
+MAX_SEQUENCES = 500_000
 
 
 class Exhaustive(SearchMethod):
-    """Enumerate every sequence, level by level, in lexicographic order.
+    """Enumerate every sequence of length H and take the cheapest feasible one.
 
-    Level h holds all A^h prefixes; prefix ``p`` at level h has children
-    ``p * A + a`` at level h + 1, so the flat index at level H is the sequence
-    read as a base-A number and the first index among tied minima is the
-    lexicographically smallest sequence.  Memory and time grow as A^H.
+    Sequences are held in lexicographic order (flat index = the sequence read
+    as a base-A number), so the first index among tied minima is the
+    lexicographically smallest sequence.
+
+    Under a constant effect table everything that does not depend on the
+    observed state is computed once per planner: the cumulative effect sums
+    S1 = Σ_h Σ_{j<h} μ_{a_j} and S2 = Σ_h ‖Σ_{j<h} μ_{a_j}‖²_Q, the magnitude and
+    the inner switching costs, and the cumulative motor increments.  With
+    e = s_d − s_k the pose error of every sequence is then the affine function
+    λ_e (H‖e‖²_Q − 2 eᵀQ S1 + S2), and the motor-limit and grasp terms are
+    evaluated only for motors that can come within their margin during the
+    horizon.  Memory and set-up time grow as A^H; above :data:`MAX_SEQUENCES`
+    sequences it refuses with :class:`~postgrasp.errors.SearchError`.
     """
 
     name = "exhaustive"
+
+    def __init__(self, model: Model):
+        super().__init__(model)
+        A, H = model.n_actions, model.horizon
+        n = A**H
+        if n > MAX_SEQUENCES:
+            raise SearchError(
+                f"exhaustive search at H = {H} would enumerate {A}^{H} = {n:,} sequences "
+                f"(limit {MAX_SEQUENCES:,}); use search = \"dp\", \"branch_and_bound\" or \"auto\""
+            )
+        self._prepare()
+
+    def _prepare(self) -> None:
+        m = self.model
+        A, H, M = m.n_actions, m.horizon, m.n_motors
+        w = m.weights
+        N = A**H
+        seqs = np.empty((N, H), dtype=np.int64)
+        idx = np.arange(N)
+        for h in range(H):
+            seqs[:, h] = (idx // A ** (H - 1 - h)) % A
+        cm = np.cumsum(m.mu[seqs], axis=1)  # (N, H, D): Σ_{j<=h} μ
+        self.S1 = cm.sum(axis=1)  # (N, D)
+        S2 = np.einsum("nhd,de,nhe->n", cm, m.Q, cm)
+        sig2 = np.einsum("am,am->a", m.sigma, m.sigma)
+        mag = w.magnitude * sig2[seqs].sum(axis=1)
+        sw = m.terms[4].table  # (A+1, A), row -1 = no previous
+        inner = np.zeros(N)
+        for h in range(1, H):
+            inner += sw[seqs[:, h - 1], seqs[:, h]]
+        self.static = w.pose * S2 + mag + inner
+        self.first_switch = sw  # + sw[prev, a_0]
+        cs = np.cumsum(m.sigma[seqs], axis=1)  # (N, H, M) normalised cumulative increments
+        # Per motor, the distinct trajectories m̂_{1..H} - m_k over all sequences (few: at most
+        # 3^H for σ in {-1, 0, 1}) and each sequence's trajectory index.
+        self.trajectories: list[np.ndarray] = []
+        self.trajectory_of: list[np.ndarray] = []
+        for j in range(M):
+            col = np.ascontiguousarray(m.step * cs[:, :, j])
+            uniq, inv = np.unique(col, axis=0, return_inverse=True)
+            self.trajectories.append(uniq)  # (T_j, H)
+            self.trajectory_of.append(inv.reshape(-1))  # (N,)
+        self.reach = (
+            np.array([t.min() for t in self.trajectories]),
+            np.array([t.max() for t in self.trajectories]),
+        )
+        self.block = N // A
+        self.H = H
+        mt = m.terms
+        self.limit_term, self.grasp_term = mt[2], mt[3]
+
+    # -------------------------------------------------------------- per state
+
+    def _costs(self, pose, motors, target, previous) -> np.ndarray:
+        m = self.model
+        w = m.weights
+        e = target - pose
+        qe = m.Q @ e
+        cost = self.static + w.pose * (self.H * float(e @ qe))
+        for d in range(e.shape[0]):
+            cost = cost - (2.0 * w.pose * qe[d]) * self.S1[:, d]
+        prev = m.previous_index(previous)
+        if prev >= 0:
+            cost = (cost.reshape(-1, self.block) + self.first_switch[prev][:, None]).reshape(-1)
+        lo_r, hi_r = self.reach
+        lim, gr = self.limit_term, self.grasp_term
+        floors = dict(zip(gr.support.tolist(), gr.floor.tolist()))
+        for j in range(m.n_motors):
+            mj = float(motors[j])
+            low, high = mj + lo_r[j], mj + hi_r[j]
+            limit_active = lim.weight > 0 and (low < lim.low or high > lim.high)
+            feas_active = low < m.lower or high > m.upper
+            grasp_active = j in floors and gr.weight > 0 and low < floors[j]
+            if not (limit_active or feas_active or grasp_active):
+                continue
+            x = mj + self.trajectories[j]  # (T_j, H)
+            pen = np.zeros(x.shape[0])
+            if limit_active:
+                under = np.maximum(0.0, lim.low - x) / lim.margin
+                over = np.maximum(0.0, x - lim.high) / lim.margin
+                pen += lim.weight * ((under * under).sum(axis=1) + (over * over).sum(axis=1))
+            if grasp_active:
+                short = np.maximum(0.0, floors[j] - x) / gr.step
+                pen += gr.weight * (short * short).sum(axis=1)
+            if feas_active:
+                pen[np.any((x < m.lower) | (x > m.upper), axis=1)] = np.inf
+            cost = cost + pen[self.trajectory_of[j]]
+        return cost
+
+    def _result(self, cost: np.ndarray) -> SearchResult:
+        idx = pick_first_min(cost)
+        A, H = self.model.n_actions, self.H
+        seq = tuple(int((idx // A ** (H - 1 - h)) % A) for h in range(H))
+        return SearchResult(seq, float(cost[idx]), int(cost.size))
+
+    def solve(self, pose, motors, target, previous):
+        return self._result(self._costs(pose, motors, target, previous))
+
+    def solve_batch(self, poses, motors, targets, previous):
+        return [self._result(self._costs(poses[b], motors[b], targets[b], previous[b])) for b in range(len(poses))]
+
+
+class LevelExhaustive(SearchMethod):
+    """Enumerate every sequence level by level (no precomputation; any effect model).
+
+    Level h holds all A^h prefixes in lexicographic order; prefix ``p`` has
+    children ``p * A + a``.  This is the plainest vectorised enumeration and
+    the reference the faster methods are tested against.
+    """
+
+    name = "exhaustive_levels"
 
     def solve(self, pose, motors, target, previous):
         m = self.model
         A, H = m.n_actions, m.horizon
         actions = np.arange(A)
         s = np.asarray(pose, dtype=float)[None, :]
-        q = np.asarray(motors, dtype=float)[None, :]
-        tgt = np.asarray(target, dtype=float)
+        c = np.zeros((1, m.n_motors))
         cost = np.zeros(1)
         ok = np.ones(1, dtype=bool)
         last = np.array([m.previous_index(previous)])
@@ -34,18 +156,12 @@ class Exhaustive(SearchMethod):
             parent = np.repeat(np.arange(n), A)
             act = np.tile(actions, n)
             s = s[parent] + m.mu[act]
-            q = q[parent] + m.incr[act]
+            c = c[parent] + m.sigma[act]
+            q = motors + m.step * c
             ok = ok[parent] & m.feasible(q)
-            cost = cost[parent] + m.stage_cost(tgt, s, q, act, last[parent])
+            cost = cost[parent] + m.stage_cost(target, s, q, act, last[parent])
             last = act
-        return _pick(cost, ok, A, H)
-
-
-def _pick(cost: np.ndarray, ok: np.ndarray, A: int, H: int) -> SearchResult:
-    if not ok.any():
-        raise InfeasibleError("no action sequence keeps every motor reference inside its range")
-    masked = np.where(ok, cost, np.inf)
-    best = float(masked.min())
-    idx = int(np.flatnonzero(masked <= best + tie_tolerance(best))[0])
-    seq = tuple(int(d) for d in np.unravel_index(idx, (A,) * H))
-    return SearchResult(seq, float(cost[idx]), int(cost.size))
+        cost = np.where(ok, cost, np.inf)
+        idx = pick_first_min(cost)
+        seq = tuple(int(d) for d in np.unravel_index(idx, (A,) * H))
+        return SearchResult(seq, float(cost[idx]), int(cost.size))

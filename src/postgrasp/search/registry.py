@@ -1,17 +1,35 @@
-"""Choosing a search method by name."""
+"""Choosing a search method by name; ``"auto"`` picks the fastest exact one."""
 
 from __future__ import annotations
 
 from ..errors import ConfigError
 from .base import Model, SearchMethod
-from .exhaustive import Exhaustive
+from .bnb import BranchAndBound
+from .dp import DynamicProgramming
+from .exhaustive import Exhaustive, LevelExhaustive
 
-METHODS: dict[str, type[SearchMethod]] = {"exhaustive": Exhaustive}
+METHODS: dict[str, type[SearchMethod]] = {
+    "exhaustive": Exhaustive,
+    "branch_and_bound": BranchAndBound,
+    "dp": DynamicProgramming,
+}
+
+#: Up to this many sequences, the precomputed exhaustive search is the fastest (benchmarks/bench_planner.py).
+AUTO_EXHAUSTIVE_MAX = 20_000
+
+
+def choose(model: Model) -> type[SearchMethod]:
+    """The method ``"auto"`` uses for a model."""
+    if not model.constant_table:
+        return BranchAndBound if model.n_actions**model.horizon > AUTO_EXHAUSTIVE_MAX else LevelExhaustive
+    if model.n_actions**model.horizon <= AUTO_EXHAUSTIVE_MAX:
+        return Exhaustive
+    return DynamicProgramming
 
 
 def make(model: Model, method: str) -> SearchMethod:
     if method == "auto":
-        return Exhaustive(model)
+        return choose(model)(model)
     try:
         cls = METHODS[method]
     except KeyError:

@@ -1,0 +1,109 @@
+"""Level-synchronous search with pruning, shared by branch-and-bound and dynamic programming.
+
+The frontier at depth h holds prefixes (or merged states) in the
+lexicographic order of their best prefixes.  Expanding every frontier entry by
+every action in index order keeps that order, so the first entry among tied
+minima is always the lexicographically smallest sequence.
+
+Pruning: a child whose prefix cost plus an admissible bound on its remaining
+cost exceeds an upper bound U on the optimum (plus the tie tolerance) cannot be
+optimal or tied with the optimum, and is dropped.  All cost terms are
+non-negative, so the bound of :meth:`Model.pose_lower_bound` is admissible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import TIE_RTOL, Model, SearchResult, pick_first_min, tie_tolerance
+
+
+def level_search(
+    model: Model,
+    pose: np.ndarray,
+    motors: np.ndarray,
+    target: np.ndarray,
+    previous: int | None,
+    *,
+    codes: np.ndarray | None = None,
+    prune: bool = True,
+) -> SearchResult:
+    """Search all sequences of length ``model.horizon``.
+
+    Parameters
+    ----------
+    codes : ndarray of int64, shape (A,), optional
+        When given, prefixes whose summed codes and last action agree are merged
+        (dynamic programming over net action counts); the codes must encode
+        the action's net effect exactly (see :mod:`postgrasp.search.dp`).
+    prune : bool
+        Use the bound-based pruning.
+    """
+    m = model
+    A, H = m.n_actions, m.horizon
+    acts = np.arange(A)
+    upper = m.greedy_bound(pose, motors, target, previous) if prune else np.inf
+    limit = upper + tie_tolerance(upper) if np.isfinite(upper) else np.inf
+
+    s = pose[None, :]
+    c = np.zeros((1, m.n_motors))  # cumulative normalised increments Σσ: m̂ = m + δ Σσ (the definition)
+    G = np.zeros(1)
+    last = np.array([m.previous_index(previous)])
+    key = np.zeros(1, dtype=np.int64)
+    parents: list[np.ndarray] = []
+    actions: list[np.ndarray] = []
+    nodes = 0
+    for h in range(H):
+        S = G.shape[0]
+        par = np.repeat(np.arange(S), A)
+        act = np.tile(acts, S)
+        cn = c[par] + m.sigma[act]
+        qn = motors + m.step * cn
+        ok = np.all((qn >= m.lower) & (qn <= m.upper), axis=1)
+        par, act, qn, cn = par[ok], act[ok], qn[ok], cn[ok]
+        sn = s[par] + m.mu[act]
+        Gn = G[par] + m.stage_cost(target, sn, qn, act, last[par])
+        nodes += Gn.shape[0]
+        if np.isfinite(limit):
+            keep = Gn + m.pose_lower_bound(target, sn, H - h - 1) <= limit
+            par, act, sn, cn, Gn = par[keep], act[keep], sn[keep], cn[keep], Gn[keep]
+        if Gn.shape[0] == 0:
+            # Every child is infeasible (with a finite bound the optimum always survives).
+            _infeasible()
+        if codes is not None:
+            kn = key[par] + codes[act]
+            chosen = _merge(kn * A + act, Gn)
+            par, act, sn, cn, Gn, kn = par[chosen], act[chosen], sn[chosen], cn[chosen], Gn[chosen], kn[chosen]
+            key = kn
+        s, c, G, last = sn, cn, Gn, act
+        parents.append(par)
+        actions.append(act)
+    idx = pick_first_min(G)
+    seq = []
+    for h in range(H - 1, -1, -1):
+        seq.append(int(actions[h][idx]))
+        idx = int(parents[h][idx])
+    return SearchResult(tuple(reversed(seq)), float(G[pick_first_min(G)]), nodes)
+
+
+def _merge(group: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """Indices (ascending) of the entry kept per group: the first within the tie tolerance of the group's minimum."""
+    order = np.argsort(group, kind="stable")
+    gs = group[order]
+    cs = cost[order]
+    new = np.empty(gs.shape[0], dtype=bool)
+    new[0] = True
+    np.not_equal(gs[1:], gs[:-1], out=new[1:])
+    starts = np.flatnonzero(new)
+    gmin = np.minimum.reduceat(cs, starts)
+    gid = np.cumsum(new) - 1
+    bound = gmin + TIE_RTOL * np.maximum(1.0, np.abs(gmin))
+    pos = np.where(cs <= bound[gid], np.arange(gs.shape[0]), gs.shape[0])
+    first = np.minimum.reduceat(pos, starts)
+    return np.sort(order[first])
+
+
+def _infeasible():
+    from ..errors import InfeasibleError
+
+    raise InfeasibleError("no action sequence keeps every motor reference inside its range")

@@ -1,0 +1,156 @@
+"""Exactness of every search method: equal to exhaustive search (and so to brute force)."""
+
+import numpy as np
+import pytest
+
+import postgrasp as pg
+from postgrasp.search import make_search
+from postgrasp.search.base import Model
+from postgrasp.search.dp import action_codes
+from postgrasp.search.exhaustive import Exhaustive, LevelExhaustive
+from postgrasp.search.registry import choose
+
+METHODS = ("branch_and_bound", "dp")
+N_STATES = 500
+
+
+def random_states(cfg, n, rng):
+    D, M, A = cfg.n_axes, cfg.actions.n_motors, cfg.actions.n_actions
+    lo, hi = cfg.motors.lower, cfg.motors.upper
+    span = hi - lo
+    for i in range(n):
+        pose = rng.uniform(-25, 25, D)
+        target = pose + rng.normal(0, 6, D) if i % 4 else rng.uniform(-25, 25, D)
+        kind = i % 3
+        if kind == 0:
+            motors = rng.uniform(lo, hi, M)
+        elif kind == 1:  # near the limits
+            near = rng.uniform(0, 0.08 * span, M)
+            motors = np.where(rng.random(M) < 0.5, lo + near, hi - near)
+        else:  # on the action-step grid, limits included
+            motors = lo + rng.integers(0, int(span // cfg.actions.step) + 1, M) * cfg.actions.step
+        previous = None if i % 2 == 0 else int(rng.integers(A))
+        yield pose, motors, target, previous
+
+
+def user_config(rng, opposites: bool, A: int = 7, M: int = 3, D: int = 2):
+    if opposites:
+        half = (A - 1) // 2
+        sig = rng.integers(-1, 2, (half, M)).astype(float)
+        sig[np.all(sig == 0, axis=1), 0] = 1.0
+        mu = rng.normal(0, 1, (half, D)).round(2)
+        sigma = np.vstack([np.zeros(M), sig, -sig])
+        effects = np.vstack([np.zeros(D), mu, -mu])
+    else:
+        sigma = rng.integers(-2, 3, (A, M)).astype(float)
+        effects = rng.normal(0.2, 1, (A, D)).round(2)
+    return pg.Config(
+        actions=pg.ActionSet(sigma, step=2.5),
+        effects=pg.EffectTable(effects),
+        motors=pg.MotorRange(-20.0, 40.0, np.full(M, 10.0), margin=2.5),
+        weights=pg.CostWeights(pose=1.0, magnitude=0.2, limit=30.0, stability=5.0, switching=0.5),
+        task=pg.Task(np.zeros(D), Q=np.diag(rng.uniform(0.5, 2.0, D))),
+        grasp=pg.GraspFloor(support=(M - 1,), floor=[15.0]),
+    )
+
+
+def check_all_methods(cfg, H, states):
+    model = Model(cfg, horizon=H)
+    ref = Exhaustive(model)
+    others = [make_search(model, name) for name in METHODS]
+    for pose, motors, target, previous in states:
+        try:
+            want = ref.solve(pose, motors, target, previous)
+        except pg.InfeasibleError:
+            for method in others:
+                with pytest.raises(pg.InfeasibleError):
+                    method.solve(pose, motors, target, previous)
+            continue
+        for method in others:
+            got = method.solve(pose, motors, target, previous)
+            assert got.sequence == want.sequence, (method.name, H, pose, motors, target, previous)
+            assert got.cost == pytest.approx(want.cost, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("task", ["tilt", "2d"])
+@pytest.mark.parametrize("H", [1, 2, 3, 4, 5])
+def test_paper_problem_all_methods_equal_exhaustive(task, H):
+    cfg = pg.paper_config(task)
+    check_all_methods(cfg, H, random_states(cfg, N_STATES, np.random.default_rng(100 * H + len(task))))
+
+
+@pytest.mark.parametrize("opposites", [True, False])
+@pytest.mark.parametrize("H", [1, 2, 3, 4, 5])
+def test_user_action_sets_all_methods_equal_exhaustive(opposites, H):
+    rng = np.random.default_rng(7 * H + opposites)
+    n_sets = 5
+    for k in range(n_sets):
+        cfg = user_config(rng, opposites)
+        check_all_methods(cfg, H, random_states(cfg, N_STATES // n_sets, rng))
+
+
+def test_exhaustive_precomputed_equals_level_enumeration():
+    rng = np.random.default_rng(3)
+    cfg = user_config(rng, opposites=False, A=5)
+    model = Model(cfg, horizon=4)
+    a, b = Exhaustive(model), LevelExhaustive(model)
+    for st in random_states(cfg, 200, rng):
+        try:
+            x = a.solve(*st)
+        except pg.InfeasibleError:
+            with pytest.raises(pg.InfeasibleError):
+                b.solve(*st)
+            continue
+        assert x.sequence == b.solve(*st).sequence
+
+
+def episode_states(H, n):
+    cfg = pg.paper_config("2d")
+    planner, plant = pg.Planner(cfg), pg.TablePlant(cfg)
+    out = []
+    targets = [(10, 5), (15, -8), (-10, 8), (-15, -10), (20, 0), (3, 2)]
+    i = 0
+    while len(out) < n:
+        tg = np.array(targets[i % len(targets)], dtype=float)
+        ep = pg.run_episode(planner, plant, tg, seed=1000 * H + i)
+        for k in range(ep.steps):
+            out.append((ep.poses[k], ep.motors[k], tg, None if k == 0 else int(ep.actions[k - 1])))
+        i += 1
+    return out[:n]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("H", [6, 7, 8])
+def test_long_horizons_methods_agree_on_closed_loop_states(H):
+    model = Model(pg.paper_config("2d"), horizon=H)
+    bnb, dp = make_search(model, "branch_and_bound"), make_search(model, "dp")
+    for st in episode_states(H, 60):
+        a, b = bnb.solve(*st), dp.solve(*st)
+        assert a.sequence == b.sequence and a.cost == pytest.approx(b.cost, rel=1e-9)
+
+
+def test_dp_codes_merge_exact_opposites():
+    codes, classes = action_codes(Model(pg.paper_config("2d")))
+    assert classes == 5  # five opposite pairs in Table 1
+    assert codes[0] == 0
+    assert all(codes[a] == -codes[b] for a, b in [(1, 4), (2, 5), (3, 6), (7, 8), (9, 10)])
+    codes2, classes2 = action_codes(Model(user_config(np.random.default_rng(0), opposites=False)))
+    assert classes2 >= 6
+
+
+def test_auto_and_errors():
+    cfg = pg.paper_config("2d")
+    assert choose(Model(cfg, horizon=3)) is Exhaustive
+    assert pg.Planner(cfg, horizon=8).search.name == "dp"
+    with pytest.raises(pg.SearchError, match="exhaustive search at H = 7"):
+        pg.Planner(cfg, search="exhaustive", horizon=7)
+    with pytest.raises(pg.ConfigError) as err:
+        pg.Planner(cfg, search="magic")
+    assert err.value.field == "planner.search"
+
+
+def test_dp_refuses_a_state_dependent_model():
+    model = Model(pg.paper_config("2d"))
+    model.constant_table = False
+    with pytest.raises(pg.SearchError, match="constant effect table"):
+        make_search(model, "dp")
