@@ -1,0 +1,131 @@
+"""``postgrasp run`` (the real-time loop on a hand) and ``postgrasp log summary|export|plot``.
+
+The hardware back-ends (``dynamixel_sdk``, ``mcap``) are imported inside the
+command functions only.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from ..errors import ConfigError
+
+EXAMPLES_RUN = """examples:
+  postgrasp run --config examples/hand-emulated.toml --dry-run      # plan and log, never command
+  postgrasp run --config hand.toml --target 15 -8 --log run.mcap
+  postgrasp log summary run.mcap
+
+exit codes: 0 success, 1 step limit reached, 2 bad input (nothing was enabled),
+  3 safety stop (watchdog, servo error, deadline, ...), 130 SIGINT, 143 SIGTERM.
+"""
+
+EXAMPLES_LOG = """examples:
+  postgrasp log summary run.mcap
+  postgrasp log export run.mcap --csv run-csv/
+  postgrasp log plot run.mcap --out run.png
+"""
+
+
+def register(sub, parser_class, formatter_class) -> None:
+    r = sub.add_parser(
+        "run",
+        help="run the real-time loop on a hand (Dynamixel servos, a pose stream) or its simulation",
+        description="Observe, plan, command and wait until the pose reaches the target, with the paper's stop "
+        "rules, a decision deadline, a watchdog, command clamping and clean stops on SIGINT/SIGTERM. "
+        "The hand config names the motor backend, the pose source, the transmission, limits and rates "
+        "(see docs/hardware.md).",
+        epilog=EXAMPLES_RUN,
+        formatter_class=formatter_class,
+    )
+    r.add_argument("--config", required=True, metavar="FILE", help="the hand config (TOML)")
+    r.add_argument("--target", type=float, nargs="+", metavar="DEG", help="target pose (default: runtime.target)")
+    r.add_argument("--dry-run", action="store_true", help="plan and log without enabling torque or commanding")
+    r.add_argument("--log", metavar="MCAP", help="write every step to this MCAP file")
+    r.add_argument("--fsync", action="store_true", help="fsync the log after every step")
+    r.add_argument("--quiet", action="store_true", help="print only the stop line")
+    r.set_defaults(func=cmd_run)
+
+    lg = sub.add_parser(
+        "log",
+        help="summarise, export (CSV) or plot an MCAP log of run or simulate",
+        description="Read a postgrasp MCAP log (also one cut short by a killed process).",
+        epilog=EXAMPLES_LOG,
+        formatter_class=formatter_class,
+    )
+    lsub = lg.add_subparsers(dest="log_action", metavar="ACTION", parser_class=parser_class)
+    s = lsub.add_parser("summary", help="print the episode, its stop reason, metrics, faults and timing",
+                        epilog=EXAMPLES_LOG, formatter_class=formatter_class)
+    s.add_argument("file")
+    e = lsub.add_parser("export", help="write steps.csv and faults.csv", epilog=EXAMPLES_LOG,
+                        formatter_class=formatter_class)
+    e.add_argument("file")
+    e.add_argument("--csv", required=True, metavar="DIR", help="output folder")
+    p = lsub.add_parser("plot", help="draw the paper-style figure of the logged episode", epilog=EXAMPLES_LOG,
+                        formatter_class=formatter_class)
+    p.add_argument("file")
+    p.add_argument("--out", required=True, metavar="PNG", help="output figure")
+    lg.set_defaults(func=cmd_log)
+
+
+def cmd_run(args) -> int:
+    from ..cliutil import check_output_path
+    from ..hardware.config import load_hand_config
+    from ..hardware.runtime import Runtime, make_io
+    from ..problem import check_pose
+
+    hand = load_hand_config(args.config)
+    logp = check_output_path("--log", args.log, ".mcap")
+    target = None if args.target is None else check_pose("--target", args.target, hand.planner.n_axes)
+    if target is None and hand.runtime.target is None and hand.planner.task.target is None:
+        raise ConfigError("--target", None, "is required (the hand config has no runtime.target)")
+    backend, source, _follower = make_io(hand)  # opens nothing
+    names = hand.planner.actions.names
+
+    def show(rec):
+        act = "" if rec.plan is None else f"  {names[rec.plan.first]:>4}  J {rec.plan.cost:8.3f}"
+        print(f"{rec.k:3d}  pose {' '.join(f'{v:8.3f}' for v in rec.pose)}  error {rec.error:6.3f}{act}  "
+              f"refs {' '.join(f'{v:g}' for v in rec.refs)}  {rec.timings.get('step', 0):6.1f} ms", flush=True)
+
+    rt = Runtime(hand, backend, source, target=target, dry_run=args.dry_run, on_step=None if args.quiet else show)
+    if logp is not None:
+        from ..io.mcaplog import EpisodeLogger
+
+        rt.logger = EpisodeLogger(logp, hand.planner, rt.target, source="run", hand=hand.raw, fsync=args.fsync,
+                                  dry_run=bool(args.dry_run), config_file=str(args.config), max_steps=rt.max_steps)
+    if not args.quiet:
+        print(f"# {hand.name}: backend {hand.motors.backend}, pose source {hand.pose_source.kind}, "
+              f"target {[float(v) for v in rt.target]}{' (dry run)' if args.dry_run else ''}", flush=True)
+    res = rt.run()
+    stream = sys.stdout if res.success else sys.stderr
+    print(f"postgrasp run: {res.reason}: {res.message}", file=stream, flush=True)
+    if logp is not None:
+        print(f"# log: {logp}", flush=True)
+    return res.exit_code
+
+
+def cmd_log(args) -> int:
+    from ..cliutil import check_output_path, write_atomic
+    from ..io.mcaplog import export_csv, log_episode, read_log, summary_text
+
+    action = getattr(args, "log_action", None)
+    if action is None:
+        raise ConfigError("log", None, "needs an action: summary, export or plot")
+    log = read_log(args.file)
+    if action == "summary":
+        sys.stdout.write(summary_text(log))
+        return 0
+    if action == "export":
+        files = export_csv(log, args.csv)
+        print("wrote " + ", ".join(str(f) for f in files))
+        return 0
+    if action == "plot":
+        out = check_output_path("--out", args.out, ".png")
+        from ..plots import figure_png
+
+        ep, cfg = log_episode(log)
+        title = f"{log.meta.get('name', '')} ({log.meta.get('source', '')}), target {log.meta.get('target')}, " \
+                f"{ep.reason}"
+        write_atomic(out, figure_png(ep, cfg, title))
+        print(f"wrote {out}")
+        return 0
+    raise ConfigError("log", action, "needs an action: summary, export or plot")

@@ -1,0 +1,543 @@
+"""The real-time loop: observe → plan → command → wait → repeat, with its safety rules.
+
+One :class:`Runtime` drives any :class:`~.motors.MotorBackend` and any
+:class:`~.pose.PoseSource`: Dynamixel servos and a UDP tracker, or the
+simulated plant behind both.  The planner never touches the motors; this loop
+is the only place where they meet.
+
+Each step k:
+
+1. observe: the latest valid pose received after the previous motion settled,
+   and a servo status (positions, goals, currents, hardware errors);
+2. stop with success when ``‖s_d − s_k‖ < threshold``, with ``max_steps`` when
+   k reaches the step limit (the paper's stop rules);
+3. plan from (s_k, m_k); a plan that took longer than the decision deadline is
+   not executed (``max_deadline_misses`` in a row stop the loop);
+4. command m_{k+1} = m_k + δσ_a, clamped to one action's increment per motor
+   and to the motor range (the backend clamps the ticks again to each servo's
+   range, and the servos hold the same range as position limits);
+5. wait until every servo is within ``settle_tolerance_deg`` of its goal (or
+   ``settle_timeout_ms``), or for a fixed ``period_ms``; goals missing on a
+   servo (a lost sync write) are sent again.
+
+Stops, each with a reason and a one-line message (:data:`STOP_REASONS`):
+success, max_steps, watchdog_pose / watchdog_servo (no valid pose / no
+servo status for ``watchdog_ms``), servo_error (a hardware error bit),
+comm_error (the bus failed at start), start_out_of_range, deadline,
+infeasible, interrupted (SIGINT), terminated (SIGTERM).  On every stop the
+goals stay at the last safe references (the last commanded ones) and torque is
+left as ``safety.torque_on_exit`` says (untouched in a dry run and when it
+was never enabled).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..costs import TERM_NAMES
+from ..episode import Episode
+from ..errors import InfeasibleError
+from ..planner import Plan, Planner
+from . import MotorCommError
+from .config import HandConfig
+from .motors import MotorStatus, describe_error_bits
+
+__all__ = ["Runtime", "RunResult", "StepRecord", "STOP_REASONS", "EXIT_CODES", "make_io"]
+
+#: Every stop reason and what it means.
+STOP_REASONS = {
+    "success": "the pose error fell below the threshold",
+    "max_steps": "the step limit was reached without success",
+    "watchdog_pose": "no valid pose arrived within the watchdog time",
+    "watchdog_servo": "no servo status arrived within the watchdog time",
+    "servo_error": "a servo reported a hardware error",
+    "comm_error": "the servo bus failed at start-up",
+    "start_out_of_range": "a motor started outside the motor range",
+    "deadline": "the planner missed its decision deadline too often",
+    "infeasible": "no action sequence keeps the motors inside their range",
+    "interrupted": "SIGINT (Ctrl-C)",
+    "terminated": "SIGTERM",
+}
+#: Exit code of ``postgrasp run`` per stop reason (2 is reserved for bad input).
+EXIT_CODES = {"success": 0, "max_steps": 1, "interrupted": 130, "terminated": 143}
+SAFETY_EXIT = 3
+
+
+@dataclass
+class StepRecord:
+    """What happened at decision step k (also what goes to the log).
+
+    ``refs`` is m_k (the references held while observing), ``command`` is
+    m_{k+1} (None when nothing was commanded).  ``timings`` are in ms:
+    ``read`` (servo reads), ``pose_wait`` (waiting for a fresh pose), ``plan``,
+    ``command``, ``sleep`` (idle polling while settling), ``step`` (the whole
+    step) and ``overhead`` = step − plan − sleep − pose_wait.
+    """
+
+    k: int
+    stamp: float
+    pose: np.ndarray
+    error: float
+    refs: np.ndarray
+    status: MotorStatus | None
+    plan: Plan | None = None
+    command: np.ndarray | None = None
+    ticks: list[int] | None = None
+    clamped: bool = False
+    executed: bool = False
+    timings: dict[str, float] = field(default_factory=dict)
+    faults: list[tuple[str, str]] = field(default_factory=list)
+
+
+@dataclass
+class RunResult:
+    """The outcome of :meth:`Runtime.run`.
+
+    Attributes
+    ----------
+    reason : str
+        One of :data:`STOP_REASONS`.
+    message : str
+        Why, in one line, with the numbers.
+    records : list of StepRecord
+    held : ndarray or None
+        The references the servos were left holding.
+    episode : Episode
+        The executed part as an :class:`~postgrasp.episode.Episode`.
+    torque_on : bool or None
+        Torque state left on exit (None: untouched).
+    """
+
+    reason: str
+    message: str
+    records: list[StepRecord]
+    held: np.ndarray | None
+    episode: Episode
+    torque_on: bool | None
+    faults: list[tuple[int, str, str]] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return self.reason == "success"
+
+    @property
+    def steps(self) -> int:
+        return int(self.episode.steps)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES.get(self.reason, SAFETY_EXIT)
+
+
+class _Stop(Exception):
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+
+
+def make_io(hand: HandConfig):
+    """The motor backend and pose source a hand config names (nothing is opened yet).
+
+    Returns ``(backend, source, follower)``; ``follower`` is the
+    :class:`~.motors.ReferenceFollower` of a simulated plant, else None.
+    """
+    from ..plants import make_plant
+    from .motors import PlantMotorBackend, ReferenceFollower
+    from .pose import PlantPoseSource, PoseValidator, UdpPoseSource
+
+    cfg = hand.planner
+    ps = hand.pose_source
+    validator = PoseValidator(cfg.n_axes, ps.max_age_ms / 1000.0, ps.max_jump_deg)
+    follower = None
+    if hand.motors.backend == "plant":
+        follower = ReferenceFollower(make_plant(cfg, seed=hand.runtime.seed), cfg, seed=hand.runtime.seed)
+        backend = PlantMotorBackend(follower, cfg.actions.motors)
+    else:
+        from .dynamixel import DynamixelBackend
+
+        backend = DynamixelBackend(hand.motors)
+    if ps.kind == "plant":
+        source = PlantPoseSource(follower, validator)
+    else:
+        source = UdpPoseSource(ps.host, ps.port, validator)
+    return backend, source, follower
+
+
+class Runtime:
+    """The safe real-time loop.
+
+    Parameters
+    ----------
+    hand : HandConfig
+    backend : MotorBackend
+    source : PoseSource
+    target : array_like, optional
+        s_d; default ``hand.runtime.target``, then the planner config's ``task.target``.
+    logger : EpisodeLogger, optional
+        Receives every observation, decision and fault, flushed per step
+        (:class:`postgrasp.io.mcaplog.EpisodeLogger`).
+    dry_run : bool
+        Plan and log, never enable torque nor write a goal.
+    signals : bool
+        Install SIGINT/SIGTERM handlers while running (main thread only).
+    on_step : callable, optional
+        Called with each :class:`StepRecord` once it is complete (after logging).
+    """
+
+    def __init__(self, hand: HandConfig, backend, source, target=None, logger=None, dry_run: bool = False,
+                 signals: bool = True, planner: Planner | None = None, on_step=None):
+        from ..errors import ConfigError
+        from ..problem import check_pose
+
+        self.hand = hand
+        self.cfg = hand.planner
+        self.backend = backend
+        self.source = source
+        self.logger = logger
+        self.dry_run = dry_run
+        self.signals = signals
+        self.on_step = on_step
+        self.planner = planner or Planner(self.cfg)
+        if target is None:
+            target = hand.runtime.target if hand.runtime.target is not None else self.cfg.task.target
+        if target is None:
+            raise ConfigError("runtime.target", None, "is required (or --target, or task.target in the planner config)")
+        self.target = check_pose("target", target, self.cfg.n_axes)
+        self.threshold = self.cfg.task.threshold
+        self.max_steps = hand.runtime.max_steps if hand.runtime.max_steps is not None else self.cfg.task.max_steps
+        incr = self.cfg.actions.increments
+        self.incr = incr
+        self.max_step = np.max(np.abs(incr), axis=0)  # one action's increment, per motor
+        self.lo, self.hi = self.cfg.motors.lower, self.cfg.motors.upper
+        self._stop_request: tuple[str, str] | None = None
+        self.faults: list[tuple[int, str, str]] = []
+        self._k = 0
+
+    # ------------------------------------------------------------------ control
+
+    def request_stop(self, reason: str = "interrupted", message: str = "stop requested") -> None:
+        """Ask the loop to stop at its next check (thread- and signal-safe)."""
+        if self._stop_request is None:
+            self._stop_request = (reason, message)
+
+    def _check_stop(self) -> None:
+        if self._stop_request is not None:
+            raise _Stop(*self._stop_request)
+
+    def _fault(self, kind: str, message: str, rec: StepRecord | None = None) -> None:
+        self.faults.append((self._k, kind, message))
+        if rec is not None:
+            rec.faults.append((kind, message))
+        if self.logger is not None:
+            self.logger.fault(self._k, kind, message)
+
+    def _sleep(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            self._check_stop()
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            time.sleep(min(left, 0.01))
+
+    # ------------------------------------------------------------------ observation
+
+    def _status(self, acc: dict) -> MotorStatus:
+        """A servo status, retried until the servo watchdog expires."""
+        wd = self.hand.safety.watchdog_ms / 1000.0
+        poll = self.hand.runtime.poll_ms / 1000.0
+        while True:
+            self._check_stop()
+            deadline = self._last_status + wd
+            t0 = time.perf_counter()
+            try:
+                st = self.backend.read(deadline=deadline)
+            except MotorCommError as exc:
+                acc["read"] = acc.get("read", 0.0) + (time.perf_counter() - t0) * 1000
+                silent = (time.monotonic() - self._last_status) * 1000
+                if time.monotonic() >= deadline:
+                    raise _Stop("watchdog_servo", f"no servo status for {silent:.0f} ms "
+                                                  f"(watchdog {self.hand.safety.watchdog_ms:g} ms): {exc}") from None
+                self._fault("servo_comm", str(exc))
+                time.sleep(poll)
+                continue
+            acc["read"] = acc.get("read", 0.0) + (time.perf_counter() - t0) * 1000
+            if st.retries:
+                self._fault("servo_retry", f"status needed {st.retries} repeated transaction(s)")
+            self._last_status = st.stamp
+            self._check_errors(st)
+            return st
+
+    def _check_errors(self, st: MotorStatus) -> None:
+        for name, servo_bits, i in zip(self.backend.names, st.errors, range(len(st.errors))):
+            if servo_bits:
+                ident = ""
+                servos = self.hand.servos
+                if servos:
+                    ident = f" (id {servos[i].id})"
+                raise _Stop("servo_error", f"servo {name!r}{ident} reports hardware error 0x{servo_bits:02x} "
+                                           f"({describe_error_bits(servo_bits)}); torque is off on that servo, "
+                                           f"power-cycle or reboot it after removing the cause")
+
+    def _pose(self, after: float, acc: dict) -> np.ndarray:
+        wd = self.hand.safety.watchdog_ms / 1000.0
+        t0 = time.perf_counter()
+        while True:
+            self._check_stop()
+            deadline = min(self._last_pose + wd, time.monotonic() + 0.05)
+            r = self.source.wait(after, deadline)
+            for rej in self.source.rejections():
+                self._last_rejection = rej
+                self._fault(f"pose_{rej.reason}", rej.detail)
+            if r is not None:
+                self._last_pose = r.received
+                acc["pose_wait"] = acc.get("pose_wait", 0.0) + (time.perf_counter() - t0) * 1000
+                return r.pose
+            silent = (time.monotonic() - self._last_pose) * 1000
+            if silent >= self.hand.safety.watchdog_ms:
+                why = f"; last rejection: {self._last_rejection}" if self._last_rejection is not None else ""
+                raise _Stop("watchdog_pose", f"no valid pose for {silent:.0f} ms "
+                                             f"(watchdog {self.hand.safety.watchdog_ms:g} ms){why}")
+
+    # ------------------------------------------------------------------ command
+
+    def clamp(self, refs: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, bool]:
+        """``wanted`` limited to one action's increment from ``refs`` and to the motor range."""
+        cmd = np.clip(wanted, refs - self.max_step, refs + self.max_step)
+        cmd = np.clip(cmd, self.lo, self.hi)
+        return cmd, bool(np.any(np.abs(cmd - wanted) > 1e-9))
+
+    def _settle(self, ticks: list[int] | None, cmd: np.ndarray, acc: dict, rec: StepRecord) -> MotorStatus:
+        rt, sf = self.hand.runtime, self.hand.safety
+        poll = rt.poll_ms / 1000.0
+        t_start = time.monotonic()
+        limit = (rt.settle_timeout_ms if rt.wait == "settle" else rt.period_ms) / 1000.0
+        resends = 0
+        while True:
+            st = self._status(acc)
+            if ticks and st.goal_ticks and list(st.goal_ticks) != list(ticks):
+                if resends >= sf.max_goal_resends:
+                    self._fault("goal_lost", f"goals {list(st.goal_ticks)} still differ from {ticks} after "
+                                             f"{resends} resends", rec)
+                else:
+                    resends += 1
+                    self._fault("goal_resent", f"servo goals {list(st.goal_ticks)} != commanded {ticks}; resent", rec)
+                    t0 = time.perf_counter()
+                    self._write(cmd)
+                    acc["command"] = acc.get("command", 0.0) + (time.perf_counter() - t0) * 1000
+                    continue
+            elapsed = time.monotonic() - t_start
+            if rt.wait == "settle":
+                if np.max(np.abs(st.positions - cmd)) <= sf.settle_tolerance_deg:
+                    return st
+                if elapsed >= limit:
+                    self._fault("settle_timeout", f"not settled after {elapsed * 1000:.0f} ms: present "
+                                                  f"{np.round(st.positions, 2).tolist()}, goal {np.round(cmd, 2).tolist()}", rec)
+                    return st
+            elif elapsed >= limit:
+                return st
+            t0 = time.perf_counter()
+            self._sleep(min(poll, max(0.0, limit - elapsed)) if rt.wait == "period" else poll)
+            acc["sleep"] = acc.get("sleep", 0.0) + (time.perf_counter() - t0) * 1000
+
+    def _write(self, cmd: np.ndarray) -> list[int] | None:
+        wd = self.hand.safety.watchdog_ms / 1000.0
+        while True:
+            self._check_stop()
+            try:
+                return self.backend.command(cmd)
+            except MotorCommError as exc:
+                if time.monotonic() - self._last_status >= wd:
+                    raise _Stop("watchdog_servo", f"cannot command the servos: {exc}") from None
+                self._fault("servo_comm", str(exc))
+
+    # ------------------------------------------------------------------ the loop
+
+    def run(self) -> RunResult:
+        """Run one episode; never raises for a hardware problem (it becomes the stop reason)."""
+        old_handlers = {}
+        if self.signals and threading.current_thread() is threading.main_thread():
+            for sig, reason in ((signal.SIGINT, "interrupted"), (signal.SIGTERM, "terminated")):
+                old_handlers[sig] = signal.signal(sig, lambda s, f, r=reason: self.request_stop(
+                    r, f"{signal.Signals(s).name} received; holding the current references"))
+        try:
+            return self._run()
+        finally:
+            for sig, h in old_handlers.items():
+                signal.signal(sig, h)
+
+    def _run(self) -> RunResult:
+        hand, cfg = self.hand, self.cfg
+        records: list[StepRecord] = []
+        poses: list[np.ndarray] = []
+        motors: list[np.ndarray] = []
+        actions: list[int] = []
+        costs: list[float] = []
+        terms: list[list[float]] = []
+        lat: list[float] = []
+        refs: np.ndarray | None = None
+        enabled = False
+        opened = False
+        previous: int | None = None
+        misses = 0
+        self._last_rejection = None
+        reason, message = "max_steps", ""
+        try:
+            now = time.monotonic()
+            self._last_status = self._last_pose = now
+            try:
+                self._check_stop()
+                st = self.backend.open()
+                opened = True
+            except MotorCommError as exc:
+                raise _Stop("comm_error", str(exc)) from None
+            self._last_status = st.stamp
+            self._check_errors(st)
+            present = np.asarray(st.positions, dtype=float)
+            tol = hand.safety.settle_tolerance_deg
+            bad = np.flatnonzero((present < self.lo - tol) | (present > self.hi + tol))
+            if bad.size:
+                j = int(bad[0])
+                raise _Stop("start_out_of_range", f"motor {self.backend.names[j]!r} is at {present[j]:.2f}°, outside "
+                                                  f"the motor range [{self.lo:g}, {self.hi:g}]°; move it inside first")
+            refs = np.clip(np.round(present, 6), self.lo, self.hi)
+            self.source.open()
+            self._last_pose = time.monotonic()
+            if not self.dry_run:
+                self.backend.enable(refs)
+                enabled = True
+            acc: dict[str, float] = {}
+            t_step = time.perf_counter()
+            pose = self._pose(-1.0, acc)
+            k = 0
+            while True:
+                self._k = k
+                self._check_stop()
+                err = float(np.linalg.norm(self.target - pose))
+                rec = StepRecord(k, time.time(), pose, err, refs.copy(), st)
+                records.append(rec)
+                poses.append(pose)
+                motors.append(refs.copy())
+                if err < self.threshold:
+                    reason, message = "success", f"pose error {err:.3f}° < threshold {self.threshold:g}° after {k} steps"
+                    self._log_obs(rec, acc, t_step)
+                    break
+                if k >= self.max_steps:
+                    reason, message = "max_steps", f"{k} steps without reaching the threshold (error {err:.3f}°)"
+                    self._log_obs(rec, acc, t_step)
+                    break
+                t0 = time.perf_counter()
+                try:
+                    plan = self.planner.plan(pose, refs, self.target, previous)
+                except InfeasibleError as exc:
+                    raise _Stop("infeasible", str(exc)) from None
+                dt_plan = time.perf_counter() - t0
+                acc["plan"] = dt_plan * 1000
+                rec.plan = plan
+                if dt_plan * 1000 > hand.safety.decision_deadline_ms:
+                    misses += 1
+                    self._fault("deadline_miss", f"plan took {dt_plan * 1000:.1f} ms > deadline "
+                                                 f"{hand.safety.decision_deadline_ms:g} ms; not executed", rec)
+                    if misses >= hand.safety.max_deadline_misses:
+                        self._log_obs(rec, acc, t_step)
+                        raise _Stop("deadline", f"{misses} consecutive plans missed the "
+                                                f"{hand.safety.decision_deadline_ms:g} ms deadline")
+                    # Re-observe and plan again: the state may have changed while planning.
+                    self._log_obs(rec, acc, t_step)
+                    records.pop(), poses.pop(), motors.pop()
+                    acc, t_step = {}, time.perf_counter()
+                    st = self._status(acc)
+                    pose = self._pose(-1.0, acc)
+                    continue
+                misses = 0
+                wanted = refs + self.incr[plan.first]
+                cmd, clamped = self.clamp(refs, wanted)
+                rec.command, rec.clamped = cmd, clamped
+                if clamped:
+                    self._fault("clamped", f"command {np.round(wanted, 3).tolist()} clamped to {np.round(cmd, 3).tolist()}", rec)
+                t0 = time.perf_counter()
+                if self.dry_run:
+                    ticks = None
+                else:
+                    ticks = self._write(cmd)
+                    rec.executed = True
+                rec.ticks = ticks
+                acc["command"] = (time.perf_counter() - t0) * 1000
+                if not self.dry_run:
+                    refs = cmd
+                    previous = plan.first
+                    st = self._settle(ticks, cmd, acc, rec)
+                else:
+                    t0 = time.perf_counter()
+                    self._sleep(hand.runtime.period_ms / 1000.0)
+                    acc["sleep"] = (time.perf_counter() - t0) * 1000
+                    st = self._status(acc)
+                    refs = np.clip(np.round(np.asarray(st.positions, dtype=float), 6), self.lo, self.hi)
+                actions.append(plan.first)
+                costs.append(plan.cost)
+                terms.append([plan.terms[n] for n in TERM_NAMES])
+                lat.append(dt_plan)
+                settled = time.monotonic()
+                pose = self._pose(settled, acc)
+                self._log_obs(rec, acc, t_step)
+                acc, t_step = {}, time.perf_counter()
+                k += 1
+        except _Stop as stop:
+            reason, message = stop.reason, stop.message
+            if self.logger is not None and records and not records[-1].timings:
+                self._log_obs(records[-1], {}, time.perf_counter())
+        finally:
+            held = None
+            torque = None
+            if opened:
+                torque = None if (self.dry_run or not enabled) else hand.safety.torque_on_exit == "hold"
+                if enabled and refs is not None and reason not in ("watchdog_servo", "servo_error"):
+                    try:  # hold the last safe references (they are the goals already; make sure)
+                        self.backend.command(refs)
+                    except MotorCommError:
+                        pass
+                held = refs if enabled else None
+                self.backend.close(torque)
+            try:
+                self.source.close()
+            except Exception:
+                pass
+        if reason not in ("success", "max_steps"):
+            held_txt = f"; holding {np.round(held, 3).tolist()}°" if held is not None else ""
+            message = message + held_txt
+        n = max(0, len(poses) - 1)  # a step cut short (stop while settling) has no observed outcome
+        ep = Episode(
+            target=self.target,
+            poses=np.array(poses).reshape(-1, cfg.n_axes),
+            motors=np.array(motors).reshape(-1, cfg.actions.n_motors),
+            actions=np.array(actions[:n], dtype=int),
+            costs=np.array(costs[:n]),
+            terms=np.array(terms[:n]).reshape(-1, len(TERM_NAMES)),
+            latencies=np.array(lat[:n]),
+            success=reason == "success",
+            reason=reason,
+            threshold=self.threshold,
+            sigma=cfg.actions.sigma,
+        )
+        result = RunResult(reason, message, records, held, ep, torque, list(self.faults))
+        if self.logger is not None:
+            self.logger.finish(reason, message, episode=ep if len(poses) else None, extra={
+                "held": None if held is None else [float(v) for v in held],
+                "torque_on_exit": torque, "dry_run": self.dry_run})
+        return result
+
+    def _log_obs(self, rec: StepRecord, acc: dict, t_step: float) -> None:
+        t = dict(acc)
+        t["step"] = (time.perf_counter() - t_step) * 1000
+        t["overhead"] = t["step"] - t.get("plan", 0.0) - t.get("sleep", 0.0) - t.get("pose_wait", 0.0)
+        rec.timings = t
+        if self.logger is not None:
+            self.logger.step(rec, self.cfg)
+        if self.on_step is not None:
+            self.on_step(rec)
