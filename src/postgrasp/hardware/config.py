@@ -54,7 +54,7 @@ _SCHEMA: dict[str, tuple[str, ...]] = {
         "retries", "reconnect_attempts", "reconnect_delay_ms", "latency_timer_ms", "servo",
     ),
     "servo": ("name", "id", "direction", "zero_ticks", "deg_per_tick", "min_ticks", "max_ticks"),
-    "pose_source": ("kind", "host", "port", "max_age_ms", "max_jump_deg"),
+    "pose_source": ("kind", "host", "port", "max_age_ms", "max_jump_deg", "max_abs_deg"),
     "safety": (
         "watchdog_ms", "decision_deadline_ms", "max_deadline_misses", "torque_on_exit",
         "settle_tolerance_deg", "max_goal_resends",
@@ -189,7 +189,8 @@ class PoseSourceSpec:
     ``kind``: ``"udp"`` (JSON datagrams ``{"pose": [...], "stamp": unix_seconds}``
     on ``host:port``) or ``"plant"`` (the simulated plant, with ``backend = "plant"``).
     A reading older than ``max_age_ms`` or farther than ``max_jump_deg`` (any axis)
-    from the last accepted one is rejected, as is any non-finite value.
+    from the last accepted one is rejected, as is any non-finite value and any
+    angle beyond ``max_abs_deg``.
     """
 
     kind: str
@@ -197,6 +198,7 @@ class PoseSourceSpec:
     port: int = 9870
     max_age_ms: float = 250.0
     max_jump_deg: float = 10.0
+    max_abs_deg: float = 180.0
 
 
 @dataclass(frozen=True)
@@ -451,6 +453,7 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
         port=int(_num("pose_source.port", ps.get("port", 9870), integer=True, lo=0, hi=65535)),
         max_age_ms=float(_num("pose_source.max_age_ms", ps.get("max_age_ms", 250.0), positive=True)),
         max_jump_deg=float(_num("pose_source.max_jump_deg", ps.get("max_jump_deg", 10.0), positive=True)),
+        max_abs_deg=float(_num("pose_source.max_abs_deg", ps.get("max_abs_deg", 180.0), positive=True)),
     )
     if kind == "plant" and backend != "plant":
         raise ConfigError("pose_source.kind", kind, 'a plant pose source needs motors.backend = "plant"')

@@ -214,9 +214,8 @@ class DynamixelBackend:
 
     def read(self, deadline: float | None = None) -> MotorStatus:
         """One GroupSyncRead of the status block of every servo (retried until ``deadline`` at most)."""
-        reader = self.reader
-
         def once():
+            reader = self.reader  # a reconnection replaces it
             result = reader.txRxPacket()
             if result != self.sdk.COMM_SUCCESS:
                 return False, None, self._comm(result)
@@ -247,13 +246,13 @@ class DynamixelBackend:
         if refs.shape != (len(self.servos),) or not np.all(np.isfinite(refs)):
             raise HardwareError(f"refusing to command goals {refs.tolist()}: need {len(self.servos)} finite references")
         ticks = [s.deg_to_ticks(r) for s, r in zip(self.servos, refs)]
-        w = self.writer
-        for sid, t in zip(self.ids, ticks):
-            data = list(int(t & 0xFFFFFFFF).to_bytes(4, "little"))
-            if not w.changeParam(sid, data):
-                w.addParam(sid, data)
 
         def once():
+            w = self.writer  # a reconnection replaces it
+            for sid, t in zip(self.ids, ticks):
+                data = list(int(t & 0xFFFFFFFF).to_bytes(4, "little"))
+                if not w.changeParam(sid, data):
+                    w.addParam(sid, data)
             result = w.txPacket()
             return result == self.sdk.COMM_SUCCESS, None, self._comm(result)
 

@@ -9,7 +9,7 @@ time of the measurement in seconds since the Unix epoch (the sender's clock,
 which must be synchronised with this machine's, e.g. by NTP or chrony; on
 one machine it is the same clock).  :class:`UdpPoseSender` is a reference
 sender.  Every reading goes through :class:`PoseValidator`: a malformed
-message, a non-finite value, a stamp older than ``max_age_ms`` (or that far in
+message, a non-finite value, an angle beyond ``max_abs_deg``, a stamp older than ``max_age_ms`` (or that far in
 the future), or a jump larger than ``max_jump_deg`` on any axis from the last
 accepted reading is rejected, counted and remembered with its reason.
 Rejected readings never reach the planner.
@@ -65,10 +65,13 @@ class PoseValidator:
         Largest physically possible change, on any axis, from the last accepted reading.
     clock : callable
         Unix time now (default :func:`time.time`).
+    max_abs_deg : float
+        Largest plausible magnitude of any pose angle.
     """
 
-    def __init__(self, dim: int, max_age_s: float, max_jump_deg: float, clock=time.time):
+    def __init__(self, dim: int, max_age_s: float, max_jump_deg: float, clock=time.time, max_abs_deg: float = 180.0):
         self.dim = dim
+        self.max_abs_deg = max_abs_deg
         self.max_age_s = max_age_s
         self.max_jump_deg = max_jump_deg
         self.clock = clock
@@ -89,6 +92,8 @@ class PoseValidator:
             self._reject("malformed", f"pose has {arr.size} values, expected {self.dim}")
         if not np.all(np.isfinite(arr)) or not math.isfinite(stamp):
             self._reject("non_finite", f"pose {arr.tolist()} at stamp {stamp!r} is not finite")
+        if np.max(np.abs(arr)) > self.max_abs_deg:
+            self._reject("out_of_range", f"pose {arr.tolist()} exceeds ±{self.max_abs_deg:g}°")
         age = self.clock() - stamp
         if abs(age) > self.max_age_s:
             what = "old" if age > 0 else "in the future"

@@ -153,7 +153,7 @@ def make_io(hand: HandConfig):
 
     cfg = hand.planner
     ps = hand.pose_source
-    validator = PoseValidator(cfg.n_axes, ps.max_age_ms / 1000.0, ps.max_jump_deg)
+    validator = PoseValidator(cfg.n_axes, ps.max_age_ms / 1000.0, ps.max_jump_deg, max_abs_deg=ps.max_abs_deg)
     follower = None
     if hand.motors.backend == "plant":
         follower = ReferenceFollower(make_plant(cfg, seed=hand.runtime.seed), cfg, seed=hand.runtime.seed)
