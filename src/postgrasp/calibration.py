@@ -1,0 +1,314 @@
+"""Identify an action-effect table from probe data, on any plant.
+
+Each action is probed from ``N`` starting states: the plant is brought to a
+start state (a short random walk of feasible actions from its reset grasp),
+the action is executed once, and the observed pose change is recorded.  The
+table is the per-action **median** of the changes (robust to observation
+noise, slips and outliers); the spread is the scaled median absolute
+deviation; grasp-kept counts say how often the grasp survived the probe.
+
+Start states come from the plant's ``save_state``/``restore_state`` when it
+has them (one walk per start, every action probed from the same state), and
+otherwise by replaying the walk after ``reset`` before each probe (exact for a
+deterministic plant, statistically equivalent for a stochastic one).
+
+When the plant's observations carry a grasp margin (``info["margin"]``, as
+the MuJoCo hand's do), the per-action median change of the margin is
+identified too, for a margin-aware P_stab.
+
+:class:`OnlineEffectTable` updates a table from the steps observed in closed
+loop (a median over a sliding window per action).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .errors import ConfigError, PlantError
+from .plants.base import Plant
+from .problem import Config, EffectTable
+
+__all__ = ["CalibrationResult", "calibrate", "OnlineEffectTable", "MAD_SCALE"]
+
+#: Median absolute deviation × this = standard deviation for normal data.
+MAD_SCALE = 1.4826
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationResult:
+    """An identified effect table and its statistics.
+
+    Attributes
+    ----------
+    mu : ndarray, shape (A, D)
+        Median pose change of each action, degrees.
+    spread : ndarray, shape (A, D)
+        Scaled median absolute deviation of the changes, degrees.
+    kept : ndarray of int, shape (A,)
+        Probes after which the grasp was kept.
+    probes : ndarray of int, shape (A,)
+        Probes attempted per action.
+    samples : ndarray, shape (N, A, D)
+        Every observed change (NaN where the grasp was lost).
+    margin_effect : ndarray, shape (A,)
+        Median change of the plant's grasp margin per action (NaN if the plant reports none).
+    margin_start : ndarray, shape (N,)
+        The margin at each start state (NaN if none).
+    axes : tuple of str
+    names : tuple of str
+        Action names.
+    starts : int
+    seconds : float
+        Wall time of the calibration.
+    timeouts : ndarray of int, shape (A,)
+        Probes whose settle timed out (plants that report ``settle_timeout``).
+    """
+
+    mu: np.ndarray
+    spread: np.ndarray
+    kept: np.ndarray
+    probes: np.ndarray
+    samples: np.ndarray
+    margin_effect: np.ndarray
+    margin_start: np.ndarray
+    axes: tuple[str, ...]
+    names: tuple[str, ...]
+    starts: int
+    seconds: float
+    timeouts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    def table(self) -> EffectTable:
+        """The identified :class:`~postgrasp.problem.EffectTable`."""
+        return EffectTable(self.mu, axes=self.axes)
+
+    def to_config(self, cfg: Config, name: str | None = None) -> Config:
+        """``cfg`` with its effect table replaced by the identified one."""
+        return cfg.replace(effects=self.table(), name=name or f"{cfg.name}-calibrated")
+
+    def as_dict(self) -> dict:
+        """Plain data (JSON-ready)."""
+        return {
+            "axes": list(self.axes),
+            "names": list(self.names),
+            "starts": self.starts,
+            "mu": np.round(self.mu, 4).tolist(),
+            "spread": np.round(self.spread, 4).tolist(),
+            "kept": self.kept.tolist(),
+            "probes": self.probes.tolist(),
+            "timeouts": self.timeouts.tolist(),
+            "margin_effect": [None if not np.isfinite(v) else round(float(v), 4) for v in self.margin_effect],
+            "seconds": round(self.seconds, 3),
+        }
+
+    def markdown(self, reference: np.ndarray | None = None, reference_name: str = "Table 1") -> str:
+        """The table as Markdown, optionally next to a reference table (e.g. the paper's)."""
+        head = ["action"] + [f"{a} (median ± spread)" for a in self.axes]
+        if reference is not None:
+            head += [f"{a} ({reference_name})" for a in self.axes]
+        head += ["grasp kept"]
+        if np.any(np.isfinite(self.margin_effect)):
+            head += ["Δ margin"]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for a, name in enumerate(self.names):
+            row = [name] + [f"{self.mu[a, d]:+.3f} ± {self.spread[a, d]:.3f}" for d in range(len(self.axes))]
+            if reference is not None:
+                row += [f"{reference[a, d]:+.1f}" for d in range(len(self.axes))]
+            row += [f"{self.kept[a]}/{self.probes[a]}"]
+            if np.any(np.isfinite(self.margin_effect)):
+                row += [f"{self.margin_effect[a]:+.3f}"]
+            lines.append("| " + " | ".join(row) + " |")
+        return "\n".join(lines) + "\n"
+
+
+def _feasible(motors: np.ndarray, incr: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    nxt = motors[None, :] + incr
+    return np.all((nxt >= lo - 1e-9) & (nxt <= hi + 1e-9), axis=1)
+
+
+def _walk(rng: np.random.Generator, motors0: np.ndarray, incr: np.ndarray, lo: float, hi: float, length: int) -> list[int]:
+    """A random walk of feasible non-zero actions that keeps every action feasible at its end."""
+    step = float(np.max(np.abs(incr))) if incr.size else 0.0
+    inner_lo, inner_hi = lo + step, hi - step
+    m = motors0.copy()
+    moving = np.flatnonzero(np.any(incr != 0, axis=1))
+    seq: list[int] = []
+    for _ in range(length):
+        ok = [a for a in moving if np.all(m + incr[a] >= inner_lo - 1e-9) and np.all(m + incr[a] <= inner_hi + 1e-9)]
+        if not ok:
+            break
+        a = int(rng.choice(ok))
+        seq.append(a)
+        m = m + incr[a]
+    return seq
+
+
+def calibrate(
+    plant: Plant,
+    cfg: Config,
+    starts: int = 20,
+    walk: int = 4,
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> CalibrationResult:
+    """Probe every action from ``starts`` start states and fit the table robustly.
+
+    Parameters
+    ----------
+    plant : Plant
+        Any plant; ``save_state``/``restore_state`` are used when present.
+    cfg : Config
+        The action set, motor range and pose axes (its effect table is not used).
+    starts : int
+        Number of start states N (>= 1).  Start 0 is the reset grasp itself.
+    walk : int
+        Length of the random walk to each further start state (>= 0).
+    seed : int
+        Seeds the walks and the plant's resets.
+    progress : callable, optional
+        ``progress(done, total)`` after each start.
+
+    Returns
+    -------
+    CalibrationResult
+    """
+    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
+        raise ConfigError("starts", starts, "must be an integer >= 1")
+    if isinstance(walk, bool) or not isinstance(walk, (int, np.integer)) or walk < 0:
+        raise ConfigError("walk", walk, "must be an integer >= 0")
+    t0 = time.perf_counter()
+    incr = cfg.actions.increments
+    A, D = cfg.actions.n_actions, cfg.n_axes
+    lo, hi = cfg.motors.lower, cfg.motors.upper
+    ss = np.random.SeedSequence(seed)
+    walk_rng, plant_seeds = np.random.default_rng(ss.spawn(1)[0]), ss.spawn(1)[0]
+    samples = np.full((starts, A, D), np.nan)
+    dmargin = np.full((starts, A), np.nan)
+    mstart = np.full(starts, np.nan)
+    kept = np.zeros(A, dtype=int)
+    probes = np.zeros(A, dtype=int)
+    timeouts = np.zeros(A, dtype=int)
+    snap = hasattr(plant, "save_state") and hasattr(plant, "restore_state")
+    plant_seed = int(plant_seeds.generate_state(1)[0])
+    obs0 = plant.reset(seed=plant_seed)
+    motors0 = np.asarray(obs0.motors, dtype=float)
+    n = 0
+    attempts = 0
+    while n < starts:
+        attempts += 1
+        if attempts > 4 * starts + 10:
+            raise PlantError(f"calibration could not reach {starts} start states (the grasp was lost on the way)")
+        seq = [] if n == 0 else _walk(walk_rng, motors0, incr, lo, hi, walk)
+
+        def goto() -> object:
+            o = plant.reset()
+            for a in seq:
+                o = plant.apply(a)
+            return o
+
+        try:
+            start_obs = goto()
+        except PlantError:
+            continue
+        m_before = start_obs.info.get("margin", np.nan) if isinstance(start_obs.info, dict) else np.nan
+        mstart[n] = m_before
+        state = plant.save_state() if snap else None
+        feas = _feasible(np.asarray(start_obs.motors, dtype=float), incr, lo, hi)
+        for a in range(A):
+            if not feas[a]:
+                continue
+            if snap:
+                plant.restore_state(state)
+                before = start_obs
+            else:
+                try:
+                    before = goto()
+                except PlantError:
+                    continue
+            probes[a] += 1
+            try:
+                after = plant.apply(a)
+            except PlantError:
+                continue
+            kept[a] += 1
+            samples[n, a] = np.asarray(after.pose, dtype=float) - np.asarray(before.pose, dtype=float)
+            info = after.info if isinstance(after.info, dict) else {}
+            if "margin" in info and "margin" in before.info:
+                dmargin[n, a] = float(info["margin"]) - float(before.info["margin"])
+            if info.get("settle_timeout"):
+                timeouts[a] += 1
+        n += 1
+        if progress is not None:
+            progress(n, starts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns (never kept) become 0 below
+        mu = np.nanmedian(samples, axis=0)
+        spread = MAD_SCALE * np.nanmedian(np.abs(samples - mu[None]), axis=0)
+        meff = np.nanmedian(dmargin, axis=0)
+    mu = np.where(np.isfinite(mu), mu, 0.0)
+    spread = np.where(np.isfinite(spread), spread, 0.0)
+    return CalibrationResult(
+        mu=mu,
+        spread=spread,
+        kept=kept,
+        probes=probes,
+        samples=samples,
+        margin_effect=meff,
+        margin_start=mstart,
+        axes=tuple(cfg.effects.axes),
+        names=tuple(cfg.actions.names),
+        starts=starts,
+        seconds=time.perf_counter() - t0,
+        timeouts=timeouts,
+    )
+
+
+class OnlineEffectTable:
+    """An effect table updated from the steps observed in closed loop.
+
+    Each action keeps the last ``window`` observed pose changes; its row is
+    their median once at least ``min_samples`` are in, and the prior row
+    before that.  Use ``table()`` to rebuild a planner's config.
+
+    Parameters
+    ----------
+    prior : array_like, shape (A, D)
+        The starting table (e.g. a calibrated one).
+    window : int
+    min_samples : int
+    """
+
+    def __init__(self, prior, window: int = 9, min_samples: int = 3):
+        self.prior = np.array(prior, dtype=float)
+        if self.prior.ndim != 2:
+            raise ConfigError("prior", self.prior.tolist(), "must be an (A, D) table")
+        if window < 1:
+            raise ConfigError("window", window, "must be >= 1")
+        if not 1 <= min_samples <= window:
+            raise ConfigError("min_samples", min_samples, f"must be in 1..{window}")
+        self.window, self.min_samples = int(window), int(min_samples)
+        self._buf: list[list[np.ndarray]] = [[] for _ in range(self.prior.shape[0])]
+
+    def update(self, action: int, change) -> None:
+        """Record one observed pose change of ``action``."""
+        buf = self._buf[int(action)]
+        buf.append(np.asarray(change, dtype=float).reshape(self.prior.shape[1]))
+        if len(buf) > self.window:
+            buf.pop(0)
+
+    @property
+    def mu(self) -> np.ndarray:
+        """The current table, shape (A, D)."""
+        out = self.prior.copy()
+        for a, buf in enumerate(self._buf):
+            if len(buf) >= self.min_samples:
+                out[a] = np.median(np.array(buf), axis=0)
+        return out
+
+    def counts(self) -> np.ndarray:
+        """Samples held per action."""
+        return np.array([len(b) for b in self._buf])

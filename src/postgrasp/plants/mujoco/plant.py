@@ -1,0 +1,416 @@
+"""The MuJoCo hand as a :class:`~postgrasp.plants.base.Plant`.
+
+MuJoCo is imported here and only here (and in the renderer), so that
+``import postgrasp`` stays light.  Everything crossing this module's
+boundary is in degrees (poses, references) except the physical diagnostics,
+which carry their unit in their name (newtons, seconds, millimetres).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...errors import ConfigError, PlantError
+from ...problem import Config
+from ..base import Observation, SeedLike, make_rng
+from .model import FINGERS, HandParams, build_mjcf
+
+__all__ = ["MujocoPlant", "PlantState", "AXES3"]
+
+#: The three angles of the object's orientation relative to the reference grasp (degrees):
+#: rotation-vector components about palm x (tilt: the object leans toward the thumb or the
+#: fingers), palm y (rotation in the plane of the pinched faces, about the thumb-finger grasp
+#: axis) and palm z (yaw about the palm normal).
+AXES3 = ("tilt", "rotation", "yaw")
+_AXIS_INDEX = {"tilt": 0, "rotation": 1, "yaw": 2}  # world axis of each angle
+
+#: A finger is "in contact" when its normal force on the object exceeds this (N).
+CONTACT_FORCE = 0.02
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """A snapshot of the plant (physics state, references, step counter, last observation)."""
+
+    physics: np.ndarray
+    refs: np.ndarray
+    steps: int
+    obs: Observation
+
+
+class MujocoPlant:
+    """A tendon-driven underactuated five-finger hand holding an object.
+
+    ``reset()`` closes the hand on the object at the initial references
+    (in zero gravity, then ramps gravity in), settles, and takes the settled
+    object pose as the reference pose s = 0.  ``apply(a)`` ramps the motor
+    references by ``step * sigma[a]`` over ``ramp_time``, settles (pose
+    windows of ``settle_window`` s whose change stays below ``settle_tol``
+    degrees), and returns the observation.
+
+    Parameters
+    ----------
+    params : HandParams
+        The model.
+    initial_refs : array_like, shape (5,)
+        Motor references at the grasp, degrees.
+    increments : array_like, shape (A, 5)
+        Increment of each action, degrees.
+    axes : sequence of str
+        Pose axes reported as ``Observation.pose`` (a prefix-free selection of
+        ``("tilt", "rotation", "twist")``).
+    lower, upper : float
+        Motor-reference range, degrees.
+    noise_sd : float
+        Standard deviation of the observation noise on each angle, degrees.
+    seed : int, SeedSequence, Generator or None
+    """
+
+    def __init__(
+        self,
+        params: HandParams | None = None,
+        initial_refs=(45.0,) * 5,
+        increments=None,
+        axes=("tilt", "rotation"),
+        lower: float = 0.0,
+        upper: float = 90.0,
+        noise_sd: float = 0.1,
+        seed: SeedLike = None,
+    ):
+        import mujoco
+
+        self._mj = mujoco
+        self.params = params if params is not None else HandParams()
+        self.refs0 = np.asarray(initial_refs, dtype=float).reshape(5)
+        if increments is None:
+            from ...presets import PAPER_SIGMA
+
+            increments = 3.0 * PAPER_SIGMA
+        self.increments = np.asarray(increments, dtype=float)
+        if self.increments.ndim != 2 or self.increments.shape[1] != 5:
+            raise ConfigError("actions.sigma", self.increments.tolist(), "the MuJoCo hand has 5 motors (thumb, index, middle, ring, pinky)")
+        for a in axes:
+            if a not in _AXIS_INDEX:
+                raise ConfigError("effects.axes", list(axes), f"the MuJoCo hand reports {', '.join(AXES3)}")
+        self.axes = tuple(axes)
+        self._sel = np.array([AXES3.index(a) for a in self.axes], dtype=int)
+        self.lower, self.upper = float(lower), float(upper)
+        self.noise_sd = float(noise_sd)
+        self.rng = make_rng(seed)
+        self.xml = build_mjcf(self.params, self.refs0)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        self._obj = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "object")
+        self._obj_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "object")
+        self._palm_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "palm")
+        jnt = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "object")
+        self._qadr = int(self.model.jnt_qposadr[jnt])
+        # geom -> finger index (or -1)
+        self._geom_finger = np.full(self.model.ngeom, -1, dtype=int)
+        for g in range(self.model.ngeom):
+            name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+            head = name.split("_")[0]
+            if head in FINGERS and name != head:
+                self._geom_finger[g] = FINGERS.index(head)
+        self._sig = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._state_size = mujoco.mj_stateSize(self.model, self._sig)
+        self._mass0 = float(self.model.body_mass[self._obj])
+        self._gravity = self.model.opt.gravity.copy()
+        self._f6 = np.zeros(6)
+        self.refs = self.refs0.copy()
+        self.steps = 0
+        self._grasp: PlantState | None = None
+        self._qref: np.ndarray | None = None
+        self._qref_conj = np.array([1.0, 0.0, 0.0, 0.0])
+        self._xref = np.zeros(3)
+        self._last: Observation | None = None
+        self._settle_time = 0.0
+        self._timeout = False
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_config(cls, cfg: Config, seed: SeedLike = None) -> "MujocoPlant":
+        """The plant of a config: hand parameters from ``cfg.plant.options``.
+
+        The action set must have 5 motors; the pose axes are the config's
+        ``effects.axes`` (tilt, or tilt and rotation); the observation noise
+        is ``cfg.plant.noise_sd``.
+        """
+        params = HandParams.from_options(cfg.plant.options)
+        if cfg.actions.n_motors != 5:
+            raise ConfigError("actions.sigma", cfg.actions.sigma.tolist(), "the MuJoCo hand has 5 motors (thumb, index, middle, ring, pinky)")
+        return cls(
+            params,
+            initial_refs=cfg.motors.initial,
+            increments=cfg.actions.increments,
+            axes=cfg.effects.axes,
+            lower=cfg.motors.lower,
+            upper=cfg.motors.upper,
+            noise_sd=cfg.plant.noise_sd,
+            seed=seed,
+        )
+
+    # ------------------------------------------------------------------ physics helpers
+
+    def _ctrl(self, refs_deg: np.ndarray) -> np.ndarray:
+        p = self.params
+        r = np.asarray(p.spool_radius)
+        return r * np.radians(refs_deg) - np.asarray(p.tendon_offset)
+
+    def _step(self, n: int) -> None:
+        self._mj.mj_step(self.model, self.data, int(n))
+
+    def _angles_raw(self) -> np.ndarray:
+        """World-frame rotation vector of the object relative to the reference, degrees (x, y, z)."""
+        q = self._quat()
+        if self._qref is None:
+            return np.zeros(3)
+        qr = np.zeros(4)
+        self._mj.mju_mulQuat(qr, q, self._qref_conj)
+        if qr[0] < 0:
+            qr = -qr
+        v = np.zeros(3)
+        self._mj.mju_quat2Vel(v, qr, 1.0)
+        return np.degrees(v)
+
+    def _pos(self) -> np.ndarray:
+        return self.data.qpos[self._qadr : self._qadr + 3].copy()
+
+    def _quat(self) -> np.ndarray:
+        q = self.data.qpos[self._qadr + 3 : self._qadr + 7].copy()
+        return q / np.linalg.norm(q)
+
+    def angles(self) -> np.ndarray:
+        """True (noise-free) tilt, rotation, twist in degrees."""
+        return self._angles_raw()
+
+    def contact_forces(self) -> tuple[np.ndarray, bool]:
+        """Normal force of each finger on the object (N), and whether the object touches the palm."""
+        m, d = self.model, self.data
+        out = np.zeros(5)
+        palm = False
+        for c in range(d.ncon):
+            con = d.contact[c]
+            g1, g2 = con.geom1, con.geom2
+            if g1 == self._obj_geom:
+                other = g2
+            elif g2 == self._obj_geom:
+                other = g1
+            else:
+                continue
+            if other == self._palm_geom:
+                palm = True
+                continue
+            i = self._geom_finger[other]
+            if i >= 0:
+                self._mj.mj_contactForce(m, d, c, self._f6)
+                out[i] += self._f6[0]
+        return out, palm
+
+    def _ramp(self, start: np.ndarray, end: np.ndarray, duration: float, chunk: int = 4) -> None:
+        n = max(1, int(round(duration / self.params.timestep)))
+        c0, c1 = self._ctrl(start), self._ctrl(end)
+        k = 0
+        while k < n:
+            kk = min(n, k + chunk)
+            self.data.ctrl[:] = c0 + (c1 - c0) * (kk / n)
+            self._step(kk - k)
+            k = kk
+
+    def _settle(self) -> tuple[float, bool]:
+        p = self.params
+        win = max(1, int(round(p.settle_window / p.timestep)))
+        tmin, tmax = p.settle_min, p.settle_max
+        t = 0.0
+        prev = self._angles_raw()
+        while True:
+            self._step(win)
+            t += win * p.timestep
+            cur = self._angles_raw()
+            if t >= tmin - 1e-12 and np.max(np.abs(cur - prev)) < p.settle_tol:
+                return t, False
+            if t >= tmax - 1e-12:
+                return t, True
+            prev = cur
+
+    def _establish(self) -> None:
+        """Close on the object in zero gravity, ramp gravity in, settle; the result is the reference grasp."""
+        mj, m, d, p = self._mj, self.model, self.data, self.params
+        mj.mj_resetData(m, d)
+        self._qref = None
+        m.opt.gravity[:] = 0.0
+        self._ramp(np.zeros(5), self.refs0, 0.8 * p.close_time)
+        self._step(int(round(0.2 * p.close_time / p.timestep)))
+        n = int(round(0.2 / p.timestep))
+        for k in range(0, n, 10):
+            m.opt.gravity[:] = self._gravity * min(1.0, (k + 10) / n)
+            self._step(10)
+        m.opt.gravity[:] = self._gravity
+        self._step(int(round(1.0 / p.timestep)))
+        self._qref = None
+        self._xref = self._pos()
+        t, timeout = self._settle_from_scratch()
+        self._xref = self._pos()
+        q = self._quat()
+        self._qref = q
+        self._qref_conj = np.array([q[0], -q[1], -q[2], -q[3]])
+        forces, palm = self.contact_forces()
+        if np.count_nonzero(forces > CONTACT_FORCE) < 2 or palm:
+            raise PlantError(
+                f"no grasp: the hand did not hold the object at references {self.refs0.tolist()} "
+                f"(finger normal forces {np.round(forces, 3).tolist()} N, palm contact {palm})"
+            )
+        self.refs = self.refs0.copy()
+        self.steps = 0
+        self._settle_time, self._timeout = t, timeout
+        self._last = self._observe(draw=True)
+        self._grasp = self.save_state()
+
+    def _settle_from_scratch(self) -> tuple[float, bool]:
+        # Settle on the orientation itself (no reference yet): compare quaternions window to window.
+        p = self.params
+        win = max(1, int(round(p.settle_window / p.timestep)))
+        t = 0.0
+        prev = self._quat()
+        while True:
+            self._step(win)
+            t += win * p.timestep
+            cur = self._quat()
+            change = 2 * math.degrees(math.acos(min(1.0, abs(float(np.dot(cur, prev))))))
+            if t >= p.settle_min and change < p.settle_tol:
+                return t, False
+            if t >= 2 * p.settle_max:
+                return t, True
+            prev = cur
+
+    # ------------------------------------------------------------------ observation
+
+    def _observe(self, draw: bool) -> Observation:
+        p = self.params
+        ang = self.angles()
+        noise = self.rng.normal(0.0, self.noise_sd, size=3) if (draw and self.noise_sd > 0) else np.zeros(3)
+        seen = ang + noise
+        forces, palm = self.contact_forces()
+        in_contact = forces > CONTACT_FORCE
+        disp = (self._pos() - self._xref) * 1000.0
+        mass = float(self.model.body_mass[self._obj])
+        weight = mass * float(np.linalg.norm(self._gravity))
+        mu = float(p.friction[0])
+        share = weight / (mu * 5) if weight > 0 else 1.0
+        load = mu * float(forces.sum()) / weight - 1.0 if weight > 0 else float("inf")
+        margin = -1.0 if palm or not in_contact[0] else load
+        info = {
+            "step": self.steps,
+            "angles": ang,
+            "angles_observed": seen,
+            "axes3": AXES3,
+            "tension": self.data.actuator_force.copy(),
+            "normal_force": forces,
+            "in_contact": in_contact,
+            "fingers_in_contact": int(np.count_nonzero(in_contact)),
+            "palm_contact": bool(palm),
+            "displacement_mm": disp,
+            "displacement": float(np.linalg.norm(disp)),
+            "margin": float(margin),
+            "min_share": float(forces.min() / share),
+            "settle_time": float(self._settle_time),
+            "settle_timeout": bool(self._timeout),
+            "sim_time": float(self.data.time),
+        }
+        return Observation(seen[self._sel].copy(), self.refs.copy(), info)
+
+    # ------------------------------------------------------------------ Plant protocol
+
+    def reset(self, seed: SeedLike = None) -> Observation:
+        """Restore the reference grasp (established once, on the first reset) and observe it."""
+        if seed is not None:
+            self.rng = make_rng(seed)
+        if self._grasp is None:
+            self._establish()
+        self.restore_state(self._grasp)
+        self.model.body_mass[self._obj] = self._mass0
+        self._last = self._observe(draw=True)
+        return self._last
+
+    def observe(self) -> Observation:
+        """The last observation (the noise is drawn once per reset or action)."""
+        if self._last is None:
+            return self.reset()
+        return self._last
+
+    def apply(self, action: int) -> Observation:
+        """Ramp the references by the action's increment, settle, observe.
+
+        Raises
+        ------
+        PlantError
+            A bad action index, references leaving the motor range, or a
+            dropped object (moved more than ``drop_distance`` from the
+            reference grasp, or the thumb or all fingers out of contact).
+        """
+        A = self.increments.shape[0]
+        if isinstance(action, bool) or not isinstance(action, (int, np.integer)) or not 0 <= action < A:
+            raise PlantError(f"action = {action!r}: must be an action index in 0..{A - 1}")
+        if self._grasp is None:
+            self.reset()
+        new = self.refs + self.increments[action]
+        if np.any(new < self.lower - 1e-9) or np.any(new > self.upper + 1e-9):
+            raise PlantError(
+                f"action = {action}: would move the motor references to {new.tolist()}, "
+                f"outside [{self.lower:g}, {self.upper:g}]"
+            )
+        self._ramp(self.refs, new, self.params.ramp_time)
+        self.refs = new
+        self._settle_time, self._timeout = self._settle()
+        self.steps += 1
+        self._last = self._observe(draw=True)
+        info = self._last.info
+        if info["displacement"] > 1000 * self.params.drop_distance or not info["in_contact"][0] or info["fingers_in_contact"] < 2:
+            raise PlantError(
+                f"grasp lost after action {action} at step {self.steps}: object moved {info['displacement']:.1f} mm, "
+                f"finger normal forces {np.round(info['normal_force'], 3).tolist()} N"
+            )
+        return self._last
+
+    # ------------------------------------------------------------------ extras
+
+    def save_state(self) -> PlantState:
+        """A snapshot to :meth:`restore_state` later (calibration from many start states)."""
+        buf = np.empty(self._state_size)
+        self._mj.mj_getState(self.model, self.data, buf, self._sig)
+        return PlantState(buf, self.refs.copy(), self.steps, self._last)
+
+    def restore_state(self, state: PlantState) -> None:
+        """Return exactly to a snapshot taken by :meth:`save_state`."""
+        self._mj.mj_setState(self.model, self.data, state.physics, self._sig)
+        self.data.ctrl[:] = self._ctrl(state.refs)
+        self._mj.mj_forward(self.model, self.data)
+        self.refs = state.refs.copy()
+        self.steps = state.steps
+        self._last = state.obs
+
+    def set_payload(self, scale: float) -> None:
+        """Scale the object's mass (1.0 = nominal); takes effect from the next step."""
+        if not scale > 0:
+            raise ConfigError("payload", scale, "must be > 0")
+        self.model.body_mass[self._obj] = self._mass0 * float(scale)
+
+    def hold(self, seconds: float) -> Observation:
+        """Simulate at constant references for ``seconds`` and observe (drift tests)."""
+        self._step(int(round(seconds / self.params.timestep)))
+        self._last = self._observe(draw=True)
+        return self._last
+
+    def grasp_qpos(self) -> np.ndarray:
+        """qpos of the reference grasp (for a keyframe in the exported model)."""
+        if self._grasp is None:
+            self.reset()
+        cur = self.save_state()
+        self.restore_state(self._grasp)
+        q = self.data.qpos.copy()
+        self.restore_state(cur)
+        return q

@@ -1,0 +1,91 @@
+import numpy as np
+import pytest
+
+import postgrasp as pg
+from postgrasp.calibration import OnlineEffectTable, calibrate
+from postgrasp.cli import main
+from postgrasp.io.config import dump_config, load_config, loads_config
+
+
+def _true_table(seed=3):
+    """A made-up true table with exact opposites (not the paper's values)."""
+    rng = np.random.default_rng(seed)
+    mu = np.zeros((11, 2))
+    mu[1:4] = rng.uniform(-1.5, 1.5, size=(3, 2))
+    mu[4:7] = -mu[1:4]
+    mu[7] = rng.uniform(-1.5, 1.5, 2)
+    mu[8] = -mu[7]
+    mu[9] = rng.uniform(-1.5, 1.5, 2)
+    mu[10] = -mu[9]
+    return mu
+
+
+def test_noise_free_table_plant_is_recovered_exactly():
+    cfg = pg.paper_config("2d").replace(plant=pg.PlantSpec(effect_error=0.0, noise_sd=0.0))
+    true = _true_table()
+    res = calibrate(pg.TablePlant(cfg, effects=true, seed=0), cfg, starts=3, walk=3, seed=1)
+    np.testing.assert_allclose(res.mu, true, atol=1e-12)
+    assert res.spread.max() < 1e-12
+    assert res.kept.tolist() == [3] * 11 and res.probes.tolist() == [3] * 11
+
+
+def test_noisy_table_plant_is_recovered_by_the_median():
+    cfg = pg.paper_config("2d")  # rho ~ U(-0.1, 0.1), noise 0.1 deg
+    true = _true_table(7)
+    res = calibrate(pg.TablePlant(cfg, effects=true, seed=4), cfg, starts=60, walk=4, seed=2)
+    assert np.max(np.abs(res.mu - true)) < 0.08
+    # the spread estimates the per-step scatter (noise 0.1 plus up to 10 % of the effect)
+    assert np.all(res.spread > 0.05) and np.all(res.spread < 0.3)
+    assert np.isnan(res.margin_effect).all()  # the table plant reports no margin
+
+
+def test_calibration_is_reproducible_from_its_seed():
+    cfg = pg.paper_config("tilt")
+    a = calibrate(pg.TablePlant(cfg), cfg, starts=5, seed=9).mu
+    b = calibrate(pg.TablePlant(cfg), cfg, starts=5, seed=9).mu
+    np.testing.assert_array_equal(a, b)
+
+
+def test_to_config_round_trips_through_toml():
+    cfg = pg.paper_config("2d").replace(plant=pg.PlantSpec(effect_error=0.0, noise_sd=0.0))
+    true = _true_table(1)
+    res = calibrate(pg.TablePlant(cfg, effects=true), cfg, starts=2, seed=0)
+    new = res.to_config(cfg)
+    back = loads_config(dump_config(new))
+    np.testing.assert_allclose(back.effects.mu, true)
+    assert back.effects.axes == ("tilt", "rotation")
+    assert "| a9 |" in res.markdown(cfg.effects.mu)
+
+
+def test_bad_arguments_are_config_errors():
+    cfg = pg.paper_config("tilt")
+    with pytest.raises(pg.ConfigError, match="starts"):
+        calibrate(pg.TablePlant(cfg), cfg, starts=0)
+    with pytest.raises(pg.ConfigError, match="walk"):
+        calibrate(pg.TablePlant(cfg), cfg, starts=1, walk=-1)
+
+
+def test_online_table_uses_the_median_of_a_window():
+    online = OnlineEffectTable(np.zeros((3, 2)), window=3, min_samples=2)
+    online.update(1, [1.0, 0.0])
+    np.testing.assert_array_equal(online.mu[1], [0.0, 0.0])  # prior until min_samples
+    for v in (2.0, 100.0, 3.0):
+        online.update(1, [v, -v])
+    np.testing.assert_array_equal(online.mu[1], [3.0, -3.0])  # window (2, 100, 3): median 3
+    assert online.counts().tolist() == [0, 3, 0]
+
+
+def test_cli_calibrate_table_plant(tmp_path, capsys):
+    out = tmp_path / "cal.toml"
+    rc = main(["calibrate", "--plant", "table", "--preset", "paper-2d", "--starts", "40", "--seed", "1",
+               "--out", str(out), "--quiet"])
+    assert rc == 0
+    cal = load_config(out)
+    np.testing.assert_allclose(cal.effects.mu, pg.paper_config("2d").effects.mu, atol=0.1)
+    assert "grasp kept in 440/440" in capsys.readouterr().out
+
+
+def test_cli_calibrate_bad_input_exits_2(tmp_path, capsys):
+    assert main(["calibrate", "--plant", "table", "--starts", "0"]) == 2
+    assert "--starts" in capsys.readouterr().err
+    assert main(["calibrate", "--plant", "table", "--out", str(tmp_path / "x.txt")]) == 2

@@ -1,0 +1,237 @@
+"""The MuJoCo hand: grasp, determinism, flags, calibrated effects, closed loop, CLI."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import postgrasp as pg
+
+mujoco = pytest.importorskip("mujoco")
+
+from postgrasp.calibration import calibrate  # noqa: E402
+from postgrasp.cli import main  # noqa: E402
+from postgrasp.plants import make_plant  # noqa: E402
+from postgrasp.plants.mujoco import HandParams, build_mjcf  # noqa: E402
+from postgrasp.plants.mujoco.plant import MujocoPlant  # noqa: E402
+
+
+def mujoco_config(task="tilt", noise=0.0, **options):
+    cfg = pg.paper_config(task)
+    return cfg.replace(plant=pg.PlantSpec(kind="mujoco", effect_error=0.0, noise_sd=noise, options=options))
+
+
+@pytest.fixture(scope="module")
+def plant():
+    p = make_plant(mujoco_config("2d"), seed=0)
+    p.reset()
+    return p
+
+
+@pytest.fixture(scope="module")
+def calibrated():
+    cfg = mujoco_config("2d", noise=0.1)
+    res = calibrate(MujocoPlant.from_config(cfg, seed=0), cfg, starts=6, walk=3, seed=0)
+    return cfg, res
+
+
+# ----------------------------------------------------------------------------- options
+
+
+def test_unknown_or_bad_options_name_the_field():
+    with pytest.raises(pg.ConfigError, match=r"plant\.options\.spool_radiuss"):
+        MujocoPlant.from_config(mujoco_config(spool_radiuss=[0.01] * 5))
+    with pytest.raises(pg.ConfigError, match=r"plant\.options\.coupling.*shape"):
+        MujocoPlant.from_config(mujoco_config(coupling=[0.012, 0.006, 0.003]))
+    with pytest.raises(pg.ConfigError, match=r"plant\.options\.object_mass.*> 0"):
+        MujocoPlant.from_config(mujoco_config(object_mass=-1.0))
+    with pytest.raises(pg.ConfigError, match=r"plant\.options\.cone"):
+        MujocoPlant.from_config(mujoco_config(cone="round"))
+
+
+def test_options_round_trip_and_the_mjcf_loads():
+    p = HandParams.from_options({"object_mass": 0.05, "coupling": [[0.012, 0.006, 0.003]] * 5})
+    assert p.object_mass == 0.05
+    assert HandParams.from_options(p.as_options()) == p
+    m = mujoco.MjModel.from_xml_string(build_mjcf(p))
+    assert m.ntendon == 5 and m.nu == 5
+    # eq. (1): tendon length is A_i . q_i
+    assert np.allclose(m.wrap_prm[: 3], [0.012, 0.006, 0.003])
+
+
+# ----------------------------------------------------------------------------- grasp
+
+
+def test_grasp_flags_at_the_reference_grasp(plant):
+    obs = plant.reset(seed=1)
+    info = obs.info
+    assert info["fingers_in_contact"] == 5 and info["in_contact"].all()
+    assert not info["palm_contact"]
+    assert np.all(info["normal_force"] > 0.2) and np.all(info["tension"] > 0.5)
+    assert info["margin"] > 1.0  # friction capacity is more than twice the weight
+    assert obs.pose.shape == (2,) and info["angles"].shape == (3,)
+    np.testing.assert_allclose(info["angles"], 0.0, atol=1e-9)  # the reference pose
+    assert info["displacement"] < 1e-6
+
+
+def test_grasp_holds_at_constant_references(plant):
+    plant.reset()
+    obs = plant.hold(2.0)
+    assert np.max(np.abs(obs.info["angles"])) < 0.02
+    assert obs.info["displacement"] < 0.05  # mm
+
+
+def test_payload_can_rise_25_percent(plant):
+    plant.reset()
+    for a in (1, 1, 7):  # away from the reference grasp too
+        plant.apply(a)
+    before = plant.observe().info["angles"]
+    plant.set_payload(1.25)
+    try:
+        settled = plant.hold(1.0).info["angles"]  # the heavier object sags a little, then holds
+        obs = plant.hold(2.0)
+    finally:
+        plant.set_payload(1.0)
+    assert obs.info["fingers_in_contact"] == 5 and not obs.info["palm_contact"]
+    assert np.max(np.abs(settled - before)) < 1.0
+    assert np.max(np.abs(obs.info["angles"] - settled)) < 0.05
+    assert obs.info["margin"] > 0.25
+
+
+def test_deterministic_and_save_restore_is_exact(plant):
+    plant.reset()
+    s = plant.save_state()
+    a = [plant.apply(x).info["angles"] for x in (1, 2, 9)]
+    plant.restore_state(s)
+    b = [plant.apply(x).info["angles"] for x in (1, 2, 9)]
+    np.testing.assert_array_equal(np.array(a), np.array(b))
+    other = MujocoPlant.from_config(mujoco_config("2d"), seed=5)
+    other.reset()
+    c = [other.apply(x).info["angles"] for x in (1, 2, 9)]
+    np.testing.assert_array_equal(np.array(a), np.array(c))
+
+
+def test_observation_noise_is_the_option(plant):
+    cfg = mujoco_config("tilt", noise=0.1)
+    p = MujocoPlant.from_config(cfg, seed=3)
+    seen = np.array([p.reset().pose[0] for _ in range(200)])
+    assert abs(seen.std() - 0.1) < 0.02 and abs(seen.mean()) < 0.03
+    obs = p.reset(seed=3)
+    assert obs.pose.shape == (1,)
+    np.testing.assert_allclose(obs.pose, obs.info["angles_observed"][:1])
+
+
+def test_refuses_bad_actions(plant):
+    plant.reset()
+    with pytest.raises(pg.PlantError, match="action index"):
+        plant.apply(11)
+    with pytest.raises(pg.PlantError, match="outside"):
+        for _ in range(20):
+            plant.apply(9)  # index +3, middle -3: little effect on the pose
+
+
+def test_relaxing_the_thumb_lowers_the_margin(plant):
+    obs = plant.reset()
+    margins, contacts = [obs.info["margin"]], []
+    for _ in range(15):  # thumb 45 -> 0 deg
+        obs = plant.apply(4)
+        margins.append(obs.info["margin"])
+        contacts.append(obs.info["fingers_in_contact"])
+    assert np.all(np.diff(margins) < 0)
+    assert margins[-1] < margins[0] - 3.0
+    assert min(contacts) < 5  # the pinky lets go on the way (a grasp flag, not a loss)
+    assert obs.info["in_contact"][:3].all()
+
+
+def test_pushing_with_the_thumb_beyond_the_reach_slips(plant):
+    plant.reset()
+    with pytest.raises(pg.PlantError, match="grasp lost"):
+        for _ in range(15):
+            plant.apply(1)  # thumb +3 deg each: the object is pushed out of the fingers
+
+
+# ----------------------------------------------------------------------------- calibrated effects
+
+
+def test_calibrated_effects_signs_and_magnitudes(calibrated):
+    cfg, res = calibrated
+    mu = res.mu
+    assert res.kept.tolist() == [6] * 11
+    assert abs(mu[0]).max() < 0.15  # the zero action
+    # tilt: the thumb tilts the object one way, index and middle the other; opposites are opposite
+    assert 0.6 < mu[1, 0] < 2.5 and -2.0 < mu[4, 0] < -0.5
+    assert -1.2 < mu[2, 0] < -0.25 and -1.2 < mu[3, 0] < -0.25
+    assert 0.25 < mu[5, 0] < 1.5 and 0.25 < mu[6, 0] < 1.5
+    assert mu[7, 0] > mu[1, 0] and mu[8, 0] < mu[4, 0]  # thumb and index combine
+    assert abs(mu[9, 0]) < 0.4 and abs(mu[10, 0]) < 0.4  # index vs middle: little tilt
+    # rotation follows the thumb against the fingers
+    assert mu[1, 1] < -0.1 and mu[4, 1] > 0.1
+    # grasp margin: the thumb carries it
+    assert res.margin_effect[1] > 0.2 and res.margin_effect[4] < -0.2
+    assert abs(res.margin_effect[2]) < 0.2
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+def test_closed_loop_tilt_converges_with_the_calibrated_table(calibrated):
+    cfg2, res = calibrated
+    cfg = mujoco_config("tilt", noise=0.1)
+    cfg = cfg.replace(effects=pg.EffectTable(res.mu[:, :1], axes=("tilt",)))
+    planner = pg.Planner(cfg)
+    plant = MujocoPlant.from_config(cfg, seed=0)
+    for target, seed in ((4.0, 1), (-4.0, 2)):
+        ep = pg.run_episode(planner, plant, [target], seed=seed)
+        assert ep.success, (target, ep.errors)
+        assert ep.steps < 20
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def test_cli_model_export(tmp_path, capsys):
+    out = tmp_path / "hand.xml"
+    assert main(["model", "export", str(out)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.nkey == 1 and m.nu == 5
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    assert d.ncon >= 5  # the keyframe is the settled grasp: the fingers touch the object
+    assert main(["model", "export", str(tmp_path / "hand.txt")]) == 2
+
+
+def test_cli_calibrate_mujoco_writes_a_config(tmp_path):
+    out = tmp_path / "t.toml"
+    assert main(["calibrate", "--config", "examples/mujoco-tilt.toml", "--starts", "2", "--walk", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    cfg = pg.io.config.load_config(out) if hasattr(pg, "io") else None
+    from postgrasp.io.config import load_config
+
+    cfg = load_config(out)
+    assert cfg.plant.kind == "mujoco" and cfg.effects.mu[1, 0] > 0.5
+
+
+@pytest.mark.slow
+def test_cli_render_writes_a_png(tmp_path):
+    out = tmp_path / "g.png"
+    r = subprocess.run([sys.executable, "-m", "postgrasp", "render", "--out", str(out), "--size", "120", "160",
+                        "--actions", "a1"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(str(out))
+    assert img.shape[:2] == (120, 320) and img[..., :3].std() > 0.05  # two panels, not blank
+
+
+def test_cli_reach(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["reach", "--config", "examples/mujoco-tilt-calibrated.toml", "--target", "3", "--trials", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    import json
+
+    doc = json.loads(out.read_text())
+    assert doc["summary"][0]["success_rate"] == 1.0
