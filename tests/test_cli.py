@@ -20,7 +20,7 @@ def test_reproduce_writes_everything(tmp_path):
     p = run("reproduce", "--trials", "2", "--out", str(out), "--seed", "4")
     assert p.returncode == 0, p.stderr
     names = {f.name for f in out.iterdir()}
-    assert names == {"results.json", "table2.md", "table3.md", "horizon.md", "fig1.png", "fig2.png"}
+    assert names == {"results.json", "table2.md", "table3.md", "horizon.md", "fig1.png", "fig2.png", "trials.jsonl"}
     doc = json.loads((out / "results.json").read_text())
     assert doc["repeats"] == 1 and doc["seed"] == 4 and doc["trials"] == 2
     assert doc["single_axis"][0]["final_error"]["sd"] == 0.0
@@ -104,3 +104,14 @@ def test_help_everywhere(capsys):
             main([*args, "--help"])
         assert e.value.code == 0
         assert "usage:" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_reproduce_same_numbers_for_any_executor(tmp_path):
+    docs = []
+    for extra in ([], ["--workers", "2"], ["--executor", "ray", "--workers", "2"]):
+        out = tmp_path / ("o" + "".join(extra))
+        p = run("reproduce", "--repeats", "2", "--trials", "4", "--quiet", "--out", str(out), *extra)
+        assert p.returncode == 0, p.stderr
+        docs.append(json.loads((out / "results.json").read_text()))
+    assert docs[0] == docs[1] == docs[2]

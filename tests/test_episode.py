@@ -33,3 +33,15 @@ def test_seeded_episodes_are_bit_reproducible():
     a = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [-10, 8], seed=42)
     b = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [-10, 8], seed=42)
     assert a.poses.tobytes() == b.poses.tobytes() and a.actions.tolist() == b.actions.tolist()
+
+
+def test_lockstep_batch_equals_single_episodes():
+    cfg = pg.paper_config("2d")
+    planner = pg.Planner(cfg)
+    targets = [[10, 5], [15, -8], [-10, 8], [0.2, 0.1]]
+    batch = pg.run_episodes(planner, [pg.TablePlant(cfg) for _ in targets], targets, seeds=[1, 2, 3, 4])
+    for t, seed, ep in zip(targets, [1, 2, 3, 4], batch):
+        one = pg.run_episode(planner, pg.TablePlant(cfg), t, seed=seed)
+        assert one.poses.tobytes() == ep.poses.tobytes()
+        assert one.actions.tolist() == ep.actions.tolist()
+        assert one.costs.tobytes() == ep.costs.tobytes()

@@ -4,7 +4,7 @@ Finite-action-set receding-horizon planning of motor references (Hu & Li).
 """
 
 from .costs import TERM_NAMES
-from .episode import Episode, run_episode
+from .episode import Episode, run_episode, run_episodes
 from .errors import ConfigError, InfeasibleError, PlantError, PostgraspError, SearchError
 from .metrics import Metrics, episode_metrics
 from .planner import Plan, Planner
@@ -40,4 +40,5 @@ __all__ = [
     "paper_config",
     "preset",
     "run_episode",
+    "run_episodes",
 ]

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .cliutil import Progress
+from .cliutil import Progress, add_executor_args, check_executor_args, interrupted_message
 from .cliutil import check_output_path as _check_output_path
 from .cliutil import write_atomic as _write_atomic
 from .errors import ConfigError, PostgraspError
@@ -27,6 +27,11 @@ EXAMPLES = {
     "reproduce": """examples:
   postgrasp reproduce                      # one run of the paper's protocol, to results/
   postgrasp reproduce --repeats 20 --seed 7 --out runs/r20
+  postgrasp reproduce --repeats 20 --workers 2           # local process pool
+  postgrasp reproduce --repeats 20 --executor ray --workers 2
+
+Finished trials are saved in DIR/trials.jsonl as they finish; after Ctrl-C,
+rerunning the same command resumes (--fresh starts over).
 """,
     "simulate": """examples:
   postgrasp simulate --preset paper-2d --target 15 -8
@@ -78,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--trials", type=int, default=20, metavar="N", help="trials per target (default 20, as the paper)")
     r.add_argument("--search", default="auto", metavar="METHOD", help="search method (default auto)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_executor_args(r)
 
     s = sub.add_parser(
         "simulate",
@@ -186,9 +192,24 @@ def cmd_reproduce(args) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", args.out, "exists and is not a folder")
 
+    check_executor_args(args)
+    from .executors import TrialStore
+
     t0 = time.perf_counter()
     specs = paper_protocol(args.repeats, args.seed, args.trials, args.search)
-    results = run_trials(specs, progress=Progress("reproduce", not args.quiet))
+    store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    try:
+        results = run_trials(
+            specs,
+            progress=Progress("reproduce", not args.quiet),
+            workers=args.workers,
+            executor=args.executor,
+            address=args.address,
+            store=store,
+        )
+    except KeyboardInterrupt:
+        print(interrupted_message("reproduce", store), file=sys.stderr)
+        return 130
     doc = aggregate(results, args.repeats, args.seed, args.trials)
     doc["search"] = args.search
     files: dict[str, bytes | str] = {
@@ -204,6 +225,7 @@ def cmd_reproduce(args) -> int:
     files["fig2.png"] = figure_png(fig2.episode, paper_config("2d"), "Fig. 2 — 2-D adjustment, target [15°, −8°]")
     for name, data in files.items():
         _write_atomic(out / name, data)
+    files["trials.jsonl"] = ""
     print(files["table2.md"])
     print(files["table3.md"])
     print(files["horizon.md"])

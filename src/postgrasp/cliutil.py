@@ -62,3 +62,35 @@ class Progress:
         elif pct // 10 != self.last // 10 or done == total:
             self.last = pct
             print(f"{self.label}: {done}/{total} trials ({pct} %)", file=sys.stderr, flush=True)
+
+
+def add_executor_args(parser) -> None:
+    """--workers, --executor, --address and --fresh, shared by the commands that run many trials."""
+    parser.add_argument("--workers", type=int, default=1, metavar="N", help="parallel workers (default 1: serial)")
+    parser.add_argument(
+        "--executor", default="local", metavar="NAME", help="local (process pool, default) or ray (pip extra 'ray')"
+    )
+    parser.add_argument("--address", metavar="ADDR", help="Ray cluster address (default: start a local Ray instance)")
+    parser.add_argument(
+        "--fresh", action="store_true", help="ignore trials saved by an earlier run in the output folder; start over"
+    )
+
+
+def check_executor_args(args) -> None:
+    """Validate the executor arguments before any work starts."""
+    from .executors import EXECUTORS
+
+    if args.workers < 1:
+        raise ConfigError("--workers", args.workers, "must be >= 1")
+    if args.executor not in EXECUTORS:
+        raise ConfigError("--executor", args.executor, f"must be one of {', '.join(EXECUTORS)}")
+    if args.address and args.executor != "ray":
+        raise ConfigError("--address", args.address, "is for --executor ray")
+
+
+def interrupted_message(command: str, store) -> str:
+    """What to tell a user whose run was interrupted."""
+    return (
+        f"postgrasp {command}: interrupted; {len(store.done)} of {store.total} trials are saved in {store.path}; "
+        "rerun the same command to resume"
+    )

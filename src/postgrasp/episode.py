@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Callable
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -13,7 +13,7 @@ from .planner import Plan, Planner
 from .plants.base import Plant, SeedLike
 from .problem import check_pose
 
-__all__ = ["Episode", "run_episode"]
+__all__ = ["Episode", "run_episode", "run_episodes"]
 
 
 @dataclass(frozen=True)
@@ -32,9 +32,11 @@ class Episode:
     costs : ndarray, shape (K,)
         Planned cost J of each decision.
     terms : ndarray, shape (K, 5)
-        Per-term planned cost of each decision, columns :data:`postgrasp.costs.TERM_NAMES`.
+        Per-term planned cost of each decision, columns :data:`postgrasp.costs.TERM_NAMES`
+        (empty, shape (0, 5), when the run was asked not to record them).
     latencies : ndarray, shape (K,)
-        Wall time of each decision, seconds.
+        Wall time of each decision, seconds (in a lock-step batch: the batch's time
+        divided by the number of decisions in it).
     success : bool
         The stop was ``‖s_d − s_K‖ < threshold``.
     reason : str
@@ -67,6 +69,116 @@ class Episode:
         return np.linalg.norm(self.target - self.poses, axis=1)
 
 
+@dataclass
+class _Run:
+    target: np.ndarray
+    poses: list = field(default_factory=list)
+    motors: list = field(default_factory=list)
+    actions: list = field(default_factory=list)
+    costs: list = field(default_factory=list)
+    terms: list = field(default_factory=list)
+    latencies: list = field(default_factory=list)
+    reason: str | None = None
+
+    @property
+    def previous(self) -> int | None:
+        return self.actions[-1] if self.actions else None
+
+
+def run_episodes(
+    planner: Planner,
+    plants: Sequence[Plant],
+    targets: Sequence,
+    seeds: Sequence[SeedLike] | None = None,
+    *,
+    threshold: float | None = None,
+    max_steps: int | None = None,
+    record_terms: bool = True,
+    on_step: Callable[[int, int, Plan, object], None] | None = None,
+) -> list[Episode]:
+    """Close B loops in lock step, planning the B decisions of each step in one batch.
+
+    Episode b is the same as ``run_episode(planner, plants[b], targets[b], seeds[b])``.
+
+    Parameters
+    ----------
+    planner : Planner
+    plants : sequence of Plant
+        One plant per episode (distinct objects).
+    targets : sequence of array_like, each shape (D,)
+    seeds : sequence, optional
+        Passed to ``plants[b].reset(seed=...)``.
+    threshold, max_steps : optional
+        Override the config's task (1.0°/1.5° and 50 in the paper).
+    record_terms : bool
+        Record the per-term cost of each decision (costs a breakdown per decision).
+    on_step : callable, optional
+        ``on_step(b, k, plan, observation)`` after each action of episode b.
+    """
+    cfg = planner.cfg
+    runs = [_Run(check_pose("target", t, cfg.n_axes)) for t in targets]
+    seeds = [None] * len(runs) if seeds is None else list(seeds)
+    thr = cfg.task.threshold if threshold is None else float(threshold)
+    kmax = cfg.task.max_steps if max_steps is None else int(max_steps)
+    for run, plant, seed in zip(runs, plants, seeds):
+        obs = plant.reset(seed=seed)
+        run.poses.append(np.asarray(obs.pose, dtype=float))
+        run.motors.append(np.asarray(obs.motors, dtype=float))
+    for k in range(kmax + 1):
+        active = []
+        for b, run in enumerate(runs):
+            if run.reason is not None:
+                continue
+            if np.linalg.norm(run.target - run.poses[-1]) < thr:
+                run.reason = "success"
+            elif k == kmax:
+                run.reason = "max_steps"
+            else:
+                active.append(b)
+        if not active:
+            break
+        t0 = time.perf_counter()
+        if len(active) == 1:
+            r = runs[active[0]]
+            plans = [planner.plan(r.poses[-1], r.motors[-1], r.target, r.previous)]
+        else:
+            plans = planner.plan_batch(
+                [runs[b].poses[-1] for b in active],
+                [runs[b].motors[-1] for b in active],
+                [runs[b].target for b in active],
+                [runs[b].previous for b in active],
+            )
+        dt = (time.perf_counter() - t0) / len(active)
+        for b, plan in zip(active, plans):
+            run = runs[b]
+            obs = plants[b].apply(plan.first)
+            run.actions.append(plan.first)
+            run.costs.append(plan.cost)
+            if record_terms:
+                run.terms.append([plan.terms[n] for n in TERM_NAMES])
+            run.latencies.append(dt)
+            run.poses.append(np.asarray(obs.pose, dtype=float))
+            run.motors.append(np.asarray(obs.motors, dtype=float))
+            if on_step is not None:
+                on_step(b, k, plan, obs)
+    return [
+        Episode(
+            target=run.target,
+            poses=np.array(run.poses),
+            motors=np.array(run.motors),
+            actions=np.array(run.actions, dtype=int),
+            costs=np.array(run.costs),
+            terms=np.array(run.terms).reshape(-1, len(TERM_NAMES)),
+            latencies=np.array(run.latencies),
+            success=run.reason == "success",
+            reason=str(run.reason),
+            threshold=thr,
+            sigma=cfg.actions.sigma,
+        )
+        for run in runs
+    ]
+
+
 def run_episode(
     planner: Planner,
     plant: Plant,
@@ -96,47 +208,7 @@ def run_episode(
     -------
     Episode
     """
-    cfg = planner.cfg
-    tgt = check_pose("target", target, cfg.n_axes)
-    thr = cfg.task.threshold if threshold is None else float(threshold)
-    kmax = cfg.task.max_steps if max_steps is None else int(max_steps)
-    obs = plant.reset(seed=seed)
-    poses = [np.asarray(obs.pose, dtype=float)]
-    motors = [np.asarray(obs.motors, dtype=float)]
-    actions: list[int] = []
-    costs: list[float] = []
-    terms: list[list[float]] = []
-    lat: list[float] = []
-    previous: int | None = None
-    reason = "max_steps"
-    for k in range(kmax + 1):
-        if np.linalg.norm(tgt - poses[-1]) < thr:
-            reason = "success"
-            break
-        if k == kmax:
-            break
-        t0 = time.perf_counter()
-        plan = planner.plan(poses[-1], motors[-1], tgt, previous)
-        lat.append(time.perf_counter() - t0)
-        obs = plant.apply(plan.first)
-        previous = plan.first
-        actions.append(plan.first)
-        costs.append(plan.cost)
-        terms.append([plan.terms[n] for n in TERM_NAMES])
-        poses.append(np.asarray(obs.pose, dtype=float))
-        motors.append(np.asarray(obs.motors, dtype=float))
-        if on_step is not None:
-            on_step(k, plan, obs)
-    return Episode(
-        target=tgt,
-        poses=np.array(poses),
-        motors=np.array(motors),
-        actions=np.array(actions, dtype=int),
-        costs=np.array(costs),
-        terms=np.array(terms).reshape(-1, len(TERM_NAMES)),
-        latencies=np.array(lat),
-        success=reason == "success",
-        reason=reason,
-        threshold=thr,
-        sigma=cfg.actions.sigma,
-    )
+    hook = None if on_step is None else (lambda b, k, plan, obs: on_step(k, plan, obs))
+    return run_episodes(
+        planner, [plant], [target], [seed], threshold=threshold, max_steps=max_steps, on_step=hook
+    )[0]

@@ -15,7 +15,7 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from .episode import Episode, run_episode
+from .episode import Episode, run_episode, run_episodes
 from .metrics import METRIC_NAMES, episode_metrics
 from .planner import Planner
 from .plants.table import TablePlant
@@ -26,6 +26,7 @@ __all__ = [
     "TrialResult",
     "paper_protocol",
     "run_trial",
+    "run_chunk",
     "run_trials",
     "aggregate",
     "PAPER_TABLE2",
@@ -84,25 +85,46 @@ class TrialResult:
     episode: Episode | None = None
 
 
-_PLANNERS: dict[tuple[str, int, str], tuple[Planner, TablePlant]] = {}
+_PLANNERS: dict[tuple[str, int, str], Planner] = {}
 
 
-def _planner_and_plant(task: str, horizon: int, search: str) -> tuple[Planner, TablePlant]:
+def _planner(task: str, horizon: int, search: str) -> Planner:
     key = (task, horizon, search)
     if key not in _PLANNERS:
-        cfg = paper_config(task, horizon=horizon)
-        _PLANNERS[key] = (Planner(cfg, search=search), TablePlant(cfg))
+        _PLANNERS[key] = Planner(paper_config(task, horizon=horizon), search=search)
     return _PLANNERS[key]
 
 
-def run_trial(spec: TrialSpec) -> TrialResult:
-    """Run one trial of the protocol."""
-    planner, plant = _planner_and_plant(spec.task, spec.horizon, spec.search)
-    ep = run_episode(planner, plant, spec.target, seed=np.random.SeedSequence(spec.seed, spawn_key=spec.key))
+def _trial_metrics(ep: Episode) -> dict:
     metrics = episode_metrics(ep).as_dict()
     metrics["motor_min"] = float(ep.motors.min())
     metrics["motor_max"] = float(ep.motors.max())
-    return TrialResult(spec, metrics, ep if spec.keep_episode else None)
+    return metrics
+
+
+def run_chunk(specs: Sequence[TrialSpec]) -> list[dict]:
+    """Run trials that share (task, horizon, search) in lock step; their metrics, in order.
+
+    Each trial's result is the same as :func:`run_trial`'s, to the bit.
+    """
+    if not specs:
+        return []
+    first = specs[0]
+    if any((s.task, s.horizon, s.search) != (first.task, first.horizon, first.search) for s in specs):
+        raise ValueError("a chunk must share task, horizon and search")
+    planner = _planner(first.task, first.horizon, first.search)
+    plants = [TablePlant(planner.cfg) for _ in specs]
+    seeds = [np.random.SeedSequence(s.seed, spawn_key=s.key) for s in specs]
+    episodes = run_episodes(planner, plants, [s.target for s in specs], seeds, record_terms=False)
+    return [_trial_metrics(ep) for ep in episodes]
+
+
+def run_trial(spec: TrialSpec) -> TrialResult:
+    """Run one trial of the protocol (with its episode if ``spec.keep_episode``)."""
+    planner = _planner(spec.task, spec.horizon, spec.search)
+    plant = TablePlant(planner.cfg)
+    ep = run_episode(planner, plant, spec.target, seed=np.random.SeedSequence(spec.seed, spawn_key=spec.key))
+    return TrialResult(spec, _trial_metrics(ep), ep if spec.keep_episode else None)
 
 
 def paper_protocol(repeats: int = 1, seed: int = 0, trials: int = TRIALS, search: str = "auto") -> list[TrialSpec]:
@@ -122,14 +144,16 @@ def paper_protocol(repeats: int = 1, seed: int = 0, trials: int = TRIALS, search
 def run_trials(
     specs: Sequence[TrialSpec],
     progress: Callable[[int, int], None] | None = None,
+    **executor_options,
 ) -> list[TrialResult]:
-    """Run trials one after the other in this process (the serial executor)."""
-    out = []
-    for n, spec in enumerate(specs, 1):
-        out.append(run_trial(spec))
-        if progress is not None:
-            progress(n, len(specs))
-    return out
+    """Run trials with an executor (default: serial, in this process); results in ``specs`` order.
+
+    Keyword options go to :func:`postgrasp.executors.run_specs` (``workers``,
+    ``executor``, ``address``, ``store``).
+    """
+    from .executors import run_specs
+
+    return run_specs(specs, progress=progress, **executor_options)
 
 
 def _stat(values: Iterable[float]) -> dict[str, float]:

@@ -143,6 +143,53 @@ class Planner:
             nodes=result.nodes,
             _breakdown=lambda: evaluate_sequence(cfg, terms, s, m, t, seq, previous),
         )
+    def plan_batch(self, poses, motors, targets, previous) -> list[Plan]:
+        """Plan B independent decisions at once (faster where the search supports it).
+
+        Parameters
+        ----------
+        poses : array_like, shape (B, D)
+        motors : array_like, shape (B, M)
+        targets : array_like, shape (B, D)
+        previous : sequence of (int or None), length B
+
+        Returns
+        -------
+        list of Plan
+            Plan b equals ``plan(poses[b], motors[b], targets[b], previous[b])``.
+        """
+        D, M, A = self.model.n_axes, self.model.n_motors, self.model.n_actions
+        P = _batch("poses", poses, D)
+        Mo = _batch("motors", motors, M)
+        T = _batch("targets", targets, D)
+        prev = list(previous)
+        if not (P.shape[0] == Mo.shape[0] == T.shape[0] == len(prev)):
+            raise ConfigError("previous", len(prev), "batch inputs must all have the same length B")
+        for p in prev:
+            if p is not None and not (isinstance(p, (int, np.integer)) and 0 <= p < A):
+                raise ConfigError("previous", p, f"must be None or an action index in 0..{A - 1}")
+        results = self.search.solve_batch(P, Mo, T, prev)
+        cfg, terms, name = self.cfg, self.model.terms, self.search.name
+        return [
+            Plan(
+                actions=r.sequence,
+                cost=r.cost,
+                method=name,
+                nodes=r.nodes,
+                _breakdown=(lambda b=b, r=r: evaluate_sequence(cfg, terms, P[b], Mo[b], T[b], r.sequence, prev[b])),
+            )
+            for b, r in enumerate(results)
+        ]
+
+
+def _batch(name: str, value, width: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != width:
+        raise ConfigError(name, list(arr.shape), f"must have shape (B, {width})")
+    if not np.isfinite(arr).all():
+        raise ConfigError(name, "...", "must contain only finite numbers")
+    return arr
+
 
 def _vector(name: str, value, size: int, what: str) -> np.ndarray:
     """A finite float64 vector of length ``size`` (a fast path for ndarrays)."""

@@ -59,10 +59,21 @@ class Model:
         self.constant_table = True
 
     def stage_cost(self, target, pose_next, motors_next, action, previous) -> np.ndarray:
-        """Sum of the weighted stage costs of all terms, shape (N,)."""
-        total = self.terms[0].stage(target, pose_next, motors_next, action, previous)
-        for t in self.terms[1:]:
-            total = total + t.stage(target, pose_next, motors_next, action, previous)
+        """Sum of the weighted stage costs of all terms, shape (N,).
+
+        The motor-limit and grasp-margin terms are skipped when no candidate is
+        inside their margin (they are exactly zero there).
+        """
+        pose_t, mag_t, lim_t, grasp_t, sw_t = self.terms
+        total = pose_t.stage(target, pose_next, motors_next, action, previous)
+        total = total + mag_t.per_action[action]
+        total = total + sw_t.table[previous, action]
+        if lim_t.weight > 0 and motors_next.size:
+            if motors_next.min() < lim_t.low or motors_next.max() > lim_t.high:
+                total = total + lim_t.stage(target, pose_next, motors_next, action, previous)
+        if grasp_t.weight > 0 and grasp_t.support.size and motors_next.size:
+            if motors_next[:, grasp_t.support].min() < grasp_t.floor.max():
+                total = total + grasp_t.stage(target, pose_next, motors_next, action, previous)
         return total
 
     def feasible(self, motors: np.ndarray) -> np.ndarray:

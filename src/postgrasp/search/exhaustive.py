@@ -52,7 +52,7 @@ class Exhaustive(SearchMethod):
         for h in range(H):
             seqs[:, h] = (idx // A ** (H - 1 - h)) % A
         cm = np.cumsum(m.mu[seqs], axis=1)  # (N, H, D): Σ_{j<=h} μ
-        self.S1 = cm.sum(axis=1)  # (N, D)
+        self.S1T = np.ascontiguousarray(cm.sum(axis=1).T)  # (D, N): Σ_h Σ_{j<=h} μ
         S2 = np.einsum("nhd,de,nhe->n", cm, m.Q, cm)
         sig2 = np.einsum("am,am->a", m.sigma, m.sigma)
         mag = w.magnitude * sig2[seqs].sum(axis=1)
@@ -80,29 +80,73 @@ class Exhaustive(SearchMethod):
         self.H = H
         mt = m.terms
         self.limit_term, self.grasp_term = mt[2], mt[3]
+        self.floors = dict(zip(mt[3].support.tolist(), mt[3].floor.tolist()))
 
     # -------------------------------------------------------------- per state
 
-    def _costs(self, pose, motors, target, previous) -> np.ndarray:
+    # Row b of the batch computation and the single-state computation perform the same
+    # IEEE operations in the same order (scalars in Python floats, arrays elementwise), so a
+    # batch result equals the single-state result to the bit, whatever the batch size.
+
+    def _cost_single(self, pose, motors, target, previous) -> np.ndarray:
         m = self.model
         w = m.weights
-        e = target - pose
-        qe = m.Q @ e
-        cost = self.static + w.pose * (self.H * float(e @ qe))
-        for d in range(e.shape[0]):
-            cost = cost - (2.0 * w.pose * qe[d]) * self.S1[:, d]
+        e = [float(target[d]) - float(pose[d]) for d in range(pose.shape[0])]
+        D = len(e)
+        qe = []
+        for d in range(D):
+            acc = 0.0
+            for k in range(D):
+                acc = acc + float(m.Q[d, k]) * e[k]
+            qe.append(acc)
+        eqe = 0.0
+        for d in range(D):
+            eqe = eqe + e[d] * qe[d]
+        cost = self.static + w.pose * self.H * eqe
+        for d in range(D):
+            cost = cost - (2.0 * w.pose * qe[d]) * self.S1T[d]
         prev = m.previous_index(previous)
         if prev >= 0:
-            cost = (cost.reshape(-1, self.block) + self.first_switch[prev][:, None]).reshape(-1)
+            cost.reshape(m.n_actions, self.block)[...] += self.first_switch[prev][:, None]
+        self._add_motor_terms(cost, motors)
+        return cost
+
+    def _cost_batch(self, poses, motors, targets, previous) -> np.ndarray:
+        m = self.model
+        w = m.weights
+        B, D = poses.shape
+        e = targets - poses
+        qe = np.zeros((B, D))
+        for d in range(D):
+            acc = np.zeros(B)
+            for k in range(D):
+                acc = acc + float(m.Q[d, k]) * e[:, k]
+            qe[:, d] = acc
+        eqe = np.zeros(B)
+        for d in range(D):
+            eqe = eqe + e[:, d] * qe[:, d]
+        cost = self.static[None, :] + (w.pose * self.H * eqe)[:, None]
+        for d in range(D):
+            cost = cost - (2.0 * w.pose * qe[:, d])[:, None] * self.S1T[d][None, :]
+        for b in range(B):
+            prev = m.previous_index(previous[b])
+            if prev >= 0:
+                cost[b].reshape(m.n_actions, self.block)[...] += self.first_switch[prev][:, None]
+            self._add_motor_terms(cost[b], motors[b])
+        return cost
+
+    def _add_motor_terms(self, cost: np.ndarray, motors: np.ndarray) -> None:
+        """Add P_lim, P_stab and infeasibility (inf) in place, for motors that can reach a margin."""
+        m = self.model
         lo_r, hi_r = self.reach
         lim, gr = self.limit_term, self.grasp_term
-        floors = dict(zip(gr.support.tolist(), gr.floor.tolist()))
         for j in range(m.n_motors):
             mj = float(motors[j])
             low, high = mj + lo_r[j], mj + hi_r[j]
             limit_active = lim.weight > 0 and (low < lim.low or high > lim.high)
             feas_active = low < m.lower or high > m.upper
-            grasp_active = j in floors and gr.weight > 0 and low < floors[j]
+            floor = self.floors.get(j)
+            grasp_active = floor is not None and gr.weight > 0 and low < floor
             if not (limit_active or feas_active or grasp_active):
                 continue
             x = mj + self.trajectories[j]  # (T_j, H)
@@ -112,12 +156,11 @@ class Exhaustive(SearchMethod):
                 over = np.maximum(0.0, x - lim.high) / lim.margin
                 pen += lim.weight * ((under * under).sum(axis=1) + (over * over).sum(axis=1))
             if grasp_active:
-                short = np.maximum(0.0, floors[j] - x) / gr.step
+                short = np.maximum(0.0, floor - x) / gr.step
                 pen += gr.weight * (short * short).sum(axis=1)
             if feas_active:
                 pen[np.any((x < m.lower) | (x > m.upper), axis=1)] = np.inf
-            cost = cost + pen[self.trajectory_of[j]]
-        return cost
+            cost += pen[self.trajectory_of[j]]
 
     def _result(self, cost: np.ndarray) -> SearchResult:
         idx = pick_first_min(cost)
@@ -126,10 +169,11 @@ class Exhaustive(SearchMethod):
         return SearchResult(seq, float(cost[idx]), int(cost.size))
 
     def solve(self, pose, motors, target, previous):
-        return self._result(self._costs(pose, motors, target, previous))
+        return self._result(self._cost_single(pose, motors, target, previous))
 
     def solve_batch(self, poses, motors, targets, previous):
-        return [self._result(self._costs(poses[b], motors[b], targets[b], previous[b])) for b in range(len(poses))]
+        cost = self._cost_batch(np.asarray(poses), np.asarray(motors), np.asarray(targets), list(previous))
+        return [self._result(row) for row in cost]
 
 
 class LevelExhaustive(SearchMethod):

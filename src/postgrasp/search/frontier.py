@@ -17,6 +17,9 @@ import numpy as np
 
 from .base import TIE_RTOL, Model, SearchResult, pick_first_min, tie_tolerance
 
+#: Frontiers up to this size are not merged (the merge costs more than it saves); see benchmarks/.
+MERGE_ABOVE = 128
+
 
 def level_search(
     model: Model,
@@ -72,8 +75,9 @@ def level_search(
             _infeasible()
         if codes is not None:
             kn = key[par] + codes[act]
-            chosen = _merge(kn * A + act, Gn)
-            par, act, sn, cn, Gn, kn = par[chosen], act[chosen], sn[chosen], cn[chosen], Gn[chosen], kn[chosen]
+            if Gn.shape[0] > MERGE_ABOVE:  # merging pays off only on larger frontiers; both are exact
+                chosen = _merge(kn * A + act, Gn)
+                par, act, sn, cn, Gn, kn = par[chosen], act[chosen], sn[chosen], cn[chosen], Gn[chosen], kn[chosen]
             key = kn
         s, c, G, last = sn, cn, Gn, act
         parents.append(par)

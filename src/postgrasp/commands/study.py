@@ -1,0 +1,116 @@
+"""``postgrasp study horizon``: the paper's horizon comparison, extended to any horizons."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..cliutil import Progress, add_executor_args, check_executor_args, interrupted_message, write_atomic
+from ..errors import ConfigError
+
+EXAMPLES = """examples:
+  postgrasp study horizon                                  # H = 1 2 3 4 6 8 10, one repeat
+  postgrasp study horizon --horizons 1 3 6 --repeats 17 --workers 2 --out runs/h
+  postgrasp study horizon --executor ray --address auto    # on an existing Ray cluster
+
+Writes DIR/horizon_study.json, .md and .png; finished trials are saved in
+DIR/trials.jsonl as they finish, and rerunning the same command resumes.
+"""
+
+
+def register(sub, parser_class, formatter_class) -> None:
+    st = sub.add_parser(
+        "study",
+        help="studies beyond the paper (the horizon study)",
+        description="Studies beyond the paper's protocol.",
+        epilog=EXAMPLES,
+        formatter_class=formatter_class,
+    )
+    ssub = st.add_subparsers(dest="study", metavar="STUDY", parser_class=parser_class)
+    h = ssub.add_parser(
+        "horizon",
+        help="switches, steps, energy, errors, success and decision latency per horizon, both tasks",
+        description="Run the paper's protocol (both tasks, all targets, 20 trials each) at every horizon "
+        "and report per horizon: switches, steps, action energy, final and average error, success rate "
+        "and decision latency (median and p99, one decision at a time on one core).",
+        epilog=EXAMPLES,
+        formatter_class=formatter_class,
+    )
+    h.add_argument("--horizons", type=int, nargs="+", default=[1, 2, 3, 4, 6, 8, 10], metavar="H")
+    h.add_argument("--repeats", type=int, default=1, metavar="R", help="independent runs of the protocol (default 1)")
+    h.add_argument("--trials", type=int, default=20, metavar="N", help="trials per target (default 20)")
+    h.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
+    h.add_argument("--search", default="auto", metavar="METHOD", help="search method (default auto)")
+    h.add_argument("--out", default="results/horizon", metavar="DIR", help="output folder (default results/horizon)")
+    h.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_executor_args(h)
+    h.set_defaults(func=cmd_study_horizon)
+    st.set_defaults(func=lambda args: _need_study(st))
+
+
+def _need_study(parser) -> int:
+    parser.print_help(sys.stderr)
+    return 2
+
+
+def cmd_study_horizon(args) -> int:
+    from ..executors import TrialStore, run_specs
+    from ..problem import SEARCH_METHODS
+    from ..studies import horizon_markdown, horizon_plot, horizon_specs, horizon_summary, measure_latency
+
+    for h in args.horizons:
+        if h < 1:
+            raise ConfigError("--horizons", h, "every horizon must be >= 1")
+    if len(set(args.horizons)) != len(args.horizons):
+        raise ConfigError("--horizons", args.horizons, "must not repeat a horizon")
+    for name in ("repeats", "trials"):
+        if getattr(args, name) < 1:
+            raise ConfigError(f"--{name}", getattr(args, name), "must be >= 1")
+    if args.seed < 0:
+        raise ConfigError("--seed", args.seed, "must be >= 0")
+    if args.search not in SEARCH_METHODS:
+        raise ConfigError("--search", args.search, f"must be one of {', '.join(SEARCH_METHODS)}")
+    check_executor_args(args)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", args.out, "exists and is not a folder")
+    horizons = sorted(args.horizons)
+    # Fail early (before any trial) if a method cannot run at some horizon.
+    from ..experiments import _planner
+
+    for H in horizons:
+        _planner("2d", H, args.search)
+
+    t0 = time.perf_counter()
+    specs = horizon_specs(horizons, args.repeats, args.seed, args.trials, args.search)
+    store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    try:
+        results = run_specs(
+            specs,
+            workers=args.workers,
+            executor=args.executor,
+            address=args.address,
+            store=store,
+            progress=Progress("study horizon", not args.quiet),
+        )
+    except KeyboardInterrupt:
+        print(interrupted_message("study horizon", store), file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print("study horizon: measuring decision latency, one decision at a time", file=sys.stderr)
+    latencies = {(task, H): measure_latency(task, H, args.search, args.seed) for task in ("tilt", "2d") for H in horizons}
+    doc = horizon_summary(results, horizons, args.repeats, args.seed, args.trials, latencies)
+    doc["search"] = args.search
+    md = horizon_markdown(doc)
+    files = {
+        "horizon_study.json": json.dumps(doc, indent=2) + "\n",
+        "horizon_study.md": md,
+        "horizon_study.png": horizon_plot(doc),
+    }
+    for name, data in files.items():
+        write_atomic(out / name, data)
+    print(md)
+    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(files)} and trials.jsonl to {out}/")
+    return 0

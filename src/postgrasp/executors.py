@@ -1,0 +1,197 @@
+"""Executors for many trials: serial, a local process pool, or a Ray cluster; and a resumable store.
+
+Whatever runs the trials, every trial draws from its own seed stream
+(``SeedSequence(seed, spawn_key=key)``), chunks are formed the same way, and
+results are put back in the order of the specs, so the numbers are identical to
+the bit for any executor and any number of workers.
+
+Trials are written to the store as their chunk finishes; a rerun with the same
+specs skips the trials already in the store, so an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+from .errors import ConfigError
+from .experiments import TrialResult, TrialSpec, run_chunk
+
+__all__ = ["EXECUTORS", "TrialStore", "chunks_of", "run_specs", "signature"]
+
+EXECUTORS = ("local", "ray")
+#: Trials per chunk (one lock-step batch).
+CHUNK = 20
+
+
+def signature(specs: Sequence[TrialSpec]) -> str:
+    """A digest of what defines a run: the specs and the package version."""
+    from . import __version__
+
+    h = hashlib.sha256(__version__.encode())
+    for s in specs:
+        h.update(repr((s.task, s.horizon, s.target, s.seed, s.key, s.group, s.search)).encode())
+    return h.hexdigest()[:16]
+
+
+class TrialStore:
+    """Finished trials as JSON lines: a header with the run's signature, then one line per trial.
+
+    A line cut short by a killed process is ignored when the store is read.
+    """
+
+    def __init__(self, path: str | Path, specs: Sequence[TrialSpec], fresh: bool = False):
+        self.path = Path(path)
+        self.sig = signature(specs)
+        self.total = len(specs)
+        self.done: dict[int, dict] = {}
+        if self.path.exists() and not fresh:
+            self._load()
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.path, "w", encoding="utf-8") as fh:
+                fh.write(json.dumps({"postgrasp_trials": 1, "signature": self.sig, "total": self.total}) + "\n")
+
+    def _load(self) -> None:
+        with open(self.path, encoding="utf-8") as fh:
+            lines = fh.read().split("\n")
+        try:
+            head = json.loads(lines[0])
+        except (json.JSONDecodeError, IndexError):
+            raise ConfigError("--out", str(self.path.parent), f"{self.path.name} is not a postgrasp trial store") from None
+        if head.get("signature") != self.sig:
+            raise ConfigError(
+                "--out",
+                str(self.path.parent),
+                f"{self.path.name} holds trials of a different run; use another --out, or --fresh to start over",
+            )
+        for line in lines[1:]:
+            if not line:
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # the line in flight when a run was killed
+            self.done[int(row["i"])] = row["m"]
+
+    def add(self, rows: Iterable[tuple[int, dict]]) -> None:
+        """Append finished trials and flush them to disk."""
+        rows = list(rows)
+        with open(self.path, "a", encoding="utf-8") as fh:
+            for i, metrics in rows:
+                fh.write(json.dumps({"i": i, "m": metrics}) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        for i, metrics in rows:
+            self.done[i] = metrics
+
+
+def chunks_of(specs: Sequence[TrialSpec], todo: Iterable[int], size: int = CHUNK) -> list[list[int]]:
+    """Group spec indices into chunks sharing (task, horizon, search), in spec order."""
+    groups: dict[tuple, list[int]] = {}
+    for i in todo:
+        s = specs[i]
+        groups.setdefault((s.task, s.horizon, s.search), []).append(i)
+    out = []
+    for idx in groups.values():
+        out.extend(idx[k : k + size] for k in range(0, len(idx), size))
+    return out
+
+
+def _run_indexed(specs: list[TrialSpec]) -> list[dict]:
+    return run_chunk(specs)
+
+
+def run_specs(
+    specs: Sequence[TrialSpec],
+    *,
+    workers: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    store: TrialStore | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[TrialResult]:
+    """Run every spec not already in ``store``; return all results in spec order.
+
+    Parameters
+    ----------
+    workers : int
+        Processes (local) or CPUs (Ray) to use; 1 runs serially in this process.
+    executor : {"local", "ray"}
+        ``"ray"`` needs the ``ray`` extra; ``address`` joins an existing cluster
+        (otherwise a local Ray instance is started).
+    store : TrialStore, optional
+        Where finished trials are written as they finish (and read from on resume).
+    """
+    if executor not in EXECUTORS:
+        raise ConfigError("--executor", executor, f"must be one of {', '.join(EXECUTORS)}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError("--workers", workers, "must be an integer >= 1")
+    done: dict[int, dict] = dict(store.done) if store is not None else {}
+    todo = [i for i in range(len(specs)) if i not in done]
+    chunks = chunks_of(specs, todo)
+    total = len(specs)
+
+    def finished(idx: list[int], metrics: list[dict]) -> None:
+        rows = list(zip(idx, metrics))
+        if store is not None:
+            store.add(rows)
+        done.update(rows)
+        if progress is not None:
+            progress(len(done), total)
+
+    if progress is not None and done:
+        progress(len(done), total)
+    if executor == "ray":
+        _run_ray(specs, chunks, workers, address, finished)
+    elif workers == 1 or len(chunks) <= 1:
+        for idx in chunks:
+            finished(idx, run_chunk([specs[i] for i in idx]))
+    else:
+        _run_pool(specs, chunks, workers, finished)
+    return [TrialResult(specs[i], done[i]) for i in range(len(specs))]
+
+
+def _run_pool(specs, chunks, workers, finished) -> None:
+    # fork (Linux) needs no importable __main__ and starts at once; spawn elsewhere.
+    method = "fork" if sys.platform.startswith("linux") else "spawn"
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context(method))
+    try:
+        pending = {pool.submit(_run_indexed, [specs[i] for i in idx]): idx for idx in chunks}
+        while pending:
+            ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in ready:
+                finished(pending.pop(fut), fut.result())
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_ray(specs, chunks, workers, address, finished) -> None:
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise ConfigError("--executor", "ray", "needs the ray extra: pip install 'postgrasp[ray]'") from None
+    started = False
+    if not ray.is_initialized():
+        kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+        if address:
+            ray.init(address=address, **kwargs)
+        else:
+            ray.init(num_cpus=workers, **kwargs)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(_run_indexed)
+        pending = {remote.remote([specs[i] for i in idx]): idx for idx in chunks}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                finished(pending.pop(ref), ray.get(ref))
+    finally:
+        if started:
+            ray.shutdown()
