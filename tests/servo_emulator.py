@@ -27,8 +27,9 @@ The module also holds :class:`Rig`, the test bench that closes the loop: the
 emulator's goal positions drive a postgrasp plant's motor references, and the
 plant's pose is streamed as JSON over UDP on 127.0.0.1, as a tracker would.
 
-Run standalone (``python tests/servo_emulator.py --ids 1 2 3 4 5``) it prints
-the port path and serves until killed.
+Run standalone (``python tests/servo_emulator.py --ids 1 2 3 4 5``, or
+``--hand hand.toml --udp-port 9870`` for the whole rig in its own process) it
+prints the port path and serves until its stdin closes.
 """
 
 from __future__ import annotations
@@ -498,22 +499,6 @@ class Rig:
         self.stop()
 
 
-if __name__ == "__main__":  # pragma: no cover
-    import argparse
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ids", type=int, nargs="+", default=[1, 2, 3, 4, 5])
-    ap.add_argument("--position", type=int, default=1536, help="initial position of every servo, ticks")
-    args = ap.parse_args()
-    emu = ServoEmulator(args.ids, {i: args.position for i in args.ids}).start()
-    print(emu.port, flush=True)
-    try:
-        while True:
-            time.sleep(1)
-    except KeyboardInterrupt:
-        emu.stop()
-
-
 # ----------------------------------------------------------------------------- test helpers
 
 EXAMPLE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples", "hand-emulated.toml")
@@ -587,3 +572,49 @@ def toml_dumps(data: dict) -> str:
 
     table("", data)
     return "\n".join(out) + "\n"
+
+
+def main(argv=None) -> None:  # pragma: no cover - used by benchmarks and by hand
+    """Serve an emulated chain (and, with ``--hand``, the closed-loop rig) from its own process.
+
+    Prints the serial port path on stdout, then serves until stdin closes or the process is killed.
+    """
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(description="Dynamixel Protocol 2.0 servo emulator on a pseudo-terminal")
+    ap.add_argument("--ids", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    ap.add_argument("--position", type=int, default=1536, help="initial position of every servo, ticks")
+    ap.add_argument("--hand", metavar="TOML", help="a hand config: start at its initial references and run the rig")
+    ap.add_argument("--udp-port", type=int, help="with --hand: stream the plant's pose to this port on 127.0.0.1")
+    ap.add_argument("--seed", type=int, default=0, help="with --hand: plant seed")
+    ap.add_argument("--speed", type=float, default=20000.0, help="servo speed, ticks/s")
+    ap.add_argument("--period", type=float, default=0.01, help="with --hand: pose stream period, s")
+    args = ap.parse_args(argv)
+    rig = None
+    if args.hand:
+        import tomllib
+
+        from postgrasp.hardware.config import hand_config_from_dict
+        from postgrasp.plants import TablePlant
+
+        with open(args.hand, "rb") as fh:
+            data = tomllib.load(fh)
+        hand = hand_config_from_dict(data, base=os.path.dirname(os.path.abspath(args.hand)))
+        emu = ServoEmulator([s.id for s in hand.servos], start_positions(hand), speed_ticks_s=args.speed).start()
+        rig = Rig(hand, emu, TablePlant(hand.planner, seed=args.seed), args.udp_port or hand.pose_source.port,
+                  period_s=args.period).start()
+    else:
+        emu = ServoEmulator(args.ids, {i: args.position for i in args.ids}, speed_ticks_s=args.speed).start()
+    print(emu.port, flush=True)
+    try:
+        sys.stdin.read()  # until the parent closes our stdin (or kills us)
+    except KeyboardInterrupt:
+        pass
+    if rig is not None:
+        rig.stop()
+    emu.stop()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -75,8 +75,10 @@ class StepRecord:
     ``refs`` is m_k (the references held while observing), ``command`` is
     m_{k+1} (None when nothing was commanded).  ``timings`` are in ms:
     ``read`` (servo reads), ``pose_wait`` (waiting for a fresh pose), ``plan``,
-    ``command``, ``sleep`` (idle polling while settling), ``step`` (the whole
-    step) and ``overhead`` = step − plan − sleep − pose_wait.
+    ``command``, ``sleep`` (idle polling while settling), ``log`` (writing the
+    previous step's record), ``step`` (the whole step, from the end of the
+    previous step's record to the end of this one, so the loop's time is
+    accounted for exactly once) and ``overhead`` = step − plan − sleep − pose_wait.
     """
 
     k: int
@@ -449,9 +451,10 @@ class Runtime:
                         raise _Stop("deadline", f"{misses} consecutive plans missed the "
                                                 f"{hand.safety.decision_deadline_ms:g} ms deadline")
                     # Re-observe and plan again: the state may have changed while planning.
-                    self._log_obs(rec, acc, t_step)
+                    t_next = time.perf_counter()
+                    acc = {"log": self._log_obs(rec, acc, t_step, t_next)}
+                    t_step = t_next
                     records.pop(), poses.pop(), motors.pop()
-                    acc, t_step = {}, time.perf_counter()
                     st = self._status(acc)
                     pose = self._pose(-1.0, acc)
                     continue
@@ -485,8 +488,9 @@ class Runtime:
                 lat.append(dt_plan)
                 settled = time.monotonic()
                 pose = self._pose(settled, acc)
-                self._log_obs(rec, acc, t_step)
-                acc, t_step = {}, time.perf_counter()
+                t_next = time.perf_counter()  # writing this record is part of the next step's time
+                acc = {"log": self._log_obs(rec, acc, t_step, t_next)}
+                t_step = t_next
                 k += 1
         except _Stop as stop:
             reason, message = stop.reason, stop.message
@@ -532,12 +536,16 @@ class Runtime:
                 "torque_on_exit": torque, "dry_run": self.dry_run})
         return result
 
-    def _log_obs(self, rec: StepRecord, acc: dict, t_step: float) -> None:
+    def _log_obs(self, rec: StepRecord, acc: dict, t_step: float, t_end: float | None = None) -> float:
+        """Complete the record's timings, log it; return the ms the logging took."""
         t = dict(acc)
-        t["step"] = (time.perf_counter() - t_step) * 1000
+        t["step"] = ((time.perf_counter() if t_end is None else t_end) - t_step) * 1000
         t["overhead"] = t["step"] - t.get("plan", 0.0) - t.get("sleep", 0.0) - t.get("pose_wait", 0.0)
         rec.timings = t
+        t0 = time.perf_counter()
         if self.logger is not None:
             self.logger.step(rec, self.cfg)
+        dt = (time.perf_counter() - t0) * 1000
         if self.on_step is not None:
             self.on_step(rec)
+        return dt

@@ -11,7 +11,7 @@ Channels (message encoding ``json``, schema encoding ``jsonschema``):
 ``/postgrasp/plan``      per decision: sequence, first action, cost J and cost per term,
                          predicted poses
 ``/postgrasp/command``   per decision: m_{k+1}, goal ticks, clamped, executed, dry run
-``/postgrasp/timing``    per step: read, pose_wait, plan, command, sleep, step, overhead (ms)
+``/postgrasp/timing``    per step: read, pose_wait, plan, command, sleep, log, step, overhead (ms)
 ``/postgrasp/fault``     when one happens: kind and message
 ``/postgrasp/stop``      once: reason, message, metrics, held references, torque on exit
 ======================== ================================================================
@@ -121,7 +121,7 @@ TOPICS: dict[str, dict] = {
         "type": "object",
         "properties": {"k": {"type": "integer"},
                        **{n: {**_NUM, "description": "ms"} for n in
-                          ("read", "pose_wait", "plan", "command", "sleep", "step", "overhead")}},
+                          ("read", "pose_wait", "plan", "command", "sleep", "log", "step", "overhead")}},
     },
     "/postgrasp/fault": {
         "title": "postgrasp.Fault",
@@ -499,7 +499,7 @@ def export_csv(log: RunLog, folder) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     axes, motors, names = log.meta["axes"], log.meta["motors"], log.meta["actions"]
     obs, plans, cmds, tim = log.by_k(log.observations), log.by_k(log.plans), log.by_k(log.commands), log.by_k(log.timings)
-    tkeys = ("read", "pose_wait", "plan", "command", "sleep", "step", "overhead")
+    tkeys = ("read", "pose_wait", "plan", "command", "sleep", "log", "step", "overhead")
     header = (["k", "stamp"] + [f"pose_{a}" for a in axes] + ["error"] + [f"ref_{m}" for m in motors]
               + [f"present_{m}" for m in motors] + [f"current_{m}_ma" for m in motors]
               + ["action", "action_name", "cost"] + [f"cost_{t}" for t in TERM_NAMES]
