@@ -177,6 +177,10 @@ def test_servo_that_stops_answering_trips_the_watchdog(bench):
     took = time.monotonic() - state["t"]
     assert res.reason == "watchdog_servo"
     assert "no servo status for" in res.message and "watchdog 250 ms" in res.message
+    silent_ms = float(res.message.split("no servo status for ")[1].split(" ms")[0])
+    print("servo silent for", silent_ms, "ms at the stop; run() returned after", took)
+    # The stop decision came within the watchdog time plus one reply timeout (~10 ms) and slack.
+    assert 250 <= silent_ms < 250 + 60
     assert res.exit_code == 3
     # Stopped within the watchdog time (plus one ~10 ms reply timeout and scheduling slack).
     assert took < 0.25 + 0.15
@@ -187,6 +191,19 @@ def test_servo_that_stops_answering_trips_the_watchdog(bench):
     assert all(b.emu.torques().values())
     log = _read(b.log)
     assert log.stop["reason"] == "watchdog_servo" and "holding" in log.stop["message"]
+
+
+def test_silent_servo_with_torque_off_on_exit_releases_the_others(bench):
+    b = bench(safety={"watchdog_ms": 150.0, "torque_on_exit": "off"})
+
+    def silence(rec):
+        if rec.k == 2:
+            b.emu.silent.add(5)
+
+    res = b.run(on_step=silence)
+    assert res.reason == "watchdog_servo" and res.torque_on is False
+    torques = b.emu.torques()
+    assert not any(torques[i] for i in IDS if i != 5)
 
 
 @pytest.mark.parametrize("bits,word", [(0x20, "overload"), (0x04, "overheating")])
@@ -220,6 +237,9 @@ def test_pose_stream_that_stalls_trips_the_watchdog(bench):
     res = b.run(on_step=stall)
     assert res.reason == "watchdog_pose"
     assert "no valid pose for" in res.message
+    silent_ms = float(res.message.split("no valid pose for ")[1].split(" ms")[0])
+    print("pose silent for", silent_ms)
+    assert 200 <= silent_ms < 200 + 60
     assert time.monotonic() - state["t"] < 0.2 + 0.15
     goals = b.emu.goals()
     assert goals == _ticks_of(b.hand, res.held)  # held

@@ -105,14 +105,18 @@ class DynamixelBackend:
         for i in self.ids:
             self.reader.addParam(i)
 
-    def _reconnect(self) -> bool:
+    def _reconnect(self, deadline: float | None = None) -> bool:
         try:
             if self.port is not None:
                 self.port.closePort()
         except Exception:
             pass
         self.port = None
-        time.sleep(self.spec.reconnect_delay_ms / 1000.0)
+        delay = self.spec.reconnect_delay_ms / 1000.0
+        if deadline is not None and time.monotonic() + delay > deadline:
+            time.sleep(max(0.0, deadline - time.monotonic()))
+            return False  # no time left to reconnect before the caller's deadline
+        time.sleep(delay)
         try:
             self._open_port()
         except MotorCommError:
@@ -131,7 +135,7 @@ class DynamixelBackend:
         for reconnect in range(self.spec.reconnect_attempts + 1):
             if deadline is not None and attempts and time.monotonic() > deadline:
                 break
-            if reconnect and not self._reconnect():
+            if reconnect and not self._reconnect(deadline):
                 detail = f"cannot reopen {self.spec.port}"
                 continue
             for _ in range(self.spec.retries + 1):
@@ -270,6 +274,11 @@ class DynamixelBackend:
 
         Best effort: a dead bus is not an error here.
         """
+        if torque is False and self.port is None:
+            try:  # a reconnection cut short by a watchdog may have left the port closed
+                self._open_port()
+            except MotorCommError:
+                pass
         try:
             if torque is False and self.port is not None:
                 for s in self.servos:  # one attempt each: a dead servo must not delay the others

@@ -24,7 +24,8 @@ Stops, each with a reason and a one-line message (:data:`STOP_REASONS`):
 success, max_steps, watchdog_pose / watchdog_servo (no valid pose / no
 servo status for ``watchdog_ms``), servo_error (a hardware error bit),
 comm_error (the bus failed at start), start_out_of_range, deadline,
-infeasible, interrupted (SIGINT), terminated (SIGTERM).  On every stop the
+infeasible, interrupted (SIGINT), terminated (SIGTERM), error (a back-end
+refused a request).  On every stop the
 goals stay at the last safe references (the last commanded ones) and torque is
 left as ``safety.torque_on_exit`` says (untouched in a dry run and when it
 was never enabled).
@@ -41,7 +42,7 @@ import numpy as np
 
 from ..costs import TERM_NAMES
 from ..episode import Episode
-from ..errors import InfeasibleError
+from ..errors import InfeasibleError, PostgraspError
 from ..planner import Plan, Planner
 from . import MotorCommError
 from .config import HandConfig
@@ -62,6 +63,7 @@ STOP_REASONS = {
     "infeasible": "no action sequence keeps the motors inside their range",
     "interrupted": "SIGINT (Ctrl-C)",
     "terminated": "SIGTERM",
+    "error": "a back-end refused a request (e.g. a simulated plant)",
 }
 #: Exit code of ``postgrasp run`` per stop reason (2 is reserved for bad input).
 EXIT_CODES = {"success": 0, "max_steps": 1, "interrupted": 130, "terminated": 143}
@@ -494,7 +496,12 @@ class Runtime:
                 k += 1
         except _Stop as stop:
             reason, message = stop.reason, stop.message
-            if self.logger is not None and records and not records[-1].timings:
+            if records and not records[-1].timings:
+                self._log_obs(records[-1], {}, time.perf_counter())
+        except PostgraspError as exc:  # a plant or back-end refusing a request: stop, hold, say why
+            reason, message = "error", f"{exc.__class__.__name__}: {exc}"
+            self._fault("error", message)
+            if records and not records[-1].timings:
                 self._log_obs(records[-1], {}, time.perf_counter())
         finally:
             held = None
