@@ -75,9 +75,9 @@ def run_setup(name: str, repeats: int, tmp: Path) -> dict[str, list[float]]:
                 udp = free_udp_port()
                 cfgfile = tmp / "hand.toml"
                 cfgfile.write_text(toml_dumps(example_hand_dict("/dev/null", udp)))
-                proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "servo_emulator.py"), "--hand", str(cfgfile),
-                                         "--udp-port", str(udp), "--seed", str(seed), "--speed", "1e9",
-                                         "--period", "0.001"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                cmd = [sys.executable, str(ROOT / "tests" / "servo_emulator.py"), "--hand", str(cfgfile),
+                       "--udp-port", str(udp), "--seed", str(seed), "--speed", "1e9", "--period", "0.001"]
+                proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
                 try:
                     port = proc.stdout.readline().strip()
                     hand = hand_config_from_dict(example_hand_dict(port, udp, runtime={"poll_ms": 1.0}))

@@ -99,7 +99,8 @@ def unstuff(payload: bytes) -> bytes:
     while i < len(payload):
         b = payload[i]
         out.append(b)
-        if b == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF and i + 1 < len(payload) and payload[i + 1] == 0xFD:
+        header = len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF
+        if b == 0xFD and header and i + 1 < len(payload) and payload[i + 1] == 0xFD:
             i += 1  # drop the stuffed byte
         i += 1
     return bytes(out)
@@ -554,7 +555,10 @@ def toml_dumps(data: dict) -> str:
     out: list[str] = []
 
     def table(prefix: str, d: dict):
-        scalars = {k: v for k, v in d.items() if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))}
+        def nested(v):
+            return isinstance(v, dict) or (isinstance(v, list) and bool(v) and isinstance(v[0], dict))
+
+        scalars = {k: v for k, v in d.items() if not nested(v)}
         if prefix:
             out.append(f"[{prefix}]")
         for k, v in scalars.items():

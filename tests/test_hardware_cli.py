@@ -17,7 +17,14 @@ import pytest
 pytest.importorskip("dynamixel_sdk")
 pytest.importorskip("mcap")
 
-from servo_emulator import Rig, ServoEmulator, example_hand_dict, free_udp_port, start_positions, toml_dumps  # noqa: E402
+from servo_emulator import (  # noqa: E402
+    Rig,
+    ServoEmulator,
+    example_hand_dict,
+    free_udp_port,
+    start_positions,
+    toml_dumps,
+)
 
 from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
 from postgrasp.io.mcaplog import read_log  # noqa: E402

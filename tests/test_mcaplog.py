@@ -11,7 +11,15 @@ import pytest
 pytest.importorskip("mcap")
 
 from postgrasp import Planner, TablePlant, paper_config, run_episode  # noqa: E402
-from postgrasp.io.mcaplog import TOPICS, EpisodeLogger, LogError, export_csv, log_episode, read_log, summary_text  # noqa: E402
+from postgrasp.io.mcaplog import (  # noqa: E402
+    TOPICS,
+    EpisodeLogger,
+    LogError,
+    export_csv,
+    log_episode,
+    read_log,
+    summary_text,
+)
 from postgrasp.metrics import episode_metrics  # noqa: E402
 
 

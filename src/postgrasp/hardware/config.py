@@ -432,13 +432,16 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
         port=_str("motors.port", m.get("port", "/dev/ttyUSB0")),
         baudrate=int(_num("motors.baudrate", m.get("baudrate", 1_000_000), integer=True, positive=True)),
         protocol=2.0,
-        operating_mode=_str("motors.operating_mode", m.get("operating_mode", "current_position"), tuple(OPERATING_MODES)),
+        operating_mode=_str("motors.operating_mode", m.get("operating_mode", "current_position"),
+                            tuple(OPERATING_MODES)),
         current_limit_ma=float(_num("motors.current_limit_ma", m.get("current_limit_ma", 300.0), positive=True)),
         current_unit_ma=float(_num("motors.current_unit_ma", m.get("current_unit_ma", 2.69), positive=True)),
         retries=int(_num("motors.retries", m.get("retries", 2), integer=True, lo=0, hi=20)),
-        reconnect_attempts=int(_num("motors.reconnect_attempts", m.get("reconnect_attempts", 2), integer=True, lo=0, hi=20)),
+        reconnect_attempts=int(_num("motors.reconnect_attempts", m.get("reconnect_attempts", 2),
+                                    integer=True, lo=0, hi=20)),
         reconnect_delay_ms=float(_num("motors.reconnect_delay_ms", m.get("reconnect_delay_ms", 50.0), nonneg=True)),
-        latency_timer_ms=float(_num("motors.latency_timer_ms", m.get("latency_timer_ms", 16.0), positive=True, hi=1000)),
+        latency_timer_ms=float(_num("motors.latency_timer_ms", m.get("latency_timer_ms", 16.0),
+                                    positive=True, hi=1000)),
         servos=servos,
     )
 
@@ -461,10 +464,13 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
     s = _table(data, "safety")
     safety = SafetySpec(
         watchdog_ms=float(_num("safety.watchdog_ms", s.get("watchdog_ms", 500.0), positive=True)),
-        decision_deadline_ms=float(_num("safety.decision_deadline_ms", s.get("decision_deadline_ms", 200.0), positive=True)),
-        max_deadline_misses=int(_num("safety.max_deadline_misses", s.get("max_deadline_misses", 3), integer=True, lo=1)),
+        decision_deadline_ms=float(_num("safety.decision_deadline_ms", s.get("decision_deadline_ms", 200.0),
+                                        positive=True)),
+        max_deadline_misses=int(_num("safety.max_deadline_misses", s.get("max_deadline_misses", 3),
+                                     integer=True, lo=1)),
         torque_on_exit=_str("safety.torque_on_exit", s.get("torque_on_exit", "hold"), ("hold", "off")),
-        settle_tolerance_deg=float(_num("safety.settle_tolerance_deg", s.get("settle_tolerance_deg", 1.0), positive=True)),
+        settle_tolerance_deg=float(_num("safety.settle_tolerance_deg", s.get("settle_tolerance_deg", 1.0),
+                                        positive=True)),
         max_goal_resends=int(_num("safety.max_goal_resends", s.get("max_goal_resends", 3), integer=True, lo=0, hi=20)),
     )
 
@@ -487,5 +493,6 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
         max_steps=max_steps,
     )
     if safety.watchdog_ms <= runtime.poll_ms:
-        raise ConfigError("safety.watchdog_ms", safety.watchdog_ms, f"must exceed runtime.poll_ms = {runtime.poll_ms:g}")
+        raise ConfigError("safety.watchdog_ms", safety.watchdog_ms,
+                          f"must exceed runtime.poll_ms = {runtime.poll_ms:g}")
     return HandConfig(name, cfg, motors, pose_source, safety, runtime, source, raw=data)

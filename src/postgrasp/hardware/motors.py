@@ -20,7 +20,14 @@ import numpy as np
 from ..errors import PlantError
 from ..problem import Config
 
-__all__ = ["MotorStatus", "MotorBackend", "ReferenceFollower", "PlantMotorBackend", "HARDWARE_ERROR_BITS", "describe_error_bits"]
+__all__ = [
+    "MotorStatus",
+    "MotorBackend",
+    "ReferenceFollower",
+    "PlantMotorBackend",
+    "HARDWARE_ERROR_BITS",
+    "describe_error_bits",
+]
 
 #: Hardware Error Status bits of X-series servos (address 70).
 HARDWARE_ERROR_BITS = {

@@ -162,7 +162,8 @@ class UdpPoseSource:
             sock.bind((self.host, self.port))
         except OSError as exc:
             sock.close()
-            raise ConfigError("pose_source.port", self.port, f"cannot listen on {self.host}:{self.port} ({exc.strerror})") from None
+            raise ConfigError("pose_source.port", self.port,
+                              f"cannot listen on {self.host}:{self.port} ({exc.strerror})") from None
         sock.settimeout(0.05)
         self.sock = sock
         self.address = sock.getsockname()

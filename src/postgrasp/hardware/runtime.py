@@ -342,7 +342,8 @@ class Runtime:
                     return st
                 if elapsed >= limit:
                     self._fault("settle_timeout", f"not settled after {elapsed * 1000:.0f} ms: present "
-                                                  f"{np.round(st.positions, 2).tolist()}, goal {np.round(cmd, 2).tolist()}", rec)
+                                                  f"{np.round(st.positions, 2).tolist()}, "
+                                                  f"goal {np.round(cmd, 2).tolist()}", rec)
                     return st
             elif elapsed >= limit:
                 return st
@@ -429,7 +430,8 @@ class Runtime:
                 poses.append(pose)
                 motors.append(refs.copy())
                 if err < self.threshold:
-                    reason, message = "success", f"pose error {err:.3f}° < threshold {self.threshold:g}° after {k} steps"
+                    reason = "success"
+                    message = f"pose error {err:.3f}° < threshold {self.threshold:g}° after {k} steps"
                     self._log_obs(rec, acc, t_step)
                     break
                 if k >= self.max_steps:
@@ -465,7 +467,8 @@ class Runtime:
                 cmd, clamped = self.clamp(refs, wanted)
                 rec.command, rec.clamped = cmd, clamped
                 if clamped:
-                    self._fault("clamped", f"command {np.round(wanted, 3).tolist()} clamped to {np.round(cmd, 3).tolist()}", rec)
+                    self._fault("clamped", f"command {np.round(wanted, 3).tolist()} clamped to "
+                                           f"{np.round(cmd, 3).tolist()}", rec)
                 t0 = time.perf_counter()
                 if self.dry_run:
                     ticks = None

@@ -35,7 +35,6 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -148,7 +147,8 @@ def _mcap():
     try:
         from mcap.writer import CompressionType, Writer
     except ModuleNotFoundError as exc:
-        raise ConfigError("--log", "mcap", f"needs the mcap extra: pip install 'postgrasp[mcap]' ({exc.name})") from None
+        raise ConfigError("--log", "mcap",
+                          f"needs the mcap extra: pip install 'postgrasp[mcap]' ({exc.name})") from None
     return Writer, CompressionType
 
 
@@ -374,7 +374,8 @@ def read_log(path) -> RunLog:
         from mcap.exceptions import McapError
         from mcap.reader import NonSeekingReader
     except ModuleNotFoundError as exc:
-        raise ConfigError("log", str(path), f"needs the mcap extra: pip install 'postgrasp[mcap]' ({exc.name})") from None
+        raise ConfigError("log", str(path),
+                          f"needs the mcap extra: pip install 'postgrasp[mcap]' ({exc.name})") from None
     p = Path(path)
     if not p.is_file():
         raise ConfigError("log", str(p), "no such file")
@@ -424,7 +425,7 @@ def log_episode(log: RunLog):
     obs = log.by_k(log.observations)
     plans = log.by_k(log.plans)
     cmds = log.by_k(log.commands)
-    ks = sorted(obs)
+    timings = log.by_k(log.timings)
     K = 0
     while K in obs:
         K += 1
@@ -435,7 +436,6 @@ def log_episode(log: RunLog):
     n = len(steps)
     if n != K:  # a hole (should not happen): cut at the first step without a decision
         K = n = next((k for k in range(K) if k not in plans or k not in cmds), K)
-    del ks
     poses = np.array([[np.nan if v is None else v for v in obs[k]["pose"]] for k in range(K + 1)], dtype=float)
     motors = np.array([obs[k]["refs"] for k in range(K + 1)], dtype=float)
     stop = log.stop or {}
@@ -447,8 +447,9 @@ def log_episode(log: RunLog):
         motors=motors,
         actions=np.array([plans[k]["first"] for k in range(n)], dtype=int),
         costs=np.array([plans[k]["cost"] for k in range(n)], dtype=float),
-        terms=np.array([[plans[k]["terms"][t] for t in TERM_NAMES] for k in range(n)], dtype=float).reshape(-1, len(TERM_NAMES)),
-        latencies=np.array([log.by_k(log.timings).get(k, {}).get("plan", np.nan) / 1000 for k in range(n)], dtype=float),
+        terms=np.array([[plans[k]["terms"][t] for t in TERM_NAMES] for k in range(n)],
+                       dtype=float).reshape(-1, len(TERM_NAMES)),
+        latencies=np.array([timings.get(k, {}).get("plan", np.nan) / 1000 for k in range(n)], dtype=float),
         success=reason == "success",
         reason=reason,
         threshold=float(log.meta["threshold"]),
@@ -498,7 +499,8 @@ def export_csv(log: RunLog, folder) -> list[Path]:
         raise ConfigError("--csv", str(folder), "exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     axes, motors, names = log.meta["axes"], log.meta["motors"], log.meta["actions"]
-    obs, plans, cmds, tim = log.by_k(log.observations), log.by_k(log.plans), log.by_k(log.commands), log.by_k(log.timings)
+    obs, plans = log.by_k(log.observations), log.by_k(log.plans)
+    cmds, tim = log.by_k(log.commands), log.by_k(log.timings)
     tkeys = ("read", "pose_wait", "plan", "command", "sleep", "log", "step", "overhead")
     header = (["k", "stamp"] + [f"pose_{a}" for a in axes] + ["error"] + [f"ref_{m}" for m in motors]
               + [f"present_{m}" for m in motors] + [f"current_{m}_ma" for m in motors]
@@ -510,12 +512,13 @@ def export_csv(log: RunLog, folder) -> list[Path]:
         M = len(motors)
         rows.append([k, o["stamp"], *o["pose"], o["error"], *o["refs"], *(o.get("present") or [""] * M),
                      *(o.get("currents") or [""] * M),
-                     *( [p["first"], names[p["first"]], p["cost"], *[p["terms"][n] for n in TERM_NAMES]] if p else [""] * (3 + len(TERM_NAMES))),
+                     *([p["first"], names[p["first"]], p["cost"], *[p["terms"][n] for n in TERM_NAMES]]
+                       if p else [""] * (3 + len(TERM_NAMES))),
                      *((c["refs"] + [c["clamped"], c["executed"]]) if c else [""] * (M + 2)),
                      *[t.get(n, "") for n in tkeys]])
     files = []
-    for name, head, body in (("steps.csv", header, rows),
-                             ("faults.csv", ["k", "kind", "message"], [[f["k"], f["kind"], f["message"]] for f in log.faults])):
+    fault_rows = [[f["k"], f["kind"], f["message"]] for f in log.faults]
+    for name, head, body in (("steps.csv", header, rows), ("faults.csv", ["k", "kind", "message"], fault_rows)):
         path = out / name
         tmp = path.with_suffix(".csv.tmp")
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
@@ -526,10 +529,3 @@ def export_csv(log: RunLog, folder) -> list[Path]:
         files.append(path)
     return files
 
-
-def _jsonable(x: Any) -> Any:  # pragma: no cover - helper for callers with numpy values
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    return x
