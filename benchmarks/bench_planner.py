@@ -4,8 +4,8 @@ States are taken from closed-loop episodes of the paper's 2-D task (all five
 targets).  Reports medians and p99 per search method and horizon, and the ratio
 of the naive loop's median to each method's median.
 
-    python benchmarks/bench_planner.py                 # H = 3, all methods, naive baseline
-    python benchmarks/bench_planner.py --horizons 1 2 3 4 5 6 8 10 --states 200 --json out.json
+    python benchmarks/bench_planner.py                     # H = 1..10, every method, naive baseline at H <= 3
+    python benchmarks/bench_planner.py --horizons 3 --json out.json
 """
 
 from __future__ import annotations
@@ -60,10 +60,11 @@ def time_calls(fn, states, repeat=1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--horizons", type=int, nargs="+", default=[3])
+    ap.add_argument("--horizons", type=int, nargs="+", default=list(range(1, 11)))
     ap.add_argument("--methods", nargs="+", default=["auto", *METHODS])
     ap.add_argument("--states", type=int, default=200)
     ap.add_argument("--naive-states", type=int, default=30, help="states for the slow naive baseline")
+    ap.add_argument("--naive-max-horizon", type=int, default=3, help="largest H for the naive baseline")
     ap.add_argument("--max-seconds", type=float, default=20.0, help="skip a method/horizon whose first call takes longer")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
@@ -73,7 +74,7 @@ def main(argv=None):
     for H in args.horizons:
         cfg = pg.paper_config("2d", horizon=H)
         naive_med = None
-        if H <= 3:
+        if H <= args.naive_max_horizon:
             naive = NaivePlanner(cfg, H)
             t = time_calls(lambda p, m, tg, pv: naive.plan(p.tolist(), m.tolist(), tg.tolist(), pv),
                            states[: args.naive_states])
@@ -82,19 +83,22 @@ def main(argv=None):
                              p99_us=float(np.percentile(t, 99)) * 1e6, ratio=1.0, peak_mb=None,
                              n=len(t)))
         for method in args.methods:
+            # Peak memory: planner construction plus a few decisions, traced separately from the timing.
+            tracemalloc.start()
             try:
                 planner = pg.Planner(cfg, search=method)
             except pg.PostgraspError as exc:
+                tracemalloc.stop()
                 rows.append(dict(H=H, method=method, error=str(exc)))
                 continue
             t0 = time.perf_counter()
-            tracemalloc.start()
-            planner.plan(*states[0])
+            for st in states[:3]:
+                planner.plan(*st)
+            first = (time.perf_counter() - t0) / 3
             _, peak = tracemalloc.get_traced_memory()
             tracemalloc.stop()
-            first = time.perf_counter() - t0
             if first > args.max_seconds:
-                rows.append(dict(H=H, method=method, error=f"first decision took {first:.1f} s; skipped"))
+                rows.append(dict(H=H, method=method, error=f"a decision took {first:.1f} s; skipped"))
                 continue
             n = args.states if first < 0.05 else max(5, int(args.max_seconds / max(first, 1e-6)))
             t = time_calls(planner.plan, states[:n], repeat=3 if first < 0.01 else 1)
@@ -113,7 +117,7 @@ def main(argv=None):
             print(f"| {r['H']} | {r['method']} | – | – | – | – | {r['error']} |")
             continue
         ratio = f"{r['ratio']:.0f}×" if r["ratio"] else "–"
-        peak = f"{r['peak_mb']:.1f}" if r["peak_mb"] is not None else "–"
+        peak = f"{r['peak_mb']:.2f}" if r["peak_mb"] is not None else "–"
         print(f"| {r['H']} | {r['method']} | {r['median_us']:.0f} | {r['p99_us']:.0f} | {ratio} | {peak} | {r['n']} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")

@@ -124,17 +124,19 @@ def horizon_plot(doc: dict) -> bytes:
 
     plt = _plt()
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    for task, marker in (("tilt", "o"), ("2d", "s")):
+    for task, marker, color in (("tilt", "o", "C0"), ("2d", "s", "C1")):
         rows = [row for row in doc["rows"] if row["task"] == task]
         H = [row["horizon"] for row in rows]
         for ax, key, label in ((axes[0], "switches", "action switches per trial"), (axes[1], "steps", "steps to threshold")):
             mean = np.array([row[key]["mean"] for row in rows])
             sd = np.array([row[key]["sd"] for row in rows])
-            ax.errorbar(H, mean, yerr=sd, marker=marker, capsize=3, label=f"{task} task")
+            ax.errorbar(H, mean, yerr=sd, marker=marker, color=color, capsize=3, label=f"{task} task")
             ax.set_ylabel(label)
         if rows and "latency_ms" in rows[0]:
-            axes[2].plot(H, [row["latency_ms"]["median"] for row in rows], marker=marker, label=f"{task}: median")
-            axes[2].plot(H, [row["latency_ms"]["p99"] for row in rows], marker=marker, ls="--", label=f"{task}: p99")
+            axes[2].plot(H, [row["latency_ms"]["median"] for row in rows], marker=marker, color=color,
+                         label=f"{task}: median")
+            axes[2].plot(H, [row["latency_ms"]["p99"] for row in rows], marker=marker, color=color, ls="--",
+                         label=f"{task}: p99")
     axes[2].set_yscale("log")
     axes[2].set_ylabel("decision latency (ms)")
     for ax in axes:
