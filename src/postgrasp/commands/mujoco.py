@@ -312,7 +312,7 @@ def cmd_render(args) -> int:
     png = render_png(plant, cams, args.size)
     write_atomic(out, png)
     ang = obs.info["angles"]
-    print(f"wrote {out}: after {len(actions)} actions, tilt {ang[0]:+.2f}°, rotation {ang[1]:+.2f}°, yaw {ang[2]:+.2f}°, "
+    print(f"wrote {out}: after {len(actions)} actions, tilt {ang[0]:+.2f}°, rotation {ang[1]:+.2f}°, twist {ang[2]:+.2f}°, "
           f"finger forces {np.round(obs.info['normal_force'], 2).tolist()} N, MUJOCO_GL={os.environ.get('MUJOCO_GL')}")
     return 0
 

@@ -51,21 +51,21 @@ class HandParams:
     # --- palm (fixed, palm up); full sizes x, y, z in m
     palm_size: tuple[float, ...] = (0.11, 0.18, 0.02)
     # --- finger bases on the palm's top face: x and y of each base (m)
-    base_x: tuple[float, ...] = _f5(-0.012, -0.033, -0.011, 0.011, 0.033)
-    base_y: tuple[float, ...] = _f5(-0.078, 0.078, 0.078, 0.078, 0.078)
+    base_x: tuple[float, ...] = _f5(0.0, -0.033, -0.011, 0.011, 0.033)
+    base_y: tuple[float, ...] = _f5(-0.078, 0.038, 0.038, 0.038, 0.038)
     # --- links: lengths (proximal, middle, distal) per finger (m), radius, mass of each link
     link_lengths: tuple[tuple[float, ...], ...] = (
         (0.040, 0.030, 0.018),
-        (0.040, 0.030, 0.018),
-        (0.040, 0.030, 0.018),
-        (0.040, 0.030, 0.018),
-        (0.040, 0.030, 0.018),
+        (0.035, 0.025, 0.015),
+        (0.035, 0.025, 0.015),
+        (0.035, 0.025, 0.015),
+        (0.035, 0.025, 0.015),
     )
     link_radius: tuple[float, ...] = _f5(0.011, 0.008, 0.008, 0.008, 0.008)
     link_mass: float = 0.012
     # --- flexion joints: spring stiffness (N·m/rad), rest angle (deg), damping, range (deg)
-    flex_stiffness: tuple[tuple[float, ...], ...] = ((0.02, 0.3, 0.3),) * 5
-    flex_rest: tuple[tuple[float, ...], ...] = ((-5.0, 35.0, 25.0),) * 5
+    flex_stiffness: tuple[tuple[float, ...], ...] = ((0.02, 0.3, 0.3),) + ((0.05, 0.3, 0.3),) * 4
+    flex_rest: tuple[tuple[float, ...], ...] = ((-5.0, 35.0, 25.0),) + ((-8.0, 0.0, 0.0),) * 4
     flex_damping: float = 0.004
     flex_range: tuple[float, ...] = (-20.0, 100.0)
     # --- passive abduction joint at each finger base: stiffness (N·m/rad), damping, range (deg)
@@ -82,20 +82,24 @@ class HandParams:
         (0.012, 0.006, 0.003),
         (0.012, 0.006, 0.003),
     )
-    tendon_offset: tuple[float, ...] = _f5(-0.0078, -0.0078, -0.0078, -0.0078, -0.0078)
-    tendon_stiffness: tuple[float, ...] = _f5(2500.0, 1000.0, 1000.0, 1000.0, 1000.0)
+    # tendon moment arm at the abduction joint (m; sign = direction): the tendon is routed across
+    # the base's abduction axis, so that pulling it also turns the finger in the plane of the grasp
+    abduction_coupling: tuple[float, ...] = _f5(0.0, 0.0, 0.0, 0.0, 0.0)
+    tendon_offset: tuple[float, ...] = _f5(-0.0078, 0.0, 0.0, 0.0, 0.0)
+    tendon_stiffness: tuple[float, ...] = _f5(1200.0, 1000.0, 1000.0, 1000.0, 1000.0)
     # --- object: "box" (full sizes x, y, z) or "cylinder" (diameter, -, height; axis z), mass (kg),
     #     initial centre (m)
     object_shape: str = "box"
-    object_size: tuple[float, ...] = (0.08, 0.05, 0.05)
+    object_size: tuple[float, ...] = (0.08, 0.05, 0.04)
     object_mass: float = 0.04
-    object_pos: tuple[float, ...] = (0.0, 0.0, 0.06)
+    object_pos: tuple[float, ...] = (0.0, 0.0, 0.07)
     # --- contacts and solver
-    friction: tuple[float, ...] = (1.0, 0.01, 0.0001)
+    friction: tuple[float, ...] = (1.0, 0.0005, 0.0001)
     condim: int = 4
     cone: str = "elliptic"
-    noslip_iterations: int = 30
+    noslip_iterations: int = 60
     impratio: float = 10.0
+    noslip_tolerance: float = 1e-8
     solver_iterations: int = 50
     timestep: float = 0.001
     solref: tuple[float, ...] = (0.004, 1.0)
@@ -142,7 +146,7 @@ class HandParams:
         shapes = {
             "palm_size": (3,), "base_x": (5,), "base_y": (5,), "link_lengths": (5, 3), "link_radius": (5,),
             "flex_stiffness": (5, 3), "flex_rest": (5, 3), "flex_range": (2,), "abduction_stiffness": (5,),
-            "spool_radius": (5,), "coupling": (5, 3), "tendon_offset": (5,), "tendon_stiffness": (5,),
+            "spool_radius": (5,), "coupling": (5, 3), "abduction_coupling": (5,), "tendon_offset": (5,), "tendon_stiffness": (5,),
             "object_size": (3,), "object_pos": (3,), "friction": (3,), "solref": (2,), "solimp": (3,),
         }
         for name, shape in shapes.items():
@@ -153,7 +157,7 @@ class HandParams:
                 bad(name, "must be finite")
         positive = ("palm_size", "link_lengths", "link_radius", "link_mass", "spool_radius", "tendon_stiffness",
                     "object_size", "object_mass", "timestep", "ramp_time", "settle_window", "settle_max",
-                    "close_time", "drop_distance", "settle_tol", "impratio")
+                    "close_time", "drop_distance", "settle_tol", "impratio", "noslip_tolerance")
         for name in positive:
             if np.any(np.asarray(getattr(self, name), dtype=float) <= 0):
                 bad(name, "must be > 0")
@@ -254,7 +258,7 @@ def build_mjcf(p: HandParams, initial_refs_deg=None, key_qpos=None) -> str:
     add('  <compiler angle="degree" autolimits="true"/>')
     add(
         f'  <option timestep="{p.timestep:g}" gravity="0 0 {-p.gravity:g}" cone="{p.cone}" '
-        f'noslip_iterations="{p.noslip_iterations}" iterations="{p.solver_iterations}" '
+        f'noslip_iterations="{p.noslip_iterations}" noslip_tolerance="{p.noslip_tolerance:g}" iterations="{p.solver_iterations}" '
         f'integrator="implicitfast" impratio="{p.impratio:g}"/>'
     )
     add('  <visual><global offwidth="960" offheight="720"/><quality shadowsize="2048"/></visual>')
@@ -333,6 +337,8 @@ def build_mjcf(p: HandParams, initial_refs_deg=None, key_qpos=None) -> str:
     for i, finger in enumerate(FINGERS):
         A = p.coupling[i]
         add(f'    <fixed name="{finger}">')
+        if p.abduction_coupling[i] != 0:
+            add(f'      <joint joint="{finger}_abd" coef="{p.abduction_coupling[i]:g}"/>')
         for j, n in enumerate(("mcp", "pip", "dip")):
             # MuJoCo fixed-tendon length is sum(coef * q) with q in radians.
             add(f'      <joint joint="{finger}_{n}" coef="{A[j]:g}"/>')

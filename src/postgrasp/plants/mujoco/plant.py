@@ -22,10 +22,10 @@ __all__ = ["MujocoPlant", "PlantState", "AXES3"]
 
 #: The three angles of the object's orientation relative to the reference grasp (degrees):
 #: rotation-vector components about palm x (tilt: the object leans toward the thumb or the
-#: fingers), palm y (rotation in the plane of the pinched faces, about the thumb-finger grasp
-#: axis) and palm z (yaw about the palm normal).
-AXES3 = ("tilt", "rotation", "yaw")
-_AXIS_INDEX = {"tilt": 0, "rotation": 1, "yaw": 2}  # world axis of each angle
+#: fingers), palm z (in-plane rotation, in the plane of the palm) and palm y (twist about the
+#: thumb-finger grasp axis).
+AXES3 = ("tilt", "rotation", "twist")
+_AXIS_INDEX = {"tilt": 0, "rotation": 2, "twist": 1}  # world axis of each angle
 
 #: A finger is "in contact" when its normal force on the object exceeds this (N).
 CONTACT_FORCE = 0.02
@@ -186,7 +186,8 @@ class MujocoPlant:
 
     def angles(self) -> np.ndarray:
         """True (noise-free) tilt, rotation, twist in degrees."""
-        return self._angles_raw()
+        v = self._angles_raw()
+        return np.array([v[0], v[2], v[1]])
 
     def contact_forces(self) -> tuple[np.ndarray, bool]:
         """Normal force of each finger on the object (N), and whether the object touches the palm."""
