@@ -520,14 +520,14 @@ def example_hand_dict(serial_port: str, udp_port: int, **sections) -> dict:
     """The example hand config as a dict, pointed at an emulator and a UDP port.
 
     ``sections`` update sections key by key, e.g. ``safety={"watchdog_ms": 200}``.
-    Tests default to a 4 ms latency timer (reply timeout ~10 ms) to stay fast.
+    Tests default to an 8 ms latency timer (reply timeout ~18 ms): fast, with room for a loaded machine.
     """
     import tomllib
 
     with open(EXAMPLE, "rb") as fh:
         data = tomllib.load(fh)
     data["motors"]["port"] = serial_port
-    data["motors"]["latency_timer_ms"] = 4.0
+    data["motors"]["latency_timer_ms"] = 8.0
     data["pose_source"]["port"] = udp_port
     for name, values in sections.items():
         data.setdefault(name, {}).update(values)
@@ -622,3 +622,32 @@ def main(argv=None) -> None:  # pragma: no cover - used by benchmarks and by han
 
 if __name__ == "__main__":  # pragma: no cover
     main()
+
+
+def _hang_guard_fixture():
+    import signal
+
+    import pytest
+
+    @pytest.fixture(autouse=True)
+    def hang_guard():
+        """Fail (never hang) a test that runs longer than 90 s: SIGALRM raises in the main thread."""
+
+        def expire(signum, frame):
+            raise TimeoutError("test exceeded 90 s (hang guard in tests/servo_emulator.py)")
+
+        old = signal.signal(signal.SIGALRM, expire)
+        signal.alarm(90)
+        try:
+            yield
+        finally:
+            signal.alarm(0)
+            signal.signal(signal.SIGALRM, old)
+
+    return hang_guard
+
+
+try:  # importing ``hang_guard`` into a test module makes it autouse there
+    hang_guard = _hang_guard_fixture()
+except ImportError:  # pragma: no cover - standalone use without pytest
+    pass

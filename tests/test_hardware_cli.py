@@ -18,6 +18,7 @@ pytest.importorskip("dynamixel_sdk")
 pytest.importorskip("mcap")
 
 from servo_emulator import (  # noqa: E402
+    hang_guard,  # noqa: F401 (autouse)
     Rig,
     ServoEmulator,
     example_hand_dict,
@@ -204,3 +205,16 @@ def test_log_errors_are_one_line(tmp_path):
     assert p.returncode == 2 and "no such file" in p.stderr
     p = cli("log")
     assert p.returncode == 2
+
+
+def test_run_on_the_simulated_plant(tmp_path):
+    data = example_hand_dict("/dev/null", 0)
+    data["motors"] = {"backend": "plant"}
+    data["pose_source"] = {"kind": "plant"}
+    path = tmp_path / "sim-hand.toml"
+    path.write_text(toml_dumps(data))
+    log = tmp_path / "sim.mcap"
+    p = cli("run", "--config", str(path), "--target", "10", "5", "--log", str(log), "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("postgrasp run: success")
+    assert read_log(log).stop["reason"] == "success"

@@ -12,6 +12,7 @@ pytest.importorskip("dynamixel_sdk")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from servo_emulator import (  # noqa: E402
+    hang_guard,  # noqa: F401 (autouse)
     ADDR_CURRENT_LIMIT,
     ADDR_GOAL_CURRENT,
     ADDR_MAX_POS,

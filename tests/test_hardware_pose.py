@@ -127,6 +127,7 @@ def test_validator_never_lets_a_bad_reading_through(readings):
 pytest.importorskip("dynamixel_sdk")
 
 from servo_emulator import ServoEmulator, example_hand_dict, free_udp_port, start_positions  # noqa: E402
+from servo_emulator import hang_guard  # noqa: E402, F401 (autouse)
 
 from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
 from postgrasp.hardware.runtime import Runtime, make_io  # noqa: E402

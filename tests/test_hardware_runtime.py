@@ -15,6 +15,7 @@ import pytest
 pytest.importorskip("dynamixel_sdk")
 
 from servo_emulator import Rig, ServoEmulator, example_hand_dict, free_udp_port, start_positions  # noqa: E402
+from servo_emulator import hang_guard  # noqa: E402, F401 (autouse)
 
 from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
 from postgrasp.hardware.runtime import Runtime, make_io  # noqa: E402
@@ -139,6 +140,18 @@ def test_start_outside_the_motor_range_enables_nothing(bench):
     assert b.emu.torque_log == [] and b.emu.goal_log == []
 
 
+def test_slow_motion_longer_than_the_watchdog_is_not_a_fault(bench):
+    """Settling may take longer than the watchdog while poses and statuses keep coming."""
+    b = bench(safety={"watchdog_ms": 120.0}, runtime={"settle_timeout_ms": 2000.0, "max_steps": 3})
+    for s in b.emu.servos.values():
+        s.speed = 150.0  # ticks/s: one 3° action (34 ticks) takes ~230 ms
+    t0 = time.monotonic()
+    res = b.run()
+    assert res.reason == "max_steps", res.message
+    assert time.monotonic() - t0 > 3 * 0.2
+    assert not [f for f in res.faults if f[1] == "settle_timeout"]
+
+
 # ----------------------------------------------------------------------------- bus faults
 
 
@@ -179,10 +192,10 @@ def test_servo_that_stops_answering_trips_the_watchdog(bench):
     assert "no servo status for" in res.message and "watchdog 250 ms" in res.message
     silent_ms = float(res.message.split("no servo status for ")[1].split(" ms")[0])
     print("servo silent for", silent_ms, "ms at the stop; run() returned after", took)
-    # The stop decision came within the watchdog time plus one reply timeout (~10 ms) and slack.
+    # The stop decision came within the watchdog time plus one reply timeout (~18 ms) and slack.
     assert 250 <= silent_ms < 250 + 60
     assert res.exit_code == 3
-    # Stopped within the watchdog time (plus one ~10 ms reply timeout and scheduling slack).
+    # Stopped within the watchdog time (plus one ~18 ms reply timeout and scheduling slack).
     assert took < 0.25 + 0.15
     # The references are held: every servo that answers keeps the last commanded goals, torque on.
     goals = b.emu.goals()
@@ -307,7 +320,7 @@ def test_stale_poses_are_rejected(bench):
 def test_decision_deadline(bench):
     b = bench(safety={"decision_deadline_ms": 1e-6, "max_deadline_misses": 2})
     res = b.run()
-    assert res.reason == "deadline" and "2 consecutive plans missed" in res.message
+    assert res.reason == "deadline" and "2 consecutive plans missed" in res.message, res.message
     assert res.steps == 0
     assert b.rig.follower.actions == []  # a late plan is never executed
 
@@ -338,3 +351,18 @@ def test_plant_backend_runs_the_same_loop(tmp_path):
     res = Runtime(hand, backend, source).run()
     assert res.reason == "success"
     assert follower.actions == res.episode.actions.tolist()
+
+
+def test_a_bus_that_does_not_answer_at_start_is_a_comm_error(bench):
+    b = bench()
+    b.emu.silent.add(4)
+    res = b.run()
+    assert res.reason == "comm_error" and res.exit_code == 3
+    assert "pinging servo 'ring' (id 4)" in res.message
+    assert b.emu.torque_log == [] and b.emu.goal_log == []
+
+
+def test_hang_guard_is_active():
+    import signal
+
+    assert signal.getsignal(signal.SIGALRM).__name__ == "expire"

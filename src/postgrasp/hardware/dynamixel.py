@@ -146,14 +146,24 @@ class DynamixelBackend:
                 self.port.is_using = False
                 try:
                     ok, value, detail = fn()
-                except (OSError, ValueError, TypeError) as exc:  # port vanished mid-transaction
+                except Exception as exc:  # noqa: BLE001 - the port vanished, or the SDK choked on a stray packet
                     ok, value, detail = False, None, f"{exc.__class__.__name__}: {exc}"
                 if ok:
                     self.retries_total += attempts
                     return value, attempts
                 attempts += 1
+                self._drain()
         raise MotorCommError(f"{what} failed after {attempts} attempts ({self.spec.retries} retries, "
                              f"{self.spec.reconnect_attempts} reconnections): {detail}")
+
+    def _drain(self) -> None:
+        """After a failed transaction: let a late reply arrive, then drop it (it would answer the next request)."""
+        time.sleep(0.002)
+        try:
+            if self.port is not None:
+                self.port.clearPort()
+        except Exception:  # noqa: BLE001
+            pass
 
     def _comm(self, result: int, error: int = 0) -> str:
         text = self.ph.getTxRxResult(result) if result != self.sdk.COMM_SUCCESS else ""

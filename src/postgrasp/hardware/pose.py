@@ -120,6 +120,10 @@ class PoseSource(Protocol):
         """Start receiving."""
         ...
 
+    def latest(self) -> PoseReading | None:
+        """The last valid reading received, if any (without waiting)."""
+        ...
+
     def wait(self, after: float, deadline: float) -> PoseReading | None:
         """The latest valid reading received after ``after`` (monotonic), waiting until ``deadline`` at most."""
         ...
@@ -258,9 +262,13 @@ class PlantPoseSource:
         self.follower = follower
         self.validator = validator
         self._rejections: list[PoseRejected] = []
+        self._last: PoseReading | None = None
 
     def open(self) -> None:
         pass
+
+    def latest(self) -> PoseReading | None:
+        return self._last
 
     def wait(self, after: float, deadline: float) -> PoseReading | None:
         stamp = time.time()
@@ -269,7 +277,8 @@ class PlantPoseSource:
         except PoseRejected as exc:
             self._rejections.append(exc)
             return None
-        return PoseReading(pose, stamp, max(time.monotonic(), after + 1e-9))
+        self._last = PoseReading(pose, stamp, max(time.monotonic(), after + 1e-9))
+        return self._last
 
     def rejections(self) -> list[PoseRejected]:
         out, self._rejections = self._rejections, []

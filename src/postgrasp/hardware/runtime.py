@@ -290,24 +290,42 @@ class Runtime:
                                            f"power-cycle or reboot it after removing the cause")
 
     def _pose(self, after: float, acc: dict) -> np.ndarray:
-        wd = self.hand.safety.watchdog_ms / 1000.0
+        """The first valid pose received after ``after`` (monotonic).
+
+        The pose watchdog runs from the last valid reading the source *received*
+        (used or not), so a long settle with a healthy stream is not a fault.  While
+        waiting, the servos are still read every half watchdog period (their
+        watchdog and error bits stay live).
+        """
+        sf = self.hand.safety
+        wd = sf.watchdog_ms / 1000.0
         t0 = time.perf_counter()
         while True:
             self._check_stop()
+            latest = self.source.latest()
+            if latest is not None:
+                self._last_pose = max(self._last_pose, latest.received)
             deadline = min(self._last_pose + wd, time.monotonic() + 0.05)
             r = self.source.wait(after, deadline)
             for rej in self.source.rejections():
                 self._last_rejection = rej
                 self._fault(f"pose_{rej.reason}", rej.detail)
             if r is not None:
-                self._last_pose = r.received
+                self._last_pose = max(self._last_pose, r.received)
                 acc["pose_wait"] = acc.get("pose_wait", 0.0) + (time.perf_counter() - t0) * 1000
                 return r.pose
+            latest = self.source.latest()
+            if latest is not None:
+                self._last_pose = max(self._last_pose, latest.received)
             silent = (time.monotonic() - self._last_pose) * 1000
-            if silent >= self.hand.safety.watchdog_ms:
+            if silent >= sf.watchdog_ms:
                 why = f"; last rejection: {self._last_rejection}" if self._last_rejection is not None else ""
                 raise _Stop("watchdog_pose", f"no valid pose for {silent:.0f} ms "
-                                             f"(watchdog {self.hand.safety.watchdog_ms:g} ms){why}")
+                                             f"(watchdog {sf.watchdog_ms:g} ms){why}")
+            if time.monotonic() - self._last_status > wd / 2:
+                t1 = time.perf_counter()
+                self._status(acc)
+                t0 += time.perf_counter() - t1  # servo reads are not pose waiting
 
     # ------------------------------------------------------------------ command
 
