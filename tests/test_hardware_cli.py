@@ -218,3 +218,20 @@ def test_run_on_the_simulated_plant(tmp_path):
     assert p.returncode == 0, p.stderr
     assert p.stdout.startswith("postgrasp run: success")
     assert read_log(log).stop["reason"] == "success"
+
+
+def test_pose_port_in_use_is_exit_2_before_the_bus_is_touched(tmp_path):
+    import socket
+
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    try:
+        with ServoEmulator(IDS) as emu:
+            data = example_hand_dict(emu.port, busy.getsockname()[1])
+            path = tmp_path / "hand.toml"
+            path.write_text(toml_dumps(data))
+            p = cli("run", "--config", str(path))
+            assert p.returncode == 2 and p.stderr.startswith("postgrasp run: error: pose_source.port"), p.stderr
+            assert emu.counts["rx"] == 0
+    finally:
+        busy.close()

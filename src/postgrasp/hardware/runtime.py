@@ -390,6 +390,12 @@ class Runtime:
                 old_handlers[sig] = signal.signal(sig, lambda s, f, r=reason: self.request_stop(
                     r, f"{signal.Signals(s).name} received; holding the current references"))
         try:
+            try:  # first, so a port conflict is found before the bus is touched (ConfigError: exit 2)
+                self.source.open()
+            except PostgraspError as exc:
+                if self.logger is not None:
+                    self.logger.finish("error", str(exc))
+                raise
             return self._run()
         finally:
             for sig, h in old_handlers.items():
@@ -430,7 +436,6 @@ class Runtime:
                 raise _Stop("start_out_of_range", f"motor {self.backend.names[j]!r} is at {present[j]:.2f}°, outside "
                                                   f"the motor range [{self.lo:g}, {self.hi:g}]°; move it inside first")
             refs = np.clip(np.round(present, 6), self.lo, self.hi)
-            self.source.open()
             self._last_pose = time.monotonic()
             if not self.dry_run:
                 self.backend.enable(refs)

@@ -189,7 +189,11 @@ class EpisodeLogger:
         self.cfg = cfg
         self.target = np.asarray(target, dtype=float)
         self.fsync = fsync
-        self._fh = open(self.path, "wb")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "wb")
+        except OSError as exc:
+            raise ConfigError("--log", str(path), f"cannot be written ({exc.strerror})") from None
         self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
         self._w.start(profile="", library=f"postgrasp {__version__}")
         self._ch: dict[str, int] = {}
@@ -230,7 +234,9 @@ class EpisodeLogger:
 
     def flush(self) -> None:
         """Push everything written so far to the OS (and to disk with ``fsync``)."""
-        self._w.flush()
+        if hasattr(self._w, "flush"):  # mcap >= 1.2; unchunked records are already in the stream otherwise
+            self._w.flush()
+        self._fh.flush()
         if self.fsync:
             os.fsync(self._fh.fileno())
 
