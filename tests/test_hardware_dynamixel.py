@@ -215,3 +215,28 @@ def test_no_goal_outside_the_configured_range_reaches_the_bus(backend, emu, comm
     b.read()  # a round trip: the emulator has handled every write before it
     lim = {s.id: (s.min_ticks, s.max_ticks) for s in hand.servos}
     assert emu.goal_log and all(lim[i][0] <= g <= lim[i][1] for i, g in emu.goal_log)
+
+
+def test_replies_later_than_the_sdk_timeout_are_timeouts(backend, emu):
+    b, _ = backend
+    b.open()
+    emu.delay_s = 0.004  # per status packet: the fifth servo answers after ~20 ms > the ~18 ms timeout
+    with pytest.raises(MotorCommError, match="There is no status packet|Incorrect status packet|no data"):
+        b.read()
+    emu.delay_s = 0.0
+    b.read()
+
+
+def test_emulator_checks_the_instruction_crc(emu):
+    import serial
+
+    emu.start()
+    with serial.Serial(emu.port, 1_000_000, timeout=0.5) as port:
+        good = packet(1, 1, b"")
+        port.write(good[:-1] + bytes([good[-1] ^ 0xFF]))
+        reply = port.read(11)
+        assert reply[:5] == b"\xff\xff\xfd\x00\x01" and reply[7] == 0x55 and reply[8] == 3  # CRC error
+        port.write(good)
+        reply = port.read(14)
+        assert reply[8] == 0 and int.from_bytes(reply[9:11], "little") == 1020  # XM430-W350
+    assert emu.counts["crc_errors"] == 1

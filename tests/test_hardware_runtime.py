@@ -124,6 +124,7 @@ def test_dry_run_never_enables_nor_commands(bench):
     assert res.reason == "max_steps"
     assert b.emu.torque_log == [] and b.emu.goal_log == []
     assert not any(b.emu.torques().values()) and res.torque_on is None
+    assert all(s.get(11, 1) == 3 and s.get(102, 2) == 0 for s in b.emu.servos.values())  # nothing configured
     log = _read(b.log)
     assert len(log.plans) == 4 and all(not c["executed"] for c in log.commands)
 

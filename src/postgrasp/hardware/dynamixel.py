@@ -192,8 +192,12 @@ class DynamixelBackend:
 
     # ------------------------------------------------------------------ protocol
 
-    def open(self) -> MotorStatus:
-        """Ping every servo and configure it (see the module docstring); torque is not changed."""
+    def open(self, configure: bool = True) -> MotorStatus:
+        """Ping every servo and configure it (see the module docstring); torque is not changed.
+
+        ``configure=False`` (a dry run) writes only the indirect addresses the status
+        read needs, never the operating mode, limits or goal current.
+        """
         self._open_port()
         mode = OPERATING_MODES[self.spec.operating_mode]
         limit = int(round(self.spec.current_limit_ma / self.spec.current_unit_ma))
@@ -204,11 +208,13 @@ class DynamixelBackend:
                 return result == self.sdk.COMM_SUCCESS, model, self._comm(result, error)
 
             self._transact(f"pinging servo {s.name!r} (id {s.id})", ping)
-            wanted = [("operating_mode", ADDR["operating_mode"], 1, mode),
-                      ("max_position_limit", ADDR["max_position_limit"], 4, s.max_ticks),
-                      ("min_position_limit", ADDR["min_position_limit"], 4, s.min_ticks)]
-            if mode == 5:
-                wanted.append(("current_limit", ADDR["current_limit"], 2, limit))
+            wanted = []
+            if configure:
+                wanted += [("operating_mode", ADDR["operating_mode"], 1, mode),
+                           ("max_position_limit", ADDR["max_position_limit"], 4, s.max_ticks),
+                           ("min_position_limit", ADDR["min_position_limit"], 4, s.min_ticks)]
+                if mode == 5:
+                    wanted.append(("current_limit", ADDR["current_limit"], 2, limit))
             addr = ADDR["indirect_address_1"]
             for name, item, size in INDIRECT_ITEMS:
                 for b in range(size):
@@ -222,7 +228,7 @@ class DynamixelBackend:
                     raise MotorCommError(f"servo {s.name!r} (id {s.id}) holds torque with {what} != {value}; "
                                          f"disable its torque to let postgrasp configure it")
                 self._write(s.id, a, size, value, what)
-            if mode == 5:
+            if configure and mode == 5:
                 self._write(s.id, ADDR["goal_current"], 2, limit, "goal current")
         return self.read()
 

@@ -90,8 +90,11 @@ class MotorBackend(Protocol):
 
     names: tuple[str, ...]
 
-    def open(self) -> MotorStatus:
-        """Connect and configure (operating mode, limits); torque stays as it is. Returns a first status."""
+    def open(self, configure: bool = True) -> MotorStatus:
+        """Connect and (unless ``configure`` is False: a dry run) configure operating mode and limits.
+
+        Torque stays as it is.  Returns a first status.
+        """
         ...
 
     def read(self, deadline: float | None = None) -> MotorStatus:
@@ -175,7 +178,7 @@ class PlantMotorBackend:
         self.enabled = False
         self.commands = 0
 
-    def open(self) -> MotorStatus:
+    def open(self, configure: bool = True) -> MotorStatus:
         return self.read()
 
     def read(self, deadline: float | None = None) -> MotorStatus:

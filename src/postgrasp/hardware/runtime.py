@@ -422,7 +422,7 @@ class Runtime:
             self._last_status = self._last_pose = now
             try:
                 self._check_stop()
-                st = self.backend.open()
+                st = self.backend.open(configure=not self.dry_run)
                 opened = True
             except MotorCommError as exc:
                 raise _Stop("comm_error", str(exc)) from None
