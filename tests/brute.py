@@ -26,8 +26,14 @@ def sequence_cost(cfg, pose, motors, target, seq, previous):
     csum = [0.0] * M
     total = 0.0
     prev = previous
+    jac = None if cfg.effects.jacobian is None else cfg.effects.jacobian.tolist()
+    ref = None if cfg.effects.reference is None else cfg.effects.reference.tolist()
     for a in seq:
-        s = [s[d] + mu[a][d] for d in range(D)]
+        if jac is None:
+            s = [s[d] + mu[a][d] for d in range(D)]
+        else:  # state-dependent effects, at the references before the action
+            before = [motors[j] + step * csum[j] for j in range(M)]
+            s = [s[d] + mu[a][d] + sum(jac[a][d][j] * (before[j] - ref[j]) for j in range(M)) for d in range(D)]
         csum = [csum[j] + sigma[a][j] for j in range(M)]
         m = [motors[j] + step * csum[j] for j in range(M)]  # m̂_h = m_k + δ Σσ, as defined
         if any(v < lo or v > hi for v in m):

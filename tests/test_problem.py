@@ -42,6 +42,12 @@ def test_arrays_are_read_only():
         (lambda: pg.paper_config("2d").replace(task=pg.Task([0.0])), "task.initial_pose"),
         (lambda: pg.PlantSpec(kind="robot"), "plant.kind"),
         (lambda: pg.paper_config("3d"), "task"),
+        (lambda: pg.EffectTable([[1.0]], jacobian=[[[0.1, 0.2]]]), "effects.reference"),
+        (lambda: pg.EffectTable([[1.0]], jacobian=[[[0.1], [0.2]]], reference=[0.0]), "effects.jacobian"),
+        (lambda: pg.EffectTable([[1.0]], reference=[0.0]), "effects.reference"),
+        (lambda: pg.paper_config("tilt").replace(
+            effects=pg.EffectTable(np.zeros((11, 1)), jacobian=np.zeros((11, 1, 4)), reference=np.zeros(4))),
+         "effects.jacobian"),
     ],
 )
 def test_validation_names_the_field(make, field):

@@ -154,3 +154,51 @@ def test_dp_refuses_a_state_dependent_model():
     model.constant_table = False
     with pytest.raises(pg.SearchError, match="constant effect table"):
         make_search(model, "dp")
+
+
+def state_dependent_config(rng, H=3):
+    base = pg.paper_config("2d", horizon=H)
+    jac = rng.normal(0, 0.02, (11, 2, 5))
+    jac[0] = 0.0
+    eff = pg.EffectTable(base.effects.mu, jacobian=jac, reference=np.full(5, 45.0))
+    return base.replace(effects=eff)
+
+
+@pytest.mark.parametrize("H", [1, 2, 3])
+def test_state_dependent_effects_are_planned_exactly(H):
+    from brute import brute_plan
+
+    rng = np.random.default_rng(50 + H)
+    cfg = state_dependent_config(rng, H)
+    model = Model(cfg)
+    assert not model.constant_table
+    searches = [make_search(model, "exhaustive"), make_search(model, "branch_and_bound"), make_search(model, "auto")]
+    assert searches[0].name == "exhaustive" and isinstance(searches[0], LevelExhaustive)
+    for st in random_states(cfg, 60 if H < 3 else 25, rng):
+        ref = brute_plan(cfg, st[0].tolist(), st[1].tolist(), st[2].tolist(), st[3])
+        for method in searches:
+            if ref is None:
+                with pytest.raises(pg.InfeasibleError):
+                    method.solve(*st)
+                continue
+            got = method.solve(*st)
+            assert got.sequence == ref[0], method.name
+            assert got.cost == pytest.approx(ref[1], rel=1e-9, abs=1e-9)
+    with pytest.raises(pg.SearchError, match="constant effect table"):
+        make_search(model, "dp")
+
+
+def test_state_dependent_plant_and_config_round_trip():
+    from postgrasp.io import dump_config, loads_config
+
+    cfg = state_dependent_config(np.random.default_rng(0))
+    back = loads_config(dump_config(cfg))
+    np.testing.assert_array_equal(back.effects.jacobian, cfg.effects.jacobian)
+    plant = pg.TablePlant(cfg.replace(plant=pg.PlantSpec(effect_error=0.0, noise_sd=0.0)))
+    plant.reset()
+    plant.apply(9)
+    obs = plant.apply(9)  # second step: the references moved, so the effect changed
+    expect = cfg.effects.mu[9] * 2 + cfg.effects.jacobian[9] @ (np.array([45, 48, 42, 45, 45.0]) - 45.0)
+    np.testing.assert_allclose(obs.pose, expect)
+    ep = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [10, 5], seed=0)
+    assert ep.success

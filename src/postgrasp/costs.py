@@ -203,11 +203,11 @@ def evaluate_sequence(
     poses[0] = pose
     mots = np.empty((seq.size + 1, motors.shape[0]))
     mots[0] = motors
-    mu = cfg.effects.mu
+    effects = cfg.effects
     sigma = cfg.actions.sigma
     csum = np.zeros(motors.shape[0])
     for h, a in enumerate(sequence):
-        poses[h + 1] = poses[h] + mu[a]
+        poses[h + 1] = poses[h] + effects.delta(mots[h][None, :], np.array([a]))[0]
         csum = csum + sigma[a]
         mots[h + 1] = motors + cfg.actions.step * csum  # m̂_h = m_k + δ Σ_{j<h} σ_{a_j}
     prev = np.empty_like(seq)

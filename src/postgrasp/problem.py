@@ -155,10 +155,19 @@ class EffectTable:
     axes : sequence of str, optional
         Pose axis names, default ``("tilt",)`` for D = 1 and
         ``("tilt", "rotation")`` for D = 2.
+    jacobian : array_like, shape (A, D, M), optional
+        Makes the effects state-dependent (linear in the motor references):
+        the effect of action a executed at references m is
+        ``mu[a] + jacobian[a] @ (m - reference)``.  None (default): a
+        constant table, as in the paper.
+    reference : array_like, shape (M,), optional
+        The references at which ``mu`` holds; required with ``jacobian``.
     """
 
     mu: np.ndarray
     axes: tuple[str, ...] | None = None
+    jacobian: np.ndarray | None = None
+    reference: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         mu = _matrix("effects.mu", self.mu, 2)
@@ -166,6 +175,45 @@ class EffectTable:
         default = {1: ("tilt",), 2: ("tilt", "rotation"), 3: ("tilt", "rotation", "twist")}
         axes = self.axes if self.axes is not None else default.get(mu.shape[1])
         object.__setattr__(self, "axes", _names("effects.axes", axes, mu.shape[1], "s"))
+        if self.jacobian is not None:
+            jac = _matrix("effects.jacobian", self.jacobian, 3)
+            if jac.shape[:2] != mu.shape:
+                raise ConfigError(
+                    "effects.jacobian", _tolist(self.jacobian),
+                    f"must have shape ({mu.shape[0]}, {mu.shape[1]}, motors), one D x M matrix per action",
+                )
+            if self.reference is None:
+                raise ConfigError("effects.reference", None, "is required with effects.jacobian")
+            ref = _matrix("effects.reference", self.reference, 1)
+            if ref.shape[0] != jac.shape[2]:
+                raise ConfigError("effects.reference", _tolist(self.reference), f"must have {jac.shape[2]} entries")
+            object.__setattr__(self, "jacobian", jac)
+            object.__setattr__(self, "reference", ref)
+        elif self.reference is not None:
+            raise ConfigError("effects.reference", _tolist(self.reference), "is only used with effects.jacobian")
+
+    @property
+    def constant(self) -> bool:
+        """True for a constant table (no jacobian): the paper's model."""
+        return self.jacobian is None
+
+    def delta(self, motors: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """Predicted pose changes of ``action`` (N,) executed at ``motors`` (N, M), shape (N, D)."""
+        if self.jacobian is None:
+            return self.mu[action]
+        return self.mu[action] + np.einsum("ndm,nm->nd", self.jacobian[action], motors - self.reference)
+
+    def max_step(self, Q: np.ndarray, lower: float, upper: float) -> float:
+        """An upper bound on ‖delta‖_Q over all actions and all references in [lower, upper]."""
+        def qnorm(v):
+            return np.sqrt(np.maximum(np.einsum("...d,de,...e->...", v, Q, v), 0.0))
+
+        bound = qnorm(self.mu)  # (A,)
+        if self.jacobian is not None:
+            span = np.maximum(np.abs(lower - self.reference), np.abs(upper - self.reference))  # (M,)
+            cols = qnorm(np.swapaxes(self.jacobian, 1, 2))  # (A, M): ‖J_a[:, j]‖_Q
+            bound = bound + cols @ span
+        return float(bound.max())
 
     @property
     def n_actions(self) -> int:
@@ -385,6 +433,12 @@ class Config:
                 "effects.mu",
                 _tolist(self.effects.mu),
                 f"must have {A} rows, one per action in actions.sigma (got {self.effects.n_actions})",
+            )
+        if self.effects.jacobian is not None and self.effects.jacobian.shape[2] != M:
+            raise ConfigError(
+                "effects.jacobian",
+                _tolist(self.effects.jacobian),
+                f"must have {M} columns per matrix, one per motor",
             )
         if self.motors.initial.shape[0] != M:
             raise ConfigError(

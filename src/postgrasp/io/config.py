@@ -32,7 +32,7 @@ __all__ = ["load_config", "loads_config", "config_from_dict", "config_to_dict", 
 
 _SCHEMA: dict[str, tuple[str, ...]] = {
     "actions": ("sigma", "step", "names", "motors"),
-    "effects": ("mu", "axes"),
+    "effects": ("mu", "axes", "jacobian", "reference"),
     "motors": ("lower", "upper", "initial", "margin"),
     "grasp": ("support", "floor"),
     "weights": ("pose", "magnitude", "limit", "stability", "switching"),
@@ -99,9 +99,10 @@ def config_from_dict(data: dict[str, Any]) -> Config:
     a = s["actions"]
     actions = ActionSet(a["sigma"], step=a.get("step", 3.0), names=a.get("names"), motors=a.get("motors"))
     e = s["effects"]
-    effects = EffectTable(e["mu"], axes=e.get("axes"))
     m = s["motors"]
     M = actions.n_motors
+    reference = e.get("reference", m.get("initial", [45.0] * M) if "jacobian" in e else None)
+    effects = EffectTable(e["mu"], axes=e.get("axes"), jacobian=e.get("jacobian"), reference=reference)
     motors = MotorRange(
         lower=m.get("lower", 0.0),
         upper=m.get("upper", 90.0),
@@ -168,6 +169,9 @@ def config_to_dict(cfg: Config) -> dict[str, Any]:
         "sigma": cfg.actions.sigma.tolist(),
     }
     out["effects"] = {"axes": list(cfg.effects.axes), "mu": cfg.effects.mu.tolist()}
+    if cfg.effects.jacobian is not None:
+        out["effects"]["jacobian"] = cfg.effects.jacobian.tolist()
+        out["effects"]["reference"] = cfg.effects.reference.tolist()
     out["motors"] = {
         "lower": cfg.motors.lower,
         "upper": cfg.motors.upper,

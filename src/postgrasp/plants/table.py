@@ -37,6 +37,8 @@ class TablePlant:
         if mu.shape != cfg.effects.mu.shape or not np.all(np.isfinite(mu)):
             raise ConfigError("effects", np.asarray(effects).tolist(), f"must be finite, shape {cfg.effects.mu.shape}")
         self.mu = mu
+        # A state-dependent config model is the plant's truth too (unless a table is given).
+        self.effects_model = cfg.effects if (effects is None and not cfg.effects.constant) else None
         self.incr = cfg.actions.increments
         self.s0 = (
             cfg.task.initial_pose.copy()
@@ -72,7 +74,11 @@ class TablePlant:
         e = self.cfg.plant.effect_error
         rho = self.rng.uniform(-e, e)
         xi = self.rng.normal(0.0, self.cfg.plant.noise_sd, size=self.pose.shape[0])
-        self.pose = self.pose + (1.0 + rho) * self.mu[action] + xi
+        if self.effects_model is None:
+            mean = self.mu[action]
+        else:
+            mean = self.effects_model.delta(self.motors[None, :], np.array([action]))[0]
+        self.pose = self.pose + (1.0 + rho) * mean + xi
         self.motors = motors
         self.steps += 1
         return self.observe()

@@ -55,8 +55,9 @@ class Model:
         self.terms: tuple[CostTerm, ...] = build_terms(cfg)
         self.weights = cfg.weights
         self.Q = np.array(cfg.task.Q, dtype=float)
+        self.effects = cfg.effects
         #: True when the effects are a constant table (the state after a prefix depends only on its counts).
-        self.constant_table = True
+        self.constant_table = cfg.effects.constant
 
     def stage_cost(self, target, pose_next, motors_next, action, previous) -> np.ndarray:
         """Sum of the weighted stage costs of all terms, shape (N,).
@@ -86,11 +87,16 @@ class Model:
 
     # ------------------------------------------------------------------ bounds
 
+    def delta(self, motors_before: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """Predicted pose change of ``action`` (N,) executed at ``motors_before`` (N, M), shape (N, D)."""
+        if self.constant_table:
+            return self.mu[action]
+        return self.effects.delta(motors_before, action)
+
     @cached_property
     def max_step_q(self) -> float:
-        """max_a ‖μ_a‖_Q: the largest one-step pose change in the Q-(semi)norm."""
-        q = np.einsum("ad,de,ae->a", self.mu, self.Q, self.mu)
-        return float(np.sqrt(np.max(np.maximum(q, 0.0))))
+        """An upper bound on the one-step pose change in the Q-(semi)norm (max_a ‖μ_a‖_Q for a table)."""
+        return self.effects.max_step(self.Q, self.lower, self.upper)
 
     def pose_lower_bound(self, target: np.ndarray, poses: np.ndarray, remaining: int) -> np.ndarray:
         """Admissible bound on the pose-error cost of the ``remaining`` stages, shape (N,).
@@ -117,7 +123,7 @@ class Model:
         prev = self.previous_index(previous)
         total = 0.0
         for _ in range(self.horizon):
-            sn = s[None, :] + self.mu
+            sn = s[None, :] + self.delta(np.broadcast_to(m + self.step * csum, (A, self.n_motors)), acts)
             cn = csum[None, :] + self.sigma
             mn = m + self.step * cn
             c = self.stage_cost(target, sn, mn, acts, np.full(A, prev))

@@ -33,6 +33,8 @@ class Exhaustive(SearchMethod):
 
     def __init__(self, model: Model):
         super().__init__(model)
+        if not model.constant_table:
+            raise SearchError("the precomputed exhaustive search needs a constant effect table")
         A, H = model.n_actions, model.horizon
         n = A**H
         if n > MAX_SEQUENCES:
@@ -180,11 +182,20 @@ class LevelExhaustive(SearchMethod):
     """Enumerate every sequence level by level (no precomputation; any effect model).
 
     Level h holds all A^h prefixes in lexicographic order; prefix ``p`` has
-    children ``p * A + a``.  This is the plainest vectorised enumeration and
-    the reference the faster methods are tested against.
+    children ``p * A + a``.  This is the plainest vectorised enumeration; it
+    is what ``"exhaustive"`` means for a state-dependent effect model.
     """
 
-    name = "exhaustive_levels"
+    name = "exhaustive"
+
+    def __init__(self, model: Model):
+        super().__init__(model)
+        n = model.n_actions**model.horizon
+        if n > MAX_SEQUENCES:
+            raise SearchError(
+                f"exhaustive search at H = {model.horizon} would enumerate {model.n_actions}^{model.horizon} = "
+                f"{n:,} sequences (limit {MAX_SEQUENCES:,}); use search = \"branch_and_bound\" or \"auto\""
+            )
 
     def solve(self, pose, motors, target, previous):
         m = self.model
@@ -199,7 +210,7 @@ class LevelExhaustive(SearchMethod):
             n = s.shape[0]
             parent = np.repeat(np.arange(n), A)
             act = np.tile(actions, n)
-            s = s[parent] + m.mu[act]
+            s = s[parent] + m.delta(motors + m.step * c[parent], act)
             c = c[parent] + m.sigma[act]
             q = motors + m.step * c
             ok = ok[parent] & m.feasible(q)

@@ -64,7 +64,7 @@ def level_search(
         qn = motors + m.step * cn
         ok = np.all((qn >= m.lower) & (qn <= m.upper), axis=1)
         par, act, qn, cn = par[ok], act[ok], qn[ok], cn[ok]
-        sn = s[par] + m.mu[act]
+        sn = s[par] + (m.mu[act] if m.constant_table else m.delta(motors + m.step * c[par], act))
         Gn = G[par] + m.stage_cost(target, sn, qn, act, last[par])
         nodes += Gn.shape[0]
         if np.isfinite(limit):

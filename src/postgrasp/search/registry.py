@@ -30,6 +30,8 @@ def choose(model: Model) -> type[SearchMethod]:
 def make(model: Model, method: str) -> SearchMethod:
     if method == "auto":
         return choose(model)(model)
+    if method == "exhaustive" and not model.constant_table:
+        return LevelExhaustive(model)
     try:
         cls = METHODS[method]
     except KeyError:
