@@ -385,10 +385,16 @@ class Runtime:
     def run(self) -> RunResult:
         """Run one episode; never raises for a hardware problem (it becomes the stop reason)."""
         old_handlers = {}
+
+        def handler(signum, frame, reasons={signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}):
+            if self._stop_request is not None and signum == signal.SIGINT:
+                raise KeyboardInterrupt  # a second Ctrl-C: abort now, without the clean stop
+            self.request_stop(reasons[signum],
+                              f"{signal.Signals(signum).name} received; holding the current references")
+
         if self.signals and threading.current_thread() is threading.main_thread():
-            for sig, reason in ((signal.SIGINT, "interrupted"), (signal.SIGTERM, "terminated")):
-                old_handlers[sig] = signal.signal(sig, lambda s, f, r=reason: self.request_stop(
-                    r, f"{signal.Signals(s).name} received; holding the current references"))
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old_handlers[sig] = signal.signal(sig, handler)
         try:
             try:  # first, so a port conflict is found before the bus is touched (ConfigError: exit 2)
                 self.source.open()
