@@ -111,6 +111,21 @@ def test_2d_episode_reaches_target_through_the_real_sdk(bench):
     assert log.stop["metrics"]["steps"] == ep.steps
 
 
+def test_the_bus_loop_is_the_simulated_episode(bench):
+    """Through the SDK, the emulator and UDP, the loop makes exactly the decisions ``run_episode`` makes."""
+    from postgrasp import Planner, run_episode
+
+    b = bench(seed=7)
+    res = b.run(target=(-10.0, 8.0))
+    cfg = b.hand.planner
+    sim = run_episode(Planner(cfg), TablePlant(cfg, seed=7), (-10.0, 8.0))
+    assert res.reason == sim.reason == "success"
+    assert res.episode.actions.tolist() == sim.actions.tolist()
+    np.testing.assert_allclose(res.episode.poses, sim.poses, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.episode.motors, sim.motors, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res.episode.costs, sim.costs, rtol=1e-12)
+
+
 def test_torque_off_on_exit(bench):
     b = bench(safety={"torque_on_exit": "off"})
     res = b.run()
