@@ -182,6 +182,7 @@ def test_five_percent_packet_loss_still_completes(bench):
     assert kinds & {"servo_retry", "goal_resent", "servo_comm"}
     log = _read(b.log)
     assert log.complete and {f["kind"] for f in log.faults} == kinds
+    assert len(log.logs) == len(log.faults) + 1 and all(m["level"] == 3 for m in log.logs[:-1])
 
 
 def test_corrupted_packets_still_complete(bench):
@@ -248,6 +249,7 @@ def test_servo_hardware_error_stops_with_a_clear_message(bench, bits, word):
     assert res.exit_code == 3 and res.steps == 3
     log = _read(b.log)
     assert log.stop["reason"] == "servo_error" and word in log.stop["message"]
+    assert log.logs[-1]["level"] == 4 and log.logs[-1]["message"].startswith("stop: servo_error: servo 'index'")
 
 
 # ----------------------------------------------------------------------------- pose faults

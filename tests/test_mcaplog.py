@@ -70,7 +70,7 @@ def test_messages_match_their_json_schemas(tmp_path):
             assert json.loads(schema.data) == TOPICS[channel.topic]
             seen.add(channel.topic)
     assert seen == {"/postgrasp/meta", "/postgrasp/observation", "/postgrasp/plan", "/postgrasp/command",
-                    "/postgrasp/timing", "/postgrasp/stop"}
+                    "/postgrasp/timing", "/postgrasp/stop", "/postgrasp/log"}
 
 
 def test_a_log_cut_anywhere_reads_up_to_its_last_complete_step(tmp_path):

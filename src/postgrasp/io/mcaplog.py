@@ -13,6 +13,7 @@ Channels (message encoding ``json``, schema encoding ``jsonschema``):
 ``/postgrasp/command``   per decision: m_{k+1}, goal ticks, clamped, executed, dry run
 ``/postgrasp/timing``    per step: read, pose_wait, plan, command, sleep, log, step, overhead (ms)
 ``/postgrasp/fault``     when one happens: kind and message
+``/postgrasp/log``       faults and the stop as ``foxglove.Log`` messages (Foxglove's Log panel)
 ``/postgrasp/stop``      once: reason, message, metrics, held references, torque on exit
 ======================== ================================================================
 
@@ -126,6 +127,24 @@ TOPICS: dict[str, dict] = {
         "title": "postgrasp.Fault",
         "type": "object",
         "properties": {"k": {"type": "integer"}, "kind": {"type": "string"}, "message": {"type": "string"}},
+    },
+    # Foxglove's Log panel shows this channel: its schema name must be exactly "foxglove.Log".
+    "/postgrasp/log": {
+        "title": "foxglove.Log",
+        "description": "faults and the stop, as a Foxglove log",
+        "type": "object",
+        "properties": {
+            "timestamp": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
+                                                           "nsec": {"type": "integer", "minimum": 0,
+                                                                    "maximum": 999999999}}},
+            "level": {"type": "integer", "minimum": 0, "maximum": 5,
+                      "description": "0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal"},
+            "message": {"type": "string"},
+            "name": {"type": "string"},
+            "file": {"type": "string"},
+            "line": {"type": "integer", "minimum": 0},
+        },
+        "required": ["timestamp", "level", "message", "name", "file", "line"],
     },
     "/postgrasp/stop": {
         "title": "postgrasp.Stop",
@@ -271,6 +290,15 @@ class EpisodeLogger:
 
     def fault(self, k: int, kind: str, message: str) -> None:
         self.write("/postgrasp/fault", {"k": int(k), "kind": kind, "message": message})
+        self.log_line(3, f"step {k}: {kind}: {message}")
+
+    def log_line(self, level: int, message: str) -> None:
+        """A ``foxglove.Log`` message on ``/postgrasp/log`` (2 info, 3 warning, 4 error)."""
+        now = time.time()
+        sec = int(now)
+        self.write("/postgrasp/log", {"timestamp": {"sec": sec, "nsec": min(int((now - sec) * 1e9), 999999999)},
+                                      "level": int(level), "message": message, "name": "postgrasp", "file": "",
+                                      "line": 0}, now)
 
     def step(self, rec, cfg=None) -> None:
         """Everything of one :class:`~postgrasp.hardware.runtime.StepRecord`, then flush."""
@@ -317,6 +345,7 @@ class EpisodeLogger:
                "held": None, "torque_on_exit": None, "dry_run": False}
         doc.update(extra or {})
         self.write("/postgrasp/stop", doc)
+        self.log_line(2 if reason in ("success", "max_steps") else 4, f"stop: {reason}: {message}")
         self.close()
 
     def finish_episode(self, episode) -> None:
@@ -354,6 +383,7 @@ class RunLog:
     ``observations``, ``plans``, ``commands``, ``timings`` are lists of the JSON
     messages in file order (the last message wins for a repeated k);
     ``stop`` is None for a log cut short (killed process), then ``complete`` is False.
+    ``logs`` are the ``foxglove.Log`` messages of ``/postgrasp/log``.
     """
 
     path: str
@@ -365,6 +395,7 @@ class RunLog:
     faults: list[dict] = field(default_factory=list)
     stop: dict | None = None
     truncated: bool = False
+    logs: list[dict] = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
@@ -386,7 +417,7 @@ def read_log(path) -> RunLog:
     if not p.is_file():
         raise ConfigError("log", str(p), "no such file")
     lists = {"/postgrasp/observation": [], "/postgrasp/plan": [], "/postgrasp/command": [],
-             "/postgrasp/timing": [], "/postgrasp/fault": []}
+             "/postgrasp/timing": [], "/postgrasp/fault": [], "/postgrasp/log": []}
     meta = None
     stop = None
     truncated = False
@@ -416,7 +447,8 @@ def read_log(path) -> RunLog:
     if meta is None:
         raise LogError(f"{p}: no /postgrasp/meta message: not a postgrasp log")
     return RunLog(str(p), meta, lists["/postgrasp/observation"], lists["/postgrasp/plan"],
-                  lists["/postgrasp/command"], lists["/postgrasp/timing"], lists["/postgrasp/fault"], stop, truncated)
+                  lists["/postgrasp/command"], lists["/postgrasp/timing"], lists["/postgrasp/fault"], stop, truncated,
+                  lists["/postgrasp/log"])
 
 
 def log_episode(log: RunLog):
