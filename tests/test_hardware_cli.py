@@ -235,3 +235,24 @@ def test_pose_port_in_use_is_exit_2_before_the_bus_is_touched(tmp_path):
             assert emu.counts["rx"] == 0
     finally:
         busy.close()
+
+
+def test_hand_check_reads_everything_and_moves_nothing(rig):
+    cfg, emu, hand = rig()
+    p = cli("hand", "check", "--config", str(cfg), "--listen", "0.3")
+    assert p.returncode == 0, p.stderr
+    assert "thumb      1       45.00" in p.stdout and "index      2       45.00" in p.stdout
+    assert "valid poses in 0.3 s, last [0.0, 0.0]°" in p.stdout and p.stdout.rstrip().endswith("ok")
+    assert emu.goal_log == [] and emu.torque_log == []
+    assert all(s.get(11, 1) == 3 for s in emu.servos.values())  # not configured
+
+
+def test_hand_check_reports_problems(rig):
+    cfg, emu, hand = rig()
+    emu.inject_hardware_error(4, 0x04)
+    with emu.lock:
+        emu.servos[1].position = 1024 - 50  # thumb below 0°
+        emu.servos[1]._sync_present()
+    p = cli("hand", "check", "--config", str(cfg), "--listen", "0.2")
+    assert p.returncode == 3
+    assert "ring: hardware error 0x04 (overheating)" in p.stderr and "thumb: outside the motor range" in p.stderr

@@ -1,4 +1,4 @@
-"""``postgrasp run`` (the real-time loop on a hand) and ``postgrasp log summary|export|plot``.
+"""``postgrasp run`` (the real-time loop on a hand), ``postgrasp hand check`` and ``postgrasp log summary|export|plot``.
 
 The hardware back-ends (``dynamixel_sdk``, ``mcap``) are imported inside the
 command functions only.
@@ -17,6 +17,18 @@ EXAMPLES_RUN = """examples:
 
 exit codes: 0 success, 1 step limit reached, 2 bad input (nothing was enabled),
   3 safety stop (watchdog, servo error, deadline, ...), 130 SIGINT, 143 SIGTERM.
+"""
+
+EXAMPLES_HAND = """examples:
+  postgrasp hand check --config hand.toml              # servos and pose stream, nothing moves
+  postgrasp hand check --config hand.toml --listen 3
+
+Pings every servo and prints its present position in degrees (through the
+transmission: use it to calibrate zero_ticks), current and hardware errors,
+and listens to the pose source.  Writes nothing that moves a servo (only the
+indirect addresses of the status read, if they differ).  Exit 0 when every
+servo answers inside the motor range without errors and valid poses arrive,
+else 3.
 """
 
 EXAMPLES_LOG = """examples:
@@ -44,6 +56,20 @@ def register(sub, parser_class, formatter_class) -> None:
     r.add_argument("--fsync", action="store_true", help="fsync the log after every step")
     r.add_argument("--quiet", action="store_true", help="print only the stop line")
     r.set_defaults(func=cmd_run)
+
+    h = sub.add_parser(
+        "hand",
+        help="check a hand before running it: servos, transmission, pose stream (nothing moves)",
+        description="Check a hand config against the hardware without moving anything.",
+        epilog=EXAMPLES_HAND,
+        formatter_class=formatter_class,
+    )
+    hsub = h.add_subparsers(dest="hand_action", metavar="ACTION", parser_class=parser_class)
+    hc = hsub.add_parser("check", help="read every servo and listen to the pose source", epilog=EXAMPLES_HAND,
+                         formatter_class=formatter_class)
+    hc.add_argument("--config", required=True, metavar="FILE", help="the hand config (TOML)")
+    hc.add_argument("--listen", type=float, default=1.0, metavar="S", help="seconds to listen for poses (default 1)")
+    h.set_defaults(func=cmd_hand)
 
     lg = sub.add_parser(
         "log",
@@ -101,6 +127,75 @@ def cmd_run(args) -> int:
     if logp is not None:
         print(f"# log: {logp}", flush=True)
     return res.exit_code
+
+
+def cmd_hand(args) -> int:
+    import time
+
+    import numpy as np
+
+    from ..hardware import HardwareError
+    from ..hardware.config import load_hand_config
+    from ..hardware.motors import describe_error_bits
+    from ..hardware.runtime import make_io
+
+    if getattr(args, "hand_action", None) != "check":
+        raise ConfigError("hand", getattr(args, "hand_action", None), "needs an action: check")
+    if not args.listen > 0:
+        raise ConfigError("--listen", args.listen, "must be > 0")
+    hand = load_hand_config(args.config)
+    cfg = hand.planner
+    backend, source, _ = make_io(hand)
+    source.open()  # a taken port is a ConfigError (exit 2) before the bus is touched
+    problems: list[str] = []
+    try:
+        try:
+            st = backend.open(configure=False)
+        except HardwareError as exc:
+            print(f"postgrasp hand check: servos: {exc}", file=sys.stderr)
+            return 3
+        try:
+            lo, hi = cfg.motors.lower, cfg.motors.upper
+            print(f"# {hand.name}: backend {hand.motors.backend}, motor range [{lo:g}, {hi:g}]°")
+            print(f"{'motor':<8} {'id':>3} {'position °':>11} {'current mA':>11}  status")
+            servos = hand.servos or [None] * len(backend.names)
+            for j, (name, s) in enumerate(zip(backend.names, servos)):
+                pos, bits = float(st.positions[j]), st.errors[j]
+                status = []
+                if bits:
+                    status.append(f"hardware error 0x{bits:02x} ({describe_error_bits(bits)})")
+                if not lo <= pos <= hi:
+                    status.append(f"outside the motor range [{lo:g}, {hi:g}]°")
+                problems += [f"{name}: {x}" for x in status]
+                sid = "" if s is None else str(s.id)
+                print(f"{name:<8} {sid:>3} {pos:11.2f} {float(st.currents[j]):11.1f}  {'; '.join(status) or 'ok'}")
+        finally:
+            backend.close(None)
+        end = time.monotonic() + args.listen
+        n, last, rejected = 0, None, {}
+        after = time.monotonic()
+        while time.monotonic() < end:
+            r = source.wait(after, min(end, time.monotonic() + 0.05))
+            for rej in source.rejections():
+                rejected[rej.reason] = rejected.get(rej.reason, 0) + 1
+            if r is not None:
+                n, last, after = n + 1, r, r.received
+                if hand.pose_source.kind == "plant":
+                    time.sleep(0.01)  # a simulated source answers at once: sample it at 100 Hz
+        rej = ", ".join(f"{k} x{v}" for k, v in sorted(rejected.items())) or "none"
+        if last is None:
+            problems.append(f"pose source: no valid pose in {args.listen:g} s (rejected: {rej})")
+            print(f"pose source {hand.pose_source.kind}: no valid pose in {args.listen:g} s; rejected: {rej}")
+        else:
+            print(f"pose source {hand.pose_source.kind}: {n} valid poses in {args.listen:g} s, last "
+                  f"{np.round(last.pose, 3).tolist()}° ({', '.join(cfg.effects.axes)}); rejected: {rej}")
+    finally:
+        source.close()
+    if problems:
+        print("postgrasp hand check: " + "; ".join(problems), file=sys.stderr)
+        return 3
+    print("postgrasp hand check: ok")
+    return 0
 
 
 def cmd_log(args) -> int:
