@@ -130,3 +130,16 @@ def test_episode_with_no_steps_is_logged(tmp_path):
     log = read_log(path)
     back, _ = log_episode(log)
     assert back.steps == 0 and back.poses.shape == (1, 2) and back.success
+
+
+def test_meta_with_odd_toml_values_is_still_json(tmp_path):
+    import datetime
+
+    cfg = paper_config("2d")
+    path = tmp_path / "odd.mcap"
+    with EpisodeLogger(path, cfg, [1.0, 2.0], hand={"when": datetime.date(2026, 1, 2), "x": float("nan")},
+                       seed=np.int64(3)) as log:
+        log.finish("max_steps", "none", extra={"held": np.array([1.0, np.inf])})
+    L = read_log(path)
+    assert L.meta["hand"] == {"when": "2026-01-02", "x": None} and L.meta["seed"] == 3
+    assert L.stop["held"] == [1.0, None]

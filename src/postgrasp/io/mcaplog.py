@@ -171,6 +171,23 @@ def _mcap():
     return Writer, CompressionType
 
 
+def _plain(x):
+    """JSON-safe copy of parsed TOML or numpy data: non-finite floats become null, dates strings."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, (bool, str)) or x is None:
+        return x
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    return str(x)
+
+
 def _list(a) -> list | None:
     if a is None:
         return None
@@ -239,7 +256,7 @@ class EpisodeLogger:
             "started": time.time(),
         }
         doc.update(meta)
-        self.write("/postgrasp/meta", doc)
+        self.write("/postgrasp/meta", _plain(doc))
         self.flush()
 
     # ------------------------------------------------------------------ low level
@@ -344,7 +361,7 @@ class EpisodeLogger:
         doc = {"reason": reason, "message": message, "steps": int(steps), "metrics": metrics,
                "held": None, "torque_on_exit": None, "dry_run": False}
         doc.update(extra or {})
-        self.write("/postgrasp/stop", doc)
+        self.write("/postgrasp/stop", _plain(doc))
         self.log_line(2 if reason in ("success", "max_steps") else 4, f"stop: {reason}: {message}")
         self.close()
 
