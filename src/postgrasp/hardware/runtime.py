@@ -428,8 +428,8 @@ class Runtime:
             self._last_status = self._last_pose = now
             try:
                 self._check_stop()
+                opened = True  # from here on the port is released on every exit (torque untouched until enabled)
                 st = self.backend.open(configure=not self.dry_run)
-                opened = True
             except MotorCommError as exc:
                 raise _Stop("comm_error", str(exc)) from None
             self._last_status = st.stamp
