@@ -46,16 +46,33 @@ def episode_states(n: int, seed: int = 0):
     return [states[i] for i in idx]
 
 
-def time_calls(fn, states, repeat=1):
+def random_states(n: int, seed: int = 0):
+    """Hard states: uniform references, a target within 0.5-10° of the pose, a random previous action."""
+    rng = np.random.default_rng(seed)
     out = []
+    for i in range(n):
+        pose = rng.uniform(-20, 20, 2)
+        target = pose + rng.normal(0, [0.5, 3.0, 10.0][i % 3], 2)
+        out.append((pose, rng.uniform(0, 90, 5), target, int(rng.integers(11))))
+    return out
+
+
+def time_calls(fn, states, repeat=1):
+    """Best-of-``repeat`` wall time per state; states the search refuses (SearchError) are counted, not timed."""
+    out, refused = [], 0
     for st in states:
         best = float("inf")
         for _ in range(repeat):
             t0 = time.perf_counter()
-            fn(*st)
+            try:
+                fn(*st)
+            except pg.SearchError:
+                refused += 1
+                break
             best = min(best, time.perf_counter() - t0)
-        out.append(best)
-    return np.array(out)
+        else:
+            out.append(best)
+    return np.array(out), refused
 
 
 def main(argv=None):
@@ -66,18 +83,20 @@ def main(argv=None):
     ap.add_argument("--naive-states", type=int, default=30, help="states for the slow naive baseline")
     ap.add_argument("--naive-max-horizon", type=int, default=3, help="largest H for the naive baseline")
     ap.add_argument("--max-seconds", type=float, default=20.0, help="skip a method/horizon whose first call takes longer")
+    ap.add_argument("--random-states", action="store_true",
+                    help="time uniformly drawn hard states instead of closed-loop ones")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
 
-    states = episode_states(args.states)
+    states = random_states(args.states) if args.random_states else episode_states(args.states)
     rows = []
     for H in args.horizons:
         cfg = pg.paper_config("2d", horizon=H)
         naive_med = None
         if H <= args.naive_max_horizon:
             naive = NaivePlanner(cfg, H)
-            t = time_calls(lambda p, m, tg, pv: naive.plan(p.tolist(), m.tolist(), tg.tolist(), pv),
-                           states[: args.naive_states])
+            t, _ = time_calls(lambda p, m, tg, pv: naive.plan(p.tolist(), m.tolist(), tg.tolist(), pv),
+                              states[: args.naive_states])
             naive_med = float(np.median(t))
             rows.append(dict(H=H, method="naive-python", median_us=naive_med * 1e6,
                              p99_us=float(np.percentile(t, 99)) * 1e6, ratio=1.0, peak_mb=None,
@@ -92,8 +111,7 @@ def main(argv=None):
                 rows.append(dict(H=H, method=method, error=str(exc)))
                 continue
             t0 = time.perf_counter()
-            for st in states[:3]:
-                planner.plan(*st)
+            warm, _ = time_calls(planner.plan, states[:3])
             first = (time.perf_counter() - t0) / 3
             _, peak = tracemalloc.get_traced_memory()
             tracemalloc.stop()
@@ -101,14 +119,19 @@ def main(argv=None):
                 rows.append(dict(H=H, method=method, error=f"a decision took {first:.1f} s; skipped"))
                 continue
             n = args.states if first < 0.05 else max(5, int(args.max_seconds / max(first, 1e-6)))
-            t = time_calls(planner.plan, states[:n], repeat=3 if first < 0.01 else 1)
+            t, refused = time_calls(planner.plan, states[:n], repeat=3 if first < 0.01 else 1)
+            if t.size == 0:
+                rows.append(dict(H=H, method=method, error=f"refused all {refused} states (frontier limit)"))
+                continue
             med = float(np.median(t))
             rows.append(dict(H=H, method=f"{method} ({planner.search.name})" if method == "auto" else method,
                              median_us=med * 1e6, p99_us=float(np.percentile(t, 99)) * 1e6,
-                             ratio=(naive_med / med) if naive_med else None, peak_mb=peak / 2**20, n=len(t)))
+                             ratio=(naive_med / med) if naive_med else None, peak_mb=peak / 2**20, n=len(t),
+                             refused=refused))
         sys.stderr.write(f"H = {H} done\n")
 
-    print(f"# decision latency, paper 2-D task, states from closed-loop episodes ({platform.processor() or platform.machine()}, "
+    kind = "uniformly drawn hard states" if args.random_states else "states from closed-loop episodes"
+    print(f"# decision latency, paper 2-D task, {kind} ({platform.processor() or platform.machine()}, "
           f"numpy {np.__version__})\n")
     print("| H | method | median (µs) | p99 (µs) | naive / method | peak memory (MB) | states |")
     print("|---|---|---|---|---|---|---|")
@@ -118,7 +141,8 @@ def main(argv=None):
             continue
         ratio = f"{r['ratio']:.0f}×" if r["ratio"] else "–"
         peak = f"{r['peak_mb']:.2f}" if r["peak_mb"] is not None else "–"
-        print(f"| {r['H']} | {r['method']} | {r['median_us']:.0f} | {r['p99_us']:.0f} | {ratio} | {peak} | {r['n']} |")
+        n = f"{r['n']}" + (f" (+{r['refused']} refused: frontier limit)" if r.get("refused") else "")
+        print(f"| {r['H']} | {r['method']} | {r['median_us']:.0f} | {r['p99_us']:.0f} | {ratio} | {peak} | {n} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
 

@@ -202,3 +202,14 @@ def test_state_dependent_plant_and_config_round_trip():
     np.testing.assert_allclose(obs.pose, expect)
     ep = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), [10, 5], seed=0)
     assert ep.success
+
+
+def test_frontier_limit_is_an_error_not_an_out_of_memory(monkeypatch):
+    import postgrasp.search.frontier as fr
+
+    monkeypatch.setattr(fr, "MAX_CHILDREN", 50)
+    model = Model(pg.paper_config("2d"), horizon=6)
+    bnb = make_search(model, "branch_and_bound")
+    # a target right at the pose: thousands of near-optimal sequences, nothing to prune
+    with pytest.raises(pg.SearchError, match="too many near-optimal sequences"):
+        bnb.solve(np.zeros(2), np.full(5, 45.0), np.array([0.3, -0.2]), 1)

@@ -15,7 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import SearchError
 from .base import TIE_RTOL, Model, SearchResult, pick_first_min, tie_tolerance
+
+#: Largest frontier expansion (prefixes x actions) a level may create: about 80 bytes each.
+MAX_CHILDREN = 3_000_000
 
 #: Frontiers up to this size are not merged (the merge costs more than it saves); see benchmarks/.
 MERGE_ABOVE = 128
@@ -58,6 +62,12 @@ def level_search(
     nodes = 0
     for h in range(H):
         S = G.shape[0]
+        if S * A > MAX_CHILDREN:
+            raise SearchError(
+                f"the search frontier at depth {h + 1} of {H} would hold {S * A:,} prefixes "
+                f"(limit {MAX_CHILDREN:,}); this state has too many near-optimal sequences for an exact search "
+                "at this horizon: use a shorter horizon" + ("" if codes is not None else ', or search = "dp"')
+            )
         par = np.repeat(np.arange(S), A)
         act = np.tile(acts, S)
         cn = c[par] + m.sigma[act]
