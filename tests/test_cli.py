@@ -115,3 +115,15 @@ def test_reproduce_same_numbers_for_any_executor(tmp_path):
         assert p.returncode == 0, p.stderr
         docs.append(json.loads((out / "results.json").read_text()))
     assert docs[0] == docs[1] == docs[2]
+
+
+def test_simulate_writes_an_mcap_log_that_log_summary_reads(tmp_path):
+    pytest.importorskip("mcap")
+    log = tmp_path / "ep.mcap"
+    p = run("simulate", "--preset", "paper-2d", "--target", "10", "5", "--seed", "2", "--log", str(log))
+    assert p.returncode == 0, p.stderr
+    q = run("log", "summary", str(log))
+    assert q.returncode == 0, q.stderr
+    assert "success" in q.stdout and "simulate" in q.stdout
+    bad = run("simulate", "--preset", "paper-2d", "--target", "10", "5", "--log", str(tmp_path / "x.txt"))
+    assert bad.returncode == 2 and "--log" in bad.stderr and not (tmp_path / "x.txt").exists()

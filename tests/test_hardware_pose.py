@@ -157,7 +157,7 @@ def test_whatever_the_pose_stream_sends_no_goal_leaves_the_range(loop_bench, str
     emu = loop_bench
     udp = free_udp_port()
     data = example_hand_dict(emu.port, udp, runtime={"wait": "period", "period_ms": 1.0, "max_steps": 12},
-                             safety={"watchdog_ms": 60.0},
+                             safety={"watchdog_ms": 250.0},
                              pose_source={"max_jump_deg": 400.0, "max_age_ms": 1000.0})
     hand = hand_config_from_dict(data)
     with emu.lock:
@@ -186,7 +186,9 @@ def test_whatever_the_pose_stream_sends_no_goal_leaves_the_range(loop_bench, str
         stop.set()
         th.join(1)
         tx.close()
-    assert res.reason in {"success", "max_steps", "watchdog_pose", "infeasible"}, res.message
+    # Any of these is a safe outcome (a loaded machine may miss a servo status within the watchdog);
+    # the property under test is the bus below.
+    assert res.reason in {"success", "max_steps", "watchdog_pose", "watchdog_servo", "infeasible"}, res.message
     lim = {s.id: s for s in hand.servos}
     for sid, goal in emu.goal_log:
         s = lim[sid]

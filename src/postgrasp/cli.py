@@ -3,7 +3,9 @@
 Every command parses its arguments, calls the library, prints, and returns an
 exit code.  Any :class:`~postgrasp.errors.PostgraspError` (and any bad
 argument) becomes one line on stderr and exit code 2; output files are written
-only once everything they hold has been computed.
+only once everything they hold has been computed.  The one deliberate
+exception is an MCAP log (``--log``): it is written step by step, so that a
+crash or a kill leaves a log readable up to the last completed step.
 """
 
 from __future__ import annotations
@@ -103,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plant", metavar="KIND", help="override the config's plant kind (table, mujoco)")
     s.add_argument("--plot", metavar="PNG", help="write the episode figure")
     s.add_argument("--out", metavar="JSON", help="write the episode as JSON")
+    s.add_argument("--log", metavar="MCAP", help="write every step to an MCAP log as it goes (pip extra mcap)")
 
     c = sub.add_parser(
         "config",
@@ -251,6 +254,7 @@ def cmd_simulate(args) -> int:
     cfg = _load(args)
     plot = _check_output_path("--plot", args.plot, ".png")
     outp = _check_output_path("--out", args.out, ".json")
+    logp = _check_output_path("--log", args.log, ".mcap")
     if args.target is None:
         if cfg.task.target is None:
             raise ConfigError("--target", None, "is required (the config has no task.target)")
@@ -274,7 +278,25 @@ def cmd_simulate(args) -> int:
 
     s0 = cfg.task.initial_pose
     print(f"{0:3d}  " + "  ".join(f"{v:9.3f}" for v in s0) + f"  {float(np.linalg.norm(target - s0)):6.3f}")
-    ep = run_episode(planner, plant, target, seed=args.seed, on_step=show)
+    logger = None
+    if logp is not None:
+        from .io.mcaplog import EpisodeLogger
+
+        logger = EpisodeLogger(logp, cfg, target, source="simulate", seed=args.seed, horizon=planner.horizon)
+
+    def step(k, plan, obs):
+        show(k, plan, obs)
+        if logger is not None:
+            logger.on_step(k, plan, obs)
+
+    try:
+        ep = run_episode(planner, plant, target, seed=args.seed, on_step=step)
+    except BaseException as exc:
+        if logger is not None:
+            logger.finish("error", f"{exc.__class__.__name__}: {exc}")
+        raise
+    if logger is not None:
+        logger.finish_episode(ep)
     m = episode_metrics(ep)
     print(f"# {'success' if m.success else 'FAILED (max steps)'}: steps {m.steps}, final error {m.final_error:.3f}°, "
           f"average error {m.average_error:.3f}°, action energy {m.action_energy:g}, switches {m.switches}")
