@@ -89,3 +89,8 @@ def test_cli_calibrate_bad_input_exits_2(tmp_path, capsys):
     assert main(["calibrate", "--plant", "table", "--starts", "0"]) == 2
     assert "--starts" in capsys.readouterr().err
     assert main(["calibrate", "--plant", "table", "--out", str(tmp_path / "x.txt")]) == 2
+
+
+def test_cli_grasp_floor_needs_a_plant_margin(capsys):
+    assert main(["calibrate", "--plant", "table", "--starts", "2", "--grasp-floor", "1.0", "--quiet"]) == 2
+    assert "--grasp-floor" in capsys.readouterr().err

@@ -31,7 +31,7 @@ import numpy as np
 
 from .errors import ConfigError, PlantError
 from .plants.base import Plant
-from .problem import Config, EffectTable
+from .problem import Config, EffectTable, GraspFloor
 
 __all__ = ["CalibrationResult", "calibrate", "OnlineEffectTable", "MAD_SCALE"]
 
@@ -89,6 +89,47 @@ class CalibrationResult:
     def to_config(self, cfg: Config, name: str | None = None) -> Config:
         """``cfg`` with its effect table replaced by the identified one."""
         return cfg.replace(effects=self.table(), name=name or f"{cfg.name}-calibrated")
+
+    def margin_sensitivity(self, cfg: Config) -> np.ndarray:
+        """Grasp-margin change per unit increment of each motor, shape (M,).
+
+        A least-squares fit of the per-action margin effects to the action set
+        (``margin_effect ≈ sigma @ c``); NaN when the plant reports no margin.
+        """
+        ok = np.isfinite(self.margin_effect)
+        if not ok.any():
+            return np.full(cfg.actions.n_motors, np.nan)
+        c, *_ = np.linalg.lstsq(cfg.actions.sigma[ok], self.margin_effect[ok], rcond=None)
+        return c
+
+    def grasp_floor(self, cfg: Config, minimum: float, relative: float = 0.2) -> GraspFloor:
+        """Closure floors on the motors that carry the grasp margin, for P_stab.
+
+        With the margin modelled as linear in the references around the
+        reset grasp, ``margin(m) ≈ margin_0 + Σ_j c_j (m_j − m0_j) / δ``, the
+        floor of each motor with ``c_j > relative * max(c)`` is the reference at which
+        that motor alone would bring the margin down to ``minimum``; the
+        planner's P_stab then penalises going below it.  This is the margin
+        expressed in the closure-floor form the 0.1 planner supports.
+
+        Raises
+        ------
+        ConfigError
+            The plant reported no margin.
+        """
+        c = self.margin_sensitivity(cfg)
+        m0 = float(self.margin_start[0]) if self.margin_start.size else float("nan")
+        if not np.all(np.isfinite(c)) or not np.isfinite(m0):
+            raise ConfigError("grasp_floor", minimum, "the plant reports no grasp margin to build floors from")
+        step = cfg.actions.step
+        init = cfg.motors.initial
+        support, floor = [], []
+        cmax = float(np.max(c))
+        for j in np.flatnonzero((c > 0) & (c > relative * cmax)):
+            f = init[j] + step * (minimum - m0) / c[j]
+            support.append(int(j))
+            floor.append(float(np.clip(f, cfg.motors.lower, init[j])))
+        return GraspFloor(support=tuple(support), floor=np.array(floor))
 
     def as_dict(self) -> dict:
         """Plain data (JSON-ready)."""

@@ -59,6 +59,12 @@ def register(sub, parser_class, formatter_class) -> None:
     _source(me, required=False)
     me.add_argument("--no-keyframe", action="store_true", help="do not settle the grasp to store it as keyframe 'grasp'")
     me.set_defaults(func=cmd_model_export)
+    mc = msub.add_parser("check", help="measure the grasp: forces, drift at constant references, payload margin",
+                         epilog=EXAMPLES["model"], formatter_class=formatter_class)
+    _source(mc, required=False)
+    mc.add_argument("--seconds", type=float, default=2.0, metavar="S", help="hold time for the drift (default 2)")
+    mc.add_argument("--payload", type=float, default=1.25, metavar="X", help="payload factor for the hold test (default 1.25)")
+    mc.set_defaults(func=cmd_model_check)
     m.set_defaults(func=cmd_model_export)
 
     c = sub.add_parser(
@@ -76,6 +82,11 @@ def register(sub, parser_class, formatter_class) -> None:
     c.add_argument("--walk", type=int, default=4, metavar="W", help="random-walk length to each start (default 4)")
     c.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default 0)")
     c.add_argument("--out", metavar="TOML", help="write the calibrated config")
+    c.add_argument("--grasp-floor", type=float, metavar="G",
+                   help="also write [grasp] closure floors from the identified grasp-margin effects so that "
+                   "P_stab keeps the predicted margin above G (plants that report a margin)")
+    c.add_argument("--floor-relative", type=float, default=0.2, metavar="R",
+                   help="floor only the motors whose margin sensitivity is at least R times the largest (default 0.2)")
     c.add_argument("--json", metavar="JSON", help="write the calibration statistics")
     c.add_argument("--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=cmd_calibrate)
@@ -103,13 +114,15 @@ def register(sub, parser_class, formatter_class) -> None:
         epilog=EXAMPLES["reach"],
         formatter_class=formatter_class,
     )
-    _source(s, required=True)
+    _source(s, required=False)
     s.add_argument("--target", type=float, nargs="+", action="append", metavar="DEG", help="a target (repeatable)")
     s.add_argument("--grid", type=float, nargs=3, metavar=("LO", "HI", "STEP"), help="targets on a grid (each axis)")
     s.add_argument("--trials", type=int, default=10, metavar="N", help="trials per target (default 10)")
     s.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
     s.add_argument("--plant", metavar="KIND", help="override the config's plant kind")
     s.add_argument("--out", metavar="JSON", help="write the results")
+    s.add_argument("--plot", metavar="PNG", help="write the reach map (targets coloured by outcome)")
+    s.add_argument("--load", metavar="JSON", help="summarise (and --plot) a results file of an earlier run instead of running")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
     s.set_defaults(func=cmd_reach)
 
@@ -172,6 +185,64 @@ def cmd_model_export(args) -> int:
     return 0
 
 
+#: Action sequences (indices into the paper's action set) to states away from the reference grasp.
+CHECK_STATES = ((), (1, 1, 7), (2, 2, 2), (5, 5, 5), (9, 9), (4, 4, 4, 4))
+#: Payload factors tried for the largest payload held.
+PAYLOADS = (1.25, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0)
+
+
+def cmd_model_check(args) -> int:
+    from ..plants.mujoco.plant import MujocoPlant
+
+    if getattr(args, "model_action", None) != "check":
+        raise ConfigError("model", getattr(args, "model_action", None), "needs an action: export or check")
+    if not 0 < args.seconds <= 60:
+        raise ConfigError("--seconds", args.seconds, "must be in (0, 60]")
+    if not args.payload > 0:
+        raise ConfigError("--payload", args.payload, "must be > 0")
+    cfg = _load(args, kind="mujoco")
+    plant = MujocoPlant.from_config(cfg.replace(plant=replace(cfg.plant, noise_sd=0.0)), seed=0)
+    obs = plant.reset()
+    i = obs.info
+    names = cfg.actions.names
+    print(f"# grasp at references {obs.motors.tolist()}: finger normal forces {np.round(i['normal_force'], 3).tolist()} N, "
+          f"tensions {np.round(i['tension'], 2).tolist()} N, margin {i['margin']:.2f}, palm contact {i['palm_contact']}")
+    print(f"| state (actions from the grasp) | pose (tilt, rotation, twist) | drift in {args.seconds:g} s | "
+          f"drift in {args.seconds:g} s at {args.payload:g}x payload | sag at {args.payload:g}x | largest payload held |")
+    print("|---|---|---|---|---|---|")
+    worst = 0.0
+    for seq in CHECK_STATES:
+        obs = plant.reset()
+        for a in seq:
+            obs = plant.apply(a)
+        start = plant.save_state()
+        a0 = obs.info["angles"]
+        drift = float(np.max(np.abs(plant.hold(args.seconds).info["angles"] - a0)))
+        plant.restore_state(start)
+        plant.set_payload(args.payload)
+        sagged = plant.hold(1.0).info["angles"]
+        pdrift = float(np.max(np.abs(plant.hold(args.seconds).info["angles"] - sagged)))
+        held = 1.0
+        for x in PAYLOADS:
+            plant.restore_state(start)
+            plant.set_payload(x)
+            try:
+                plant.hold(0.5)
+                o = plant.apply(0)
+                if o.info["palm_contact"]:
+                    break
+            except PlantError:
+                break
+            held = x
+        plant.set_payload(1.0)
+        worst = max(worst, drift)
+        label = " ".join(names[a] for a in seq) or "reference grasp"
+        print(f"| {label} | {np.round(a0, 2).tolist()} | {drift:.4f}° | {pdrift:.4f}° | "
+              f"{float(np.max(np.abs(sagged - a0))):.2f}° | {held:g}x |")
+    print(f"# largest drift at constant references over {args.seconds:g} s: {worst:.4f}°")
+    return 0
+
+
 # ----------------------------------------------------------------------------- calibrate
 
 
@@ -193,6 +264,16 @@ def cmd_calibrate(args) -> int:
     res = calibrate(plant, cfg, starts=args.starts, walk=args.walk, seed=args.seed,
                     progress=_StartProgress("calibrate", not args.quiet))
     new = res.to_config(cfg)
+    if args.grasp_floor is not None:
+        try:
+            floor = res.grasp_floor(cfg, args.grasp_floor, relative=args.floor_relative)
+        except ConfigError as exc:
+            raise ConfigError("--grasp-floor", args.grasp_floor, exc.reason) from None
+        new = new.replace(grasp=floor, name=f"{new.name}-floor")
+        sens = res.margin_sensitivity(cfg)
+        print(f"# margin at the grasp {res.margin_start[0]:.3f}; per-motor margin change per step "
+              + ", ".join(f"{n} {v:+.3f}" for n, v in zip(cfg.actions.motors, sens))
+              + "; floors " + ", ".join(f"{cfg.actions.motors[j]} {f:.1f}°" for j, f in zip(floor.support, floor.floor)))
     print(f"# {cfg.plant.kind} plant, {args.starts} start states (walks of {args.walk}), seed {args.seed}: "
           f"{int(res.probes.sum())} probes in {res.seconds:.1f} s")
     print(res.markdown(cfg.effects.mu, reference_name="config"))
@@ -320,14 +401,21 @@ def cmd_render(args) -> int:
 # ----------------------------------------------------------------------------- reach study
 
 
-def classify(ep, lower: float, upper: float, margin: float, palm: bool, lost: bool) -> str:
-    """Why an episode ended: success, slip, limit cycle or out of reach."""
+def classify(ep, palm: bool, lost: bool) -> str:
+    """Why an episode ended.
+
+    ``success``; ``slip`` (the grasp was lost, or the object touched the palm); ``limit cycle`` (it
+    came within twice the threshold of the target but then cycled without settling in:
+    the last 16 actions moved the references back and forth, less than 2 steps net per motor);
+    ``out of reach`` (otherwise: it never got close -- stalled or cycling at the edge of the
+    reachable set).
+    """
     if lost or palm:
         return "slip"
     if ep.success:
         return "success"
     acts = ep.actions[-16:]
-    if acts.size >= 8:
+    if acts.size >= 8 and float(np.min(ep.errors)) < 2 * ep.threshold:
         net = ep.motors[-1] - ep.motors[-acts.size - 1]
         travel = np.abs(np.diff(ep.motors[-acts.size - 1:], axis=0)).sum()
         if np.max(np.abs(net)) <= 6.0 + 1e-9 and travel >= 4 * 3.0:
@@ -369,7 +457,7 @@ def run_reach(cfg, targets, trials: int, seed: int, progress=None) -> list[dict]
                 rec = {"target": list(map(float, tgt)), "trial": t, "outcome": "slip", "success": False,
                        "steps": None, "final_error": None, "detail": lost, "wall_s": round(wall, 3)}
             else:
-                outcome = classify(ep, cfg.motors.lower, cfg.motors.upper, cfg.motors.margin, palm[0], False)
+                outcome = classify(ep, palm[0], False)
                 rec = {
                     "target": list(map(float, tgt)),
                     "trial": t,
@@ -377,6 +465,7 @@ def run_reach(cfg, targets, trials: int, seed: int, progress=None) -> list[dict]
                     "success": bool(ep.success),
                     "steps": ep.steps,
                     "final_error": round(float(ep.errors[-1]), 4),
+                    "min_error": round(float(ep.errors.min()), 4),
                     "final_pose": np.round(ep.poses[-1], 3).tolist(),
                     "min_margin": round(min(margins), 3) if margins else None,
                     "wall_s": round(wall, 3),
@@ -413,14 +502,71 @@ def summarize(records: list[dict]) -> list[dict]:
     return out
 
 
+OUTCOME_STYLE = {
+    "success": ("o", "tab:green"),
+    "out of reach": ("x", "tab:gray"),
+    "limit cycle": ("s", "tab:orange"),
+    "slip": ("v", "tab:red"),
+}
+
+
+def reach_png(doc: dict, title: str) -> bytes:
+    """The reach map: each target marked by its outcome (2-D: tilt x rotation; 1-D: tilt)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    recs = doc["records"]
+    D = len(recs[0]["target"])
+    fig, ax = plt.subplots(figsize=(6.4, 5.2) if D == 2 else (7, 2.6), dpi=110)
+    for outcome, (marker, color) in OUTCOME_STYLE.items():
+        pts = [r for r in recs if r["outcome"] == outcome]
+        if not pts:
+            continue
+        t = np.array([r["target"] for r in pts], dtype=float)
+        y = t[:, 1] if D == 2 else np.zeros(len(t))
+        ax.scatter(t[:, 0], y, marker=marker, color=color, s=46, label=f"{outcome} ({len(pts)})")
+    ax.scatter([0], [0], marker="*", color="k", s=120, label="initial grasp")
+    ax.set_xlabel("target tilt (°)")
+    if D == 2:
+        ax.set_ylabel("target in-plane rotation (°)")
+        ax.set_aspect("equal")
+    else:
+        ax.set_yticks([])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
 def cmd_reach(args) -> int:
     from ..problem import check_pose
 
     out = check_output_path("--out", args.out, ".json")
+    plot = check_output_path("--plot", args.plot, ".png")
     if args.trials < 1:
         raise ConfigError("--trials", args.trials, "must be >= 1")
     if args.seed < 0:
         raise ConfigError("--seed", args.seed, "must be >= 0")
+    if args.load is not None:
+        try:
+            doc = json.loads(Path(args.load).read_text())
+            recs = doc["records"]
+        except (OSError, ValueError, KeyError) as exc:
+            raise ConfigError("--load", args.load, f"is not a results file of postgrasp reach ({exc.__class__.__name__})") from None
+        _print_reach(doc, summarize(recs))
+        if plot is not None:
+            write_atomic(plot, reach_png(doc, f"{doc['config']} on the {doc['plant']} plant, H = {doc['horizon']}"))
+        return 0
+    if not (getattr(args, "config", None) or getattr(args, "preset", None)):
+        raise ConfigError("--config", None, "is required (or --load a results file)")
     cfg = _load(args)
     D = cfg.n_axes
     targets = [check_pose("--target", t, D) for t in (args.target or [])]
@@ -436,9 +582,21 @@ def cmd_reach(args) -> int:
     t0 = time.perf_counter()
     recs = run_reach(cfg, targets, args.trials, args.seed, progress=Progress("reach", not args.quiet))
     rows = summarize(recs)
-    axes = cfg.effects.axes
-    print(f"# {cfg.name} on the {cfg.plant.kind} plant: H = {cfg.horizon}, threshold {cfg.task.threshold:g}°, "
-          f"noise {cfg.plant.noise_sd:g}°, {args.trials} trials per target")
+    doc = {"config": cfg.name, "plant": cfg.plant.kind, "horizon": cfg.horizon, "threshold": cfg.task.threshold,
+           "noise_sd": cfg.plant.noise_sd, "axes": list(cfg.effects.axes), "trials": args.trials, "seed": args.seed,
+           "seconds": round(time.perf_counter() - t0, 1), "summary": rows, "records": recs}
+    _print_reach(doc, rows)
+    if out is not None:
+        write_atomic(out, json.dumps(doc, indent=1) + "\n")
+    if plot is not None:
+        write_atomic(plot, reach_png(doc, f"{cfg.name} on the {cfg.plant.kind} plant, H = {cfg.horizon}"))
+    return 0
+
+
+def _print_reach(doc: dict, rows: list[dict]) -> None:
+    axes = doc.get("axes") or (["tilt", "rotation"] if len(rows[0]["target"]) == 2 else ["tilt"])
+    print(f"# {doc['config']} on the {doc['plant']} plant: H = {doc['horizon']}, threshold {doc['threshold']:g}°, "
+          f"noise {doc['noise_sd']:g}°, {doc['trials']} trials per target, seed {doc['seed']}")
     print("| target (" + ", ".join(axes) + ") | success | mean steps | mean final error | outcomes |")
     print("|---|---|---|---|---|")
     for r in rows:
@@ -446,10 +604,7 @@ def cmd_reach(args) -> int:
         err = "—" if r["mean_final_error"] is None else f"{r['mean_final_error']:.2f}"
         oc = ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items()))
         print(f"| {[float(v) for v in r['target']]} | {100 * r['success_rate']:.0f} % | {steps} | {err} | {oc} |")
+    recs = doc["records"]
     n_ok = sum(r["success"] for r in recs)
-    print(f"# {n_ok}/{len(recs)} trials converged; {time.perf_counter() - t0:.1f} s")
-    if out is not None:
-        doc = {"config": cfg.name, "plant": cfg.plant.kind, "horizon": cfg.horizon, "threshold": cfg.task.threshold,
-               "noise_sd": cfg.plant.noise_sd, "trials": args.trials, "seed": args.seed, "summary": rows, "records": recs}
-        write_atomic(out, json.dumps(doc, indent=1) + "\n")
-    return 0
+    extra = f"; {doc['seconds']} s" if "seconds" in doc else ""
+    print(f"# {n_ok}/{len(recs)} trials converged ({100 * n_ok / max(1, len(recs)):.1f} %){extra}")

@@ -3,7 +3,11 @@
 Frame: the palm is fixed, palm up; world z is the palm normal (gravity −z),
 x runs along the row of fingers (index at −x, pinky at +x), y runs from the
 thumb (−y) to the fingers (+y).  The object is pinched above the palm between
-the thumb pad (pushing +y) and the four finger pads (pushing −y).
+the tip of a strong, curled thumb (pressing the −y face on a slant: it tilts
+the object) and the tips of four upright finger "paddles" (pressing the +y
+face horizontally, each contact nearly straight above its MCP pivot: with
+almost no torsional friction the object can turn in the palm plane, and the
+index turns it).  docs/mujoco.md explains the design and what did not work.
 
 Units: SI (metres, kilograms, newtons, seconds) for lengths, masses and
 stiffnesses, which are physical constants of the model; **degrees** for every
@@ -82,8 +86,8 @@ class HandParams:
         (0.012, 0.006, 0.003),
         (0.012, 0.006, 0.003),
     )
-    # tendon moment arm at the abduction joint (m; sign = direction): the tendon is routed across
-    # the base's abduction axis, so that pulling it also turns the finger in the plane of the grasp
+    # optional tendon moment arm at the abduction joint (m; sign = direction; 0 = not routed there):
+    # pulling the tendon then also turns the finger about its base's y axis
     abduction_coupling: tuple[float, ...] = _f5(0.0, 0.0, 0.0, 0.0, 0.0)
     tendon_offset: tuple[float, ...] = _f5(-0.0078, 0.0, 0.0, 0.0, 0.0)
     tendon_stiffness: tuple[float, ...] = _f5(1200.0, 1000.0, 1000.0, 1000.0, 1000.0)

@@ -31,6 +31,7 @@ _AXIS_INDEX = {"tilt": 0, "rotation": 2, "twist": 1}  # world axis of each angle
 CONTACT_FORCE = 0.02
 
 
+
 @dataclass(frozen=True)
 class PlantState:
     """A snapshot of the plant (physics state, references, step counter, last observation)."""
@@ -161,6 +162,10 @@ class MujocoPlant:
         r = np.asarray(p.spool_radius)
         return r * np.radians(refs_deg) - np.asarray(p.tendon_offset)
 
+    def _bad_count(self) -> int:
+        w = self._mj.mjtWarning
+        return sum(int(self.data.warning[k].number) for k in (w.mjWARN_BADQACC, w.mjWARN_BADQVEL, w.mjWARN_BADQPOS))
+
     def _step(self, n: int) -> None:
         self._mj.mj_step(self.model, self.data, int(n))
 
@@ -191,9 +196,17 @@ class MujocoPlant:
 
     def contact_forces(self) -> tuple[np.ndarray, bool]:
         """Normal force of each finger on the object (N), and whether the object touches the palm."""
+        forces, _, palm = self._contacts()
+        return forces, palm
+
+    def _contacts(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Per finger: total normal force (N) and friction use (the largest |f_t| / (mu f_n) of its
+        contacts carrying more than CONTACT_FORCE); and palm contact."""
         m, d = self.model, self.data
-        out = np.zeros(5)
+        normal = np.zeros(5)
+        use = np.zeros(5)
         palm = False
+        f6 = self._f6
         for c in range(d.ncon):
             con = d.contact[c]
             g1, g2 = con.geom1, con.geom2
@@ -208,9 +221,12 @@ class MujocoPlant:
                 continue
             i = self._geom_finger[other]
             if i >= 0:
-                self._mj.mj_contactForce(m, d, c, self._f6)
-                out[i] += self._f6[0]
-        return out, palm
+                self._mj.mj_contactForce(m, d, c, f6)
+                normal[i] += f6[0]
+                if f6[0] > CONTACT_FORCE:
+                    mu = float(con.friction[0])
+                    use[i] = max(use[i], math.hypot(f6[1], f6[2]) / (mu * f6[0]))
+        return normal, use, palm
 
     def _ramp(self, start: np.ndarray, end: np.ndarray, duration: float, chunk: int = 4) -> None:
         n = max(1, int(round(duration / self.params.timestep)))
@@ -295,15 +311,21 @@ class MujocoPlant:
         ang = self.angles()
         noise = self.rng.normal(0.0, self.noise_sd, size=3) if (draw and self.noise_sd > 0) else np.zeros(3)
         seen = ang + noise
-        forces, palm = self.contact_forces()
+        forces, use, palm = self._contacts()
         in_contact = forces > CONTACT_FORCE
         disp = (self._pos() - self._xref) * 1000.0
         mass = float(self.model.body_mass[self._obj])
         weight = mass * float(np.linalg.norm(self._gravity))
         mu = float(p.friction[0])
-        share = weight / (mu * 5) if weight > 0 else 1.0
         load = mu * float(forces.sum()) / weight - 1.0 if weight > 0 else float("inf")
-        margin = -1.0 if palm or not in_contact[0] else load
+        # Grasp margin: by how much (as a fraction) the payload could rise before the friction the
+        # fingers' normal forces can supply, mu * sum(f_n), no longer carries the weight; -1 without a
+        # grasp (palm contact, thumb or all but one finger out of contact).  Checked against real
+        # payload increases in docs/mujoco.md: a conservative predictor within a factor of about 1.5.
+        if palm or not in_contact[0] or np.count_nonzero(in_contact) < 2:
+            margin = -1.0
+        else:
+            margin = float(load)
         info = {
             "step": self.steps,
             "angles": ang,
@@ -317,7 +339,7 @@ class MujocoPlant:
             "displacement_mm": disp,
             "displacement": float(np.linalg.norm(disp)),
             "margin": float(margin),
-            "min_share": float(forces.min() / share),
+            "friction_use": use,
             "settle_time": float(self._settle_time),
             "settle_timeout": bool(self._timeout),
             "sim_time": float(self.data.time),
@@ -364,9 +386,12 @@ class MujocoPlant:
                 f"action = {action}: would move the motor references to {new.tolist()}, "
                 f"outside [{self.lower:g}, {self.upper:g}]"
             )
+        bad0 = self._bad_count()
         self._ramp(self.refs, new, self.params.ramp_time)
         self.refs = new
         self._settle_time, self._timeout = self._settle()
+        if self._bad_count() > bad0 or not np.all(np.isfinite(self.data.qpos)):
+            raise PlantError(f"the simulation became unstable during action {action} at step {self.steps + 1}; reset the plant")
         self.steps += 1
         self._last = self._observe(draw=True)
         info = self._last.info
