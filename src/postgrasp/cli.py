@@ -89,9 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser(
         "simulate",
-        help="run one closed-loop episode on the table plant and print its steps",
-        description="Run one episode from a config file or a preset on the paper's stochastic table plant "
-        "(eq. 3) and print each step.",
+        help="run one closed-loop episode on a simulated plant and print its steps",
+        description="Run one episode from a config file or a preset on a simulated plant (the config's "
+        "[plant] kind: the paper's stochastic table plant of eq. 3 by default, or the MuJoCo hand with "
+        "--plant mujoco) and print each step.",
         epilog=EXAMPLES["simulate"],
         formatter_class=_Formatter,
     )
