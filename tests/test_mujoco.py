@@ -258,3 +258,25 @@ def test_cli_simulate_on_the_hand_with_a_plot(tmp_path):
     assert main(["simulate", "--config", "examples/mujoco-2d-calibrated.toml", "--target", "4", "8",
                  "--plot", str(png)]) == 0
     assert png.stat().st_size > 1000
+
+
+def test_closed_loop_2d_converges_with_the_committed_calibrated_table():
+    from postgrasp.io.config import load_config
+
+    cfg = load_config("examples/mujoco-2d-calibrated.toml")
+    assert cfg.plant.kind == "mujoco" and cfg.plant.noise_sd == 0.1
+    planner = pg.Planner(cfg)
+    plant = make_plant(cfg, seed=0)
+    for target, seed in (([4.0, 8.0], 1), ([-5.0, 8.0], 2), ([5.0, -8.0], 3)):
+        ep = pg.run_episode(planner, plant, target, seed=seed)
+        assert ep.success and ep.steps < 20, (target, ep.errors)
+        assert np.all(ep.motors >= 0) and np.all(ep.motors <= 90)
+
+
+def test_committed_calibrated_table_matches_a_fresh_calibration(calibrated):
+    from postgrasp.io.config import load_config
+
+    committed = load_config("examples/mujoco-2d-calibrated.toml").effects.mu
+    _, res = calibrated  # 6 starts here, 20 for the committed one: same signs where the effect is clear
+    clear = np.abs(committed) > 0.3
+    assert np.all(np.sign(res.mu[clear]) == np.sign(committed[clear]))

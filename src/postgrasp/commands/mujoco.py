@@ -27,6 +27,7 @@ EXAMPLES = {
   postgrasp model export hand.xml                       # default hand, settled grasp as keyframe
   postgrasp model export hand.xml --config examples/mujoco-2d.toml
   python -m mujoco.viewer --mjcf=hand.xml               # then load keyframe 'grasp'
+  postgrasp model check                                 # drift at constant references, payload held
 """,
     "calibrate": """examples:
   postgrasp calibrate --plant mujoco --starts 20 --out table.toml
@@ -48,8 +49,9 @@ def register(sub, parser_class, formatter_class) -> None:
     """Add ``model``, ``calibrate``, ``render`` and ``reach`` to the CLI."""
     m = sub.add_parser(
         "model",
-        help="the MuJoCo hand model: export its MJCF",
-        description="Write the MuJoCo hand (from a config's [plant.options], or the defaults) as MJCF.",
+        help="the MuJoCo hand model: export its MJCF, or check its grasp",
+        description="Write the MuJoCo hand (from a config's [plant.options], or the defaults) as MJCF, or "
+        "measure its grasp: forces, drift at constant references, payload margin.",
         epilog=EXAMPLES["model"],
         formatter_class=formatter_class,
     )
@@ -162,7 +164,7 @@ def _hand_params(cfg):
 
 def cmd_model_export(args) -> int:
     if getattr(args, "model_action", None) != "export":
-        raise ConfigError("model", getattr(args, "model_action", None), "needs an action: export")
+        raise ConfigError("model", getattr(args, "model_action", None), "needs an action: export or check")
     out = check_output_path("file", args.file, ".xml")
     cfg = _load(args, kind="mujoco")
     params = _hand_params(cfg)
