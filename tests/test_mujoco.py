@@ -54,6 +54,12 @@ def test_options_round_trip_and_the_mjcf_loads():
     p = HandParams.from_options({"object_mass": 0.05, "coupling": [[0.012, 0.006, 0.003]] * 5})
     assert p.object_mass == 0.05
     assert HandParams.from_options(p.as_options()) == p
+    # through a config file: every parameter explicit in [plant.options]
+    from postgrasp.io.config import dump_config, load_config, loads_config
+
+    cfg = mujoco_config("2d", **p.as_options())
+    assert HandParams.from_options(loads_config(dump_config(cfg)).plant.options) == p
+    assert HandParams.from_options(load_config("examples/mujoco-2d.toml").plant.options) == HandParams()
     m = mujoco.MjModel.from_xml_string(build_mjcf(p))
     assert m.ntendon == 5 and m.nu == 5
     # eq. (1): tendon length is A_i . q_i
