@@ -11,7 +11,7 @@ import itertools
 TIE_RTOL = 1e-9
 
 
-def sequence_cost(cfg, pose, motors, target, seq, previous):
+def sequence_cost(cfg, pose, motors, target, seq, previous, margin=None):
     """Cost of ``seq`` or None if infeasible."""
     sigma = cfg.actions.sigma.tolist()
     mu = cfg.effects.mu.tolist()
@@ -26,6 +26,10 @@ def sequence_cost(cfg, pose, motors, target, seq, previous):
     csum = [0.0] * M
     total = 0.0
     prev = previous
+    nu = cfg.grasp.margin_effect.tolist() if (cfg.grasp.predictive and margin is not None) else None
+    gmin = None if nu is None else cfg.grasp.margin_min.tolist()
+    gscale = None if nu is None else cfg.grasp.margin_scale.tolist()
+    g = None if nu is None else [float(v) for v in margin]
     jac = None if cfg.effects.jacobian is None else cfg.effects.jacobian.tolist()
     ref = None if cfg.effects.reference is None else cfg.effects.reference.tolist()
     for a in seq:
@@ -46,19 +50,22 @@ def sequence_cost(cfg, pose, motors, target, seq, previous):
             lim += (max(0.0, lo + c - v) / c) ** 2 + (max(0.0, v - (hi - c)) / c) ** 2
         total += w.limit * lim
         total += w.stability * sum((max(0.0, floor[i] - m[j]) / step) ** 2 for i, j in enumerate(support))
+        if nu is not None:  # predictive grasp margin: ĝ = g + Σν
+            g = [g[k] + nu[a][k] for k in range(len(g))]
+            total += w.stability * sum((max(0.0, gmin[k] - g[k]) / gscale[k]) ** 2 for k in range(len(g)))
         if prev is not None:
             total += w.switching * sum((sigma[a][j] - sigma[prev][j]) ** 2 for j in range(M))
         prev = a
     return total
 
 
-def brute_plan(cfg, pose, motors, target, previous, horizon=None):
+def brute_plan(cfg, pose, motors, target, previous, horizon=None, margin=None):
     """(best sequence, best cost) or None when nothing is feasible."""
     H = cfg.horizon if horizon is None else horizon
     A = cfg.actions.n_actions
     costs = []
     for seq in itertools.product(range(A), repeat=H):
-        J = sequence_cost(cfg, pose, motors, target, seq, previous)
+        J = sequence_cost(cfg, pose, motors, target, seq, previous, margin)
         if J is not None:
             costs.append((J, seq))
     if not costs:

@@ -213,3 +213,61 @@ def test_frontier_limit_is_an_error_not_an_out_of_memory(monkeypatch):
     # a target right at the pose: thousands of near-optimal sequences, nothing to prune
     with pytest.raises(pg.SearchError, match="too many near-optimal sequences"):
         bnb.solve(np.zeros(2), np.full(5, 45.0), np.array([0.3, -0.2]), 1)
+
+
+def margin_config(rng, H, K=1):
+    base = pg.paper_config("2d", horizon=H)
+    nu = rng.normal(0, 0.3, (11, K))
+    nu[0] = 0.0
+    nu[4], nu[5], nu[6], nu[8], nu[10] = -nu[1], -nu[2], -nu[3], -nu[7], -nu[9]  # keep exact opposites
+    grasp = pg.GraspFloor(support=(3, 4), floor=[45.0, 45.0], margin_effect=nu, margin_min=np.full(K, 0.5),
+                          margin_scale=np.full(K, 0.25))
+    return base.replace(grasp=grasp)
+
+
+@pytest.mark.parametrize("H", [1, 2, 3, 4])
+@pytest.mark.parametrize("K", [1, 2])
+def test_predictive_margin_all_methods_equal_brute_force(H, K):
+    from brute import brute_plan
+
+    rng = np.random.default_rng(10 * H + K)
+    cfg = margin_config(rng, H, K)
+    model = Model(cfg)
+    methods = [make_search(model, name) for name in ("exhaustive", "branch_and_bound", "dp")]
+    n = {1: 60, 2: 60, 3: 30, 4: 8}[H]
+    for st in random_states(cfg, n, rng):
+        g = rng.uniform(-0.5, 1.5, K)
+        ref = brute_plan(cfg, st[0].tolist(), st[1].tolist(), st[2].tolist(), st[3], margin=g.tolist())
+        for method in methods:
+            if ref is None:
+                with pytest.raises(pg.InfeasibleError):
+                    method.solve(*st, g)
+                continue
+            got = method.solve(*st, g)
+            assert got.sequence == ref[0], (method.name, g)
+            assert got.cost == pytest.approx(ref[1], rel=1e-9, abs=1e-9)
+
+
+def test_predictive_margin_in_the_planner_and_the_loop():
+    cfg = margin_config(np.random.default_rng(1), 3)
+    planner = pg.Planner(cfg)
+    with pytest.raises(pg.ConfigError) as e:
+        planner.plan([0, 0], [45] * 5, [10, 5])
+    assert e.value.field == "margin"
+    with pytest.raises(pg.ConfigError):
+        pg.Planner(pg.paper_config("2d")).plan([0, 0], [45] * 5, [10, 5], margin=1.0)
+    # a margin far below its minimum is expensive: the plan moves it up when it can
+    nu = cfg.grasp.margin_effect[:, 0]
+    low = planner.plan([0, 0], [45] * 5, [0.2, 0.1], None, margin=-2.0)
+    assert nu[low.first] > 0 and low.terms["grasp_margin"] > 0
+    # the table plant reports no margin: the loop says so
+    with pytest.raises(pg.PlantError, match="reports no margin"):
+        pg.run_episode(planner, pg.TablePlant(cfg), [10, 5], seed=0)
+    # batch == single
+    from postgrasp.io import dump_config, loads_config
+
+    assert loads_config(dump_config(cfg)).grasp.margin_effect.tolist() == cfg.grasp.margin_effect.tolist()
+    P = np.zeros((3, 2))
+    plans = planner.plan_batch(P, np.full((3, 5), 45.0), [[5, 5], [1, 0], [-3, 2]], [None, 2, 9], [0.1, 1.0, -1.0])
+    for b, (t, prev, g) in enumerate(zip([[5, 5], [1, 0], [-3, 2]], [None, 2, 9], [0.1, 1.0, -1.0])):
+        assert plans[b].actions == planner.plan(P[b], [45.0] * 5, t, prev, margin=g).actions

@@ -55,7 +55,7 @@ class CalibrationResult:
         Probes attempted per action.
     samples : ndarray, shape (N, A, D)
         Every observed change (NaN where the grasp was lost).
-    margin_effect : ndarray, shape (A,)
+    margin_effect : ndarray, shape (A,) or (A, K)
         Median change of the plant's grasp margin per action (NaN if the plant reports none).
     margin_start : ndarray, shape (N,)
         The margin at each start state (NaN if none).
@@ -131,6 +131,31 @@ class CalibrationResult:
             floor.append(float(np.clip(f, cfg.motors.lower, init[j])))
         return GraspFloor(support=tuple(support), floor=np.array(floor))
 
+    def margin_model(self, cfg: Config, minimum, scale=0.25, key: str = "margin") -> GraspFloor:
+        """``cfg.grasp`` plus a predictive margin: the identified per-action margin changes.
+
+        The planner then predicts the margin over the horizon,
+        ĝ_h = g_k + Σ_{j<h} Δg_{a_j}, and P_stab penalises ĝ_h below ``minimum``.
+
+        Raises
+        ------
+        ConfigError
+            The plant reported no margin.
+        """
+        eff = self.margin_effect
+        if not np.any(np.isfinite(eff)):
+            raise ConfigError("margin_min", minimum, "the plant reports no grasp margin to model")
+        eff = np.where(np.isfinite(eff), eff, 0.0).reshape(eff.shape[0], -1)
+        K = eff.shape[1]
+        return GraspFloor(
+            support=cfg.grasp.support,
+            floor=cfg.grasp.floor,
+            margin_effect=eff,
+            margin_min=np.broadcast_to(np.asarray(minimum, dtype=float), (K,)).copy(),
+            margin_scale=np.broadcast_to(np.asarray(scale, dtype=float), (K,)).copy(),
+            margin_key=key,
+        )
+
     def as_dict(self) -> dict:
         """Plain data (JSON-ready)."""
         return {
@@ -142,7 +167,7 @@ class CalibrationResult:
             "kept": self.kept.tolist(),
             "probes": self.probes.tolist(),
             "timeouts": self.timeouts.tolist(),
-            "margin_effect": [None if not np.isfinite(v) else round(float(v), 4) for v in self.margin_effect],
+            "margin_effect": _jsonable(self.margin_effect),
             "seconds": round(self.seconds, 3),
         }
 
@@ -152,7 +177,8 @@ class CalibrationResult:
         if reference is not None:
             head += [f"{a} ({reference_name})" for a in self.axes]
         head += ["grasp kept"]
-        if np.any(np.isfinite(self.margin_effect)):
+        show_margin = self.margin_effect.ndim == 1 and np.any(np.isfinite(self.margin_effect))
+        if show_margin:
             head += ["Δ margin"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for a, name in enumerate(self.names):
@@ -160,10 +186,17 @@ class CalibrationResult:
             if reference is not None:
                 row += [f"{reference[a, d]:+.1f}" for d in range(len(self.axes))]
             row += [f"{self.kept[a]}/{self.probes[a]}"]
-            if np.any(np.isfinite(self.margin_effect)):
+            if show_margin:
                 row += [f"{self.margin_effect[a]:+.3f}"]
             lines.append("| " + " | ".join(row) + " |")
         return "\n".join(lines) + "\n"
+
+
+def _jsonable(arr: np.ndarray):
+    """Rounded lists with None for NaN (JSON-ready)."""
+    if arr.ndim > 1:
+        return [_jsonable(row) for row in arr]
+    return [None if not np.isfinite(v) else round(float(v), 4) for v in arr]
 
 
 def _feasible(motors: np.ndarray, incr: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -195,6 +228,7 @@ def calibrate(
     walk: int = 4,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    margin_key: str = "margin",
 ) -> CalibrationResult:
     """Probe every action from ``starts`` start states and fit the table robustly.
 
@@ -212,6 +246,9 @@ def calibrate(
         Seeds the walks and the plant's resets.
     progress : callable, optional
         ``progress(done, total)`` after each start.
+    margin_key : str
+        The ``Observation.info`` entry holding the grasp margin(s) whose
+        per-action change is identified too (a number, or a vector of K).
 
     Returns
     -------
@@ -228,7 +265,7 @@ def calibrate(
     ss = np.random.SeedSequence(seed)
     walk_rng, plant_seeds = np.random.default_rng(ss.spawn(1)[0]), ss.spawn(1)[0]
     samples = np.full((starts, A, D), np.nan)
-    dmargin = np.full((starts, A), np.nan)
+    dmargin: list[list] = [[None] * A for _ in range(starts)]
     mstart = np.full(starts, np.nan)
     kept = np.zeros(A, dtype=int)
     probes = np.zeros(A, dtype=int)
@@ -255,8 +292,8 @@ def calibrate(
             start_obs = goto()
         except PlantError:
             continue
-        m_before = start_obs.info.get("margin", np.nan) if isinstance(start_obs.info, dict) else np.nan
-        mstart[n] = m_before
+        m_before = start_obs.info.get(margin_key, np.nan) if isinstance(start_obs.info, dict) else np.nan
+        mstart[n] = np.atleast_1d(np.asarray(m_before, dtype=float))[0]
         state = plant.save_state() if snap else None
         feas = _feasible(np.asarray(start_obs.motors, dtype=float), incr, lo, hi)
         for a in range(A):
@@ -278,8 +315,9 @@ def calibrate(
             kept[a] += 1
             samples[n, a] = np.asarray(after.pose, dtype=float) - np.asarray(before.pose, dtype=float)
             info = after.info if isinstance(after.info, dict) else {}
-            if "margin" in info and "margin" in before.info:
-                dmargin[n, a] = float(info["margin"]) - float(before.info["margin"])
+            if margin_key in info and margin_key in before.info:
+                dmargin[n][a] = np.atleast_1d(np.asarray(info[margin_key], dtype=float)) - np.atleast_1d(
+                    np.asarray(before.info[margin_key], dtype=float))
             if info.get("settle_timeout"):
                 timeouts[a] += 1
         n += 1
@@ -289,7 +327,14 @@ def calibrate(
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns (never kept) become 0 below
         mu = np.nanmedian(samples, axis=0)
         spread = MAD_SCALE * np.nanmedian(np.abs(samples - mu[None]), axis=0)
-        meff = np.nanmedian(dmargin, axis=0)
+        K = next((len(v) for row in dmargin for v in row if v is not None), 1)
+        dm = np.full((starts, A, K), np.nan)
+        for i, row in enumerate(dmargin):
+            for a, v in enumerate(row):
+                if v is not None:
+                    dm[i, a] = v
+        meff = np.nanmedian(dm, axis=0)  # (A, K)
+        meff = meff[:, 0] if K == 1 else meff
     mu = np.where(np.isfinite(mu), mu, 0.0)
     spread = np.where(np.isfinite(spread), spread, 0.0)
     return CalibrationResult(

@@ -277,7 +277,9 @@ def cmd_simulate(args) -> int:
         print(f"{k + 1:3d}  " + "  ".join(f"{v:9.3f}" for v in pose) + f"  {err:6.3f}  {names[plan.first]:>6}"
               f"  {plan.cost:10.3f}  " + " ".join(f"{m:g}" for m in obs.motors))
 
-    s0 = cfg.task.initial_pose
+    # The plant defines the start (a physics plant settles its grasp): reset(seed) here and again in
+    # run_episode gives the same start, by the seeding contract.
+    s0 = np.asarray(plant.reset(seed=args.seed).pose, dtype=float)
     print(f"{0:3d}  " + "  ".join(f"{v:9.3f}" for v in s0) + f"  {float(np.linalg.norm(target - s0)):6.3f}")
     logger = None
     if logp is not None:

@@ -53,6 +53,7 @@ class CostTerm:
         motors_next: np.ndarray,
         action: np.ndarray,
         previous: np.ndarray,
+        margin_next: np.ndarray | None = None,
     ) -> np.ndarray:
         """Weighted stage cost of N candidates.
 
@@ -68,6 +69,8 @@ class CostTerm:
             a_h.
         previous : ndarray of int, shape (N,)
             a_{h−1}, or ``-1`` where there is none.
+        margin_next : ndarray, shape (N, K), optional
+            ĝ_{h+1}, the predicted grasp margins (only with a predictive margin model).
 
         Returns
         -------
@@ -86,7 +89,7 @@ class PoseError(CostTerm):
         self.Q = np.asarray(Q, dtype=float)
         self.identity = bool(np.array_equal(self.Q, np.eye(self.Q.shape[0])))
 
-    def stage(self, target, pose_next, motors_next, action, previous):
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
         err = target - pose_next
         if self.identity:
             q = np.einsum("nd,nd->n", err, err)
@@ -104,7 +107,7 @@ class ActionMagnitude(CostTerm):
         super().__init__(weight)
         self.per_action = self.weight * np.einsum("am,am->a", sigma, sigma)
 
-    def stage(self, target, pose_next, motors_next, action, previous):
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
         return self.per_action[action]
 
 
@@ -119,28 +122,40 @@ class MotorLimitMargin(CostTerm):
         self.high = upper - margin
         self.margin = margin
 
-    def stage(self, target, pose_next, motors_next, action, previous):
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
         under = np.maximum(0.0, self.low - motors_next) / self.margin
         over = np.maximum(0.0, motors_next - self.high) / self.margin
         return self.weight * (np.einsum("nm,nm->n", under, under) + np.einsum("nm,nm->n", over, over))
 
 
 class GraspMargin(CostTerm):
-    """λ_s Σ_{j ∈ support} (max(0, g_j − m̂_j)/δ)²: closure floors on support motors."""
+    """λ_s Σ_{j ∈ support} (max(0, g_j − m̂_j)/δ)²: closure floors on support motors;
+    plus, with a predictive margin model, λ_s Σ_k (max(0, g_min,k − ĝ_k)/scale_k)²."""
 
     name = "grasp_margin"
 
-    def __init__(self, weight: float, support: tuple[int, ...], floor: np.ndarray, step: float):
+    def __init__(self, weight: float, support: tuple[int, ...], floor: np.ndarray, step: float,
+                 margin_min: np.ndarray | None = None, margin_scale: np.ndarray | None = None):
         super().__init__(weight)
         self.support = np.asarray(support, dtype=int)
         self.floor = np.asarray(floor, dtype=float)
         self.step = float(step)
+        self.margin_min = None if margin_min is None else np.asarray(margin_min, dtype=float)
+        self.margin_scale = None if margin_scale is None else np.asarray(margin_scale, dtype=float)
 
-    def stage(self, target, pose_next, motors_next, action, previous):
-        if self.support.size == 0:
-            return np.zeros(motors_next.shape[0])
+    def floor_part(self, motors_next: np.ndarray) -> np.ndarray:
         short = np.maximum(0.0, self.floor - motors_next[:, self.support]) / self.step
         return self.weight * np.einsum("nm,nm->n", short, short)
+
+    def margin_part(self, margin_next: np.ndarray) -> np.ndarray:
+        short = np.maximum(0.0, self.margin_min - margin_next) / self.margin_scale
+        return self.weight * np.einsum("nk,nk->n", short, short)
+
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        out = np.zeros(motors_next.shape[0]) if self.support.size == 0 else self.floor_part(motors_next)
+        if self.margin_min is not None and margin_next is not None:
+            out = out + self.margin_part(margin_next)
+        return out
 
 
 class Switching(CostTerm):
@@ -157,7 +172,7 @@ class Switching(CostTerm):
         table[:A] = self.weight * np.einsum("bam,bam->ba", diff, diff)
         self.table = table  # table[previous, action]
 
-    def stage(self, target, pose_next, motors_next, action, previous):
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
         return self.table[previous, action]
 
 
@@ -169,7 +184,8 @@ def build_terms(cfg: Config) -> tuple[CostTerm, ...]:
         PoseError(w.pose, cfg.task.Q),
         ActionMagnitude(w.magnitude, sigma),
         MotorLimitMargin(w.limit, cfg.motors.lower, cfg.motors.upper, cfg.motors.margin),
-        GraspMargin(w.stability, cfg.grasp.support, cfg.grasp.floor, cfg.actions.step),
+        GraspMargin(w.stability, cfg.grasp.support, cfg.grasp.floor, cfg.actions.step,
+                    cfg.grasp.margin_min, cfg.grasp.margin_scale),
         Switching(w.switching, sigma),
     )
 
@@ -193,6 +209,7 @@ def evaluate_sequence(
     target: np.ndarray,
     sequence: tuple[int, ...],
     previous: int | None,
+    margin: np.ndarray | None = None,
 ) -> SequenceCost:
     """Evaluate one sequence term by term (a plan's breakdown).
 
@@ -213,7 +230,10 @@ def evaluate_sequence(
     prev = np.empty_like(seq)
     prev[0] = NO_ACTION if previous is None else int(previous)
     prev[1:] = seq[:-1]
-    per = {t.name: float(t.stage(target, poses[1:], mots[1:], seq, prev).sum()) for t in terms}
+    gnext = None
+    if margin is not None and cfg.grasp.predictive:
+        gnext = margin[None, :] + np.cumsum(cfg.grasp.margin_effect[seq], axis=0)
+    per = {t.name: float(t.stage(target, poses[1:], mots[1:], seq, prev, gnext).sum()) for t in terms}
     total = float(sum(per.values()))
     feasible = bool(np.all((mots >= cfg.motors.lower) & (mots <= cfg.motors.upper)))
     return SequenceCost(total, per, poses, mots, feasible)

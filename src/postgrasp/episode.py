@@ -9,6 +9,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .costs import TERM_NAMES
+from .errors import PlantError
 from .planner import Plan, Planner
 from .plants.base import Plant, SeedLike
 from .problem import check_pose
@@ -120,8 +121,23 @@ def run_episodes(
     seeds = [None] * len(runs) if seeds is None else list(seeds)
     thr = cfg.task.threshold if threshold is None else float(threshold)
     kmax = cfg.task.max_steps if max_steps is None else int(max_steps)
-    for run, plant, seed in zip(runs, plants, seeds):
+    predictive = cfg.grasp.predictive
+    margins: list = [None] * len(runs)  # the observed grasp margins, with a predictive margin model
+
+    def observe_margin(b: int, obs) -> None:
+        if predictive:
+            info = obs.info if isinstance(obs.info, dict) else {}
+            key = cfg.grasp.margin_key
+            if key not in info:
+                raise PlantError(
+                    "the config has a predictive grasp margin ([grasp] margin_effect) but the plant "
+                    f"reports no margin (Observation.info[{key!r}])"
+                )
+            margins[b] = np.atleast_1d(np.asarray(info[key], dtype=float))
+
+    for b, (run, plant, seed) in enumerate(zip(runs, plants, seeds)):
         obs = plant.reset(seed=seed)
+        observe_margin(b, obs)
         run.poses.append(np.asarray(obs.pose, dtype=float))
         run.motors.append(np.asarray(obs.motors, dtype=float))
     for k in range(kmax + 1):
@@ -140,18 +156,20 @@ def run_episodes(
         t0 = time.perf_counter()
         if len(active) == 1:
             r = runs[active[0]]
-            plans = [planner.plan(r.poses[-1], r.motors[-1], r.target, r.previous)]
+            plans = [planner.plan(r.poses[-1], r.motors[-1], r.target, r.previous, margins[active[0]])]
         else:
             plans = planner.plan_batch(
                 [runs[b].poses[-1] for b in active],
                 [runs[b].motors[-1] for b in active],
                 [runs[b].target for b in active],
                 [runs[b].previous for b in active],
+                [margins[b] for b in active] if predictive else None,
             )
         dt = (time.perf_counter() - t0) / len(active)
         for b, plan in zip(active, plans):
             run = runs[b]
             obs = plants[b].apply(plan.first)
+            observe_margin(b, obs)
             run.actions.append(plan.first)
             run.costs.append(plan.cost)
             if record_terms:

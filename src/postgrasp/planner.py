@@ -101,7 +101,7 @@ class Planner:
         """The prediction horizon H."""
         return self.model.horizon
 
-    def plan(self, pose, motors, target, previous: int | None = None) -> Plan:
+    def plan(self, pose, motors, target, previous: int | None = None, margin=None) -> Plan:
         """Plan from the observed pose and motor references.
 
         Parameters
@@ -114,6 +114,9 @@ class Planner:
             Desired pose s_d, degrees.
         previous : int or None
             The last executed action (for the switching term), None before the first.
+        margin : float or array_like, shape (K,), optional
+            The observed grasp margins; required when the config has a
+            predictive margin model (``[grasp] margin_effect``), refused otherwise.
 
         Returns
         -------
@@ -134,16 +137,28 @@ class Planner:
             if isinstance(previous, bool) or not isinstance(previous, (int, np.integer)) or not 0 <= previous < A:
                 raise ConfigError("previous", previous, f"must be None or an action index in 0..{A - 1}")
             previous = int(previous)
-        result = self.search.solve(s, m, t, previous)
+        g = self._margin(margin)
+        result = self.search.solve(s, m, t, previous, g)
         cfg, terms, seq = self.cfg, self.model.terms, result.sequence
         return Plan(
             actions=seq,
             cost=result.cost,
             method=self.search.name,
             nodes=result.nodes,
-            _breakdown=lambda: evaluate_sequence(cfg, terms, s, m, t, seq, previous),
+            _breakdown=lambda: evaluate_sequence(cfg, terms, s, m, t, seq, previous, g),
         )
-    def plan_batch(self, poses, motors, targets, previous) -> list[Plan]:
+
+    def _margin(self, margin) -> np.ndarray | None:
+        K = self.cfg.grasp.n_margins
+        if K == 0:
+            if margin is not None:
+                raise ConfigError("margin", margin, "the config has no predictive margin model ([grasp] margin_effect)")
+            return None
+        if margin is None:
+            raise ConfigError("margin", None, "is required: the config has a predictive margin model ([grasp] margin_effect)")
+        return _vector("margin", margin, K, "one per margin quantity")
+
+    def plan_batch(self, poses, motors, targets, previous, margins=None) -> list[Plan]:
         """Plan B independent decisions at once (faster where the search supports it).
 
         Parameters
@@ -152,6 +167,8 @@ class Planner:
         motors : array_like, shape (B, M)
         targets : array_like, shape (B, D)
         previous : sequence of (int or None), length B
+        margins : sequence, length B, optional
+            Observed grasp margins, with a predictive margin model.
 
         Returns
         -------
@@ -168,7 +185,11 @@ class Planner:
         for p in prev:
             if p is not None and not (isinstance(p, (int, np.integer)) and 0 <= p < A):
                 raise ConfigError("previous", p, f"must be None or an action index in 0..{A - 1}")
-        results = self.search.solve_batch(P, Mo, T, prev)
+        G = None
+        if self.cfg.grasp.predictive or margins is not None:
+            ms = [None] * len(prev) if margins is None else list(margins)
+            G = [self._margin(g) for g in ms]
+        results = self.search.solve_batch(P, Mo, T, prev, G)
         cfg, terms, name = self.cfg, self.model.terms, self.search.name
         return [
             Plan(
@@ -176,7 +197,8 @@ class Planner:
                 cost=r.cost,
                 method=name,
                 nodes=r.nodes,
-                _breakdown=(lambda b=b, r=r: evaluate_sequence(cfg, terms, P[b], Mo[b], T[b], r.sequence, prev[b])),
+                _breakdown=(lambda b=b, r=r: evaluate_sequence(
+                    cfg, terms, P[b], Mo[b], T[b], r.sequence, prev[b], None if G is None else G[b])),
             )
             for b, r in enumerate(results)
         ]

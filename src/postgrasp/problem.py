@@ -275,12 +275,68 @@ class GraspFloor:
         Indices of the support motors (ring and pinky in the paper).
     floor : array_like, shape (len(support),)
         Closure floor ``g_j`` (degrees) of each support motor.
+    margin_effect : array_like, shape (A,) or (A, K), optional
+        A predictive grasp margin (beyond the paper): the change of the
+        plant's K margin quantities (``Observation.info["margin"]``) per action,
+        e.g. identified by :func:`postgrasp.calibration.calibrate`.  With it,
+        P_stab also penalises the predicted margin ĝ_h = g_k + Σ_{j<h} ν_{a_j}
+        below ``margin_min``: λ_s Σ_h Σ_k (max(0, margin_min − ĝ_h)/margin_scale)².
+    margin_min : array_like, shape (K,)
+        The margin to keep (required with ``margin_effect``).
+    margin_scale : array_like, shape (K,)
+        The margin shortfall that costs as much as one δ below a closure floor; default 1.
+    margin_key : str
+        Which entry of the plant's ``Observation.info`` holds the K margins
+        (default ``"margin"``; e.g. ``"normal_force"`` for per-finger forces).
     """
 
     support: tuple[int, ...] = ()
     floor: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    margin_effect: np.ndarray | None = None
+    margin_min: np.ndarray | None = None
+    margin_scale: np.ndarray | None = None
+    margin_key: str = "margin"
+
+    @property
+    def predictive(self) -> bool:
+        """True when a predictive margin model is configured."""
+        return self.margin_effect is not None
+
+    @property
+    def n_margins(self) -> int:
+        """K, the number of margin quantities (0 without a model)."""
+        return 0 if self.margin_effect is None else int(self.margin_effect.shape[1])
+
+    def _check_margin(self) -> None:
+        if self.margin_effect is None:
+            for name in ("margin_min", "margin_scale"):
+                if getattr(self, name) is not None:
+                    raise ConfigError(f"grasp.{name}", _tolist(getattr(self, name)), "is only used with grasp.margin_effect")
+            return
+        eff = np.array(self.margin_effect, dtype=float) if _is_numeric(self.margin_effect) else None
+        if eff is None or eff.ndim not in (1, 2) or eff.size == 0 or not np.all(np.isfinite(eff)):
+            raise ConfigError("grasp.margin_effect", _tolist(self.margin_effect),
+                              "must be finite numbers, one per action (or one row of K per action)")
+        eff = eff.reshape(eff.shape[0], -1)
+        K = eff.shape[1]
+        if self.margin_min is None:
+            raise ConfigError("grasp.margin_min", None, "is required with grasp.margin_effect")
+        gmin = np.array(self.margin_min, dtype=float).reshape(-1)
+        if gmin.shape != (K,) or not np.all(np.isfinite(gmin)):
+            raise ConfigError("grasp.margin_min", _tolist(self.margin_min), f"must be {K} finite numbers")
+        scale = np.ones(K) if self.margin_scale is None else np.array(self.margin_scale, dtype=float).reshape(-1)
+        if scale.shape != (K,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise ConfigError("grasp.margin_scale", _tolist(self.margin_scale), f"must be {K} numbers > 0")
+        for arr in (eff, gmin, scale):
+            arr.setflags(write=False)
+        object.__setattr__(self, "margin_effect", eff)
+        object.__setattr__(self, "margin_min", gmin)
+        object.__setattr__(self, "margin_scale", scale)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.margin_key, str) or not self.margin_key:
+            raise ConfigError("grasp.margin_key", self.margin_key, "must be a non-empty string")
+        self._check_margin()
         support = tuple(_int("grasp.support", s, minimum=0) for s in self.support)
         if len(set(support)) != len(support):
             raise ConfigError("grasp.support", list(self.support), "must not repeat a motor")
@@ -455,6 +511,12 @@ class Config:
         for j in self.grasp.support:
             if j >= M:
                 raise ConfigError("grasp.support", list(self.grasp.support), f"motor index {j} is not below {M}")
+        if self.grasp.predictive and self.grasp.margin_effect.shape[0] != A:
+            raise ConfigError(
+                "grasp.margin_effect",
+                _tolist(self.grasp.margin_effect),
+                f"must have {A} rows, one per action (got {self.grasp.margin_effect.shape[0]})",
+            )
 
     @property
     def n_axes(self) -> int:
@@ -477,6 +539,14 @@ def check_pose(name: str, value: object, dim: int) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ConfigError(name, _tolist(value), "must contain only finite numbers")
     return arr
+
+
+def _is_numeric(value: object) -> bool:
+    try:
+        np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def _tolist(value: object) -> object:

@@ -89,6 +89,14 @@ def register(sub, parser_class, formatter_class) -> None:
                    "P_stab keeps the predicted margin above G (plants that report a margin)")
     c.add_argument("--floor-relative", type=float, default=0.2, metavar="R",
                    help="floor only the motors whose margin sensitivity is at least R times the largest (default 0.2)")
+    c.add_argument("--margin-min", type=float, metavar="G",
+                   help="also write a predictive grasp margin ([grasp] margin_effect = the identified per-action "
+                   "margin changes) so that P_stab keeps the predicted margin above G (plants that report a margin)")
+    c.add_argument("--margin-key", default="margin", metavar="KEY",
+                   help="the observation entry holding the margin(s), e.g. normal_force for per-finger forces "
+                   "(default margin)")
+    c.add_argument("--margin-scale", type=float, default=0.25, metavar="S",
+                   help="margin shortfall that costs as much as one step below a closure floor (default 0.25)")
     c.add_argument("--json", metavar="JSON", help="write the calibration statistics")
     c.add_argument("--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=cmd_calibrate)
@@ -261,10 +269,12 @@ def cmd_calibrate(args) -> int:
         raise ConfigError("--walk", args.walk, "must be >= 0")
     if args.seed < 0:
         raise ConfigError("--seed", args.seed, "must be >= 0")
+    if args.margin_scale <= 0:
+        raise ConfigError("--margin-scale", args.margin_scale, "must be > 0")
     cfg = _load(args)
     plant = make_plant(cfg, seed=args.seed)
     res = calibrate(plant, cfg, starts=args.starts, walk=args.walk, seed=args.seed,
-                    progress=_StartProgress("calibrate", not args.quiet))
+                    progress=_StartProgress("calibrate", not args.quiet), margin_key=args.margin_key)
     new = res.to_config(cfg)
     if args.grasp_floor is not None:
         try:
@@ -276,6 +286,14 @@ def cmd_calibrate(args) -> int:
         print(f"# margin at the grasp {res.margin_start[0]:.3f}; per-motor margin change per step "
               + ", ".join(f"{n} {v:+.3f}" for n, v in zip(cfg.actions.motors, sens))
               + "; floors " + ", ".join(f"{cfg.actions.motors[j]} {f:.1f}°" for j, f in zip(floor.support, floor.floor)))
+    if args.margin_min is not None:
+        try:
+            grasp = res.margin_model(new, args.margin_min, args.margin_scale, key=args.margin_key)
+        except ConfigError as exc:
+            raise ConfigError("--margin-min", args.margin_min, exc.reason) from None
+        new = new.replace(grasp=grasp, name=f"{new.name}-margin")
+        print(f"# {args.margin_key} at the grasp (first entry) {res.margin_start[0]:.3f}; predictive P_stab keeps "
+              f"the predicted {args.margin_key} above {args.margin_min:g} (scale {args.margin_scale:g})")
     print(f"# {cfg.plant.kind} plant, {args.starts} start states (walks of {args.walk}), seed {args.seed}: "
           f"{int(res.probes.sum())} probes in {res.seconds:.1f} s")
     print(res.markdown(cfg.effects.mu, reference_name="config"))

@@ -34,7 +34,7 @@ _SCHEMA: dict[str, tuple[str, ...]] = {
     "actions": ("sigma", "step", "names", "motors"),
     "effects": ("mu", "axes", "jacobian", "reference"),
     "motors": ("lower", "upper", "initial", "margin"),
-    "grasp": ("support", "floor"),
+    "grasp": ("support", "floor", "margin_effect", "margin_min", "margin_scale", "margin_key"),
     "weights": ("pose", "magnitude", "limit", "stability", "switching"),
     "task": ("initial_pose", "threshold", "max_steps", "Q", "target"),
     "planner": ("horizon", "search"),
@@ -123,7 +123,14 @@ def config_from_dict(data: dict[str, Any]) -> Config:
             support.append(item)
     floor = g.get("floor", [])
     _numbers(floor, "grasp.floor")
-    grasp = GraspFloor(support=tuple(support), floor=np.array(floor, dtype=float))
+    grasp = GraspFloor(
+        support=tuple(support),
+        floor=np.array(floor, dtype=float),
+        margin_effect=g.get("margin_effect"),
+        margin_min=g.get("margin_min"),
+        margin_scale=g.get("margin_scale"),
+        margin_key=g.get("margin_key", "margin"),
+    )
     w = s["weights"]
     weights = CostWeights(**{k: w[k] for k in w})
     t = s["task"]
@@ -182,6 +189,12 @@ def config_to_dict(cfg: Config) -> dict[str, Any]:
         "support": [cfg.actions.motors[j] for j in cfg.grasp.support],
         "floor": cfg.grasp.floor.tolist(),
     }
+    if cfg.grasp.predictive:
+        eff = cfg.grasp.margin_effect
+        out["grasp"]["margin_effect"] = eff[:, 0].tolist() if eff.shape[1] == 1 else eff.tolist()
+        out["grasp"]["margin_min"] = cfg.grasp.margin_min.tolist()
+        out["grasp"]["margin_scale"] = cfg.grasp.margin_scale.tolist()
+        out["grasp"]["margin_key"] = cfg.grasp.margin_key
     w = cfg.weights
     out["weights"] = {
         "pose": w.pose,
@@ -210,7 +223,7 @@ _COMMENTS = {
     "actions": "Finite action set: increment of action a = step * sigma[a] (degrees); one row per action, one column per motor.",
     "effects": "Action-effect table: predicted pose change of each action (degrees); one row per action, one column per axis.",
     "motors": "Motor-reference range, initial references and the margin c of the motor-limit penalty (degrees).",
-    "grasp": "Grasp-margin penalty: closure floor (degrees) of each support motor.",
+    "grasp": "Grasp-margin penalty: closure floor (degrees) of each support motor; optionally a predictive margin (margin_effect per action, margin_min, margin_scale).",
     "weights": "Cost weights of eq. (4): pose error, action magnitude, motor limits, grasp margin, switching.",
     "task": "Start pose, stop threshold (degrees), step limit and pose-error weight Q.",
     "planner": "Prediction horizon H and search method (auto, exhaustive, branch_and_bound, dp).",

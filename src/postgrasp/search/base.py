@@ -56,10 +56,12 @@ class Model:
         self.weights = cfg.weights
         self.Q = np.array(cfg.task.Q, dtype=float)
         self.effects = cfg.effects
+        #: (A, K) change of the grasp margins per action, or None (no predictive margin model).
+        self.nu = None if not cfg.grasp.predictive else np.ascontiguousarray(cfg.grasp.margin_effect)
         #: True when the effects are a constant table (the state after a prefix depends only on its counts).
         self.constant_table = cfg.effects.constant
 
-    def stage_cost(self, target, pose_next, motors_next, action, previous) -> np.ndarray:
+    def stage_cost(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
         """Sum of the weighted stage costs of all terms, shape (N,).
 
         The motor-limit and grasp-margin terms are skipped when no candidate is
@@ -74,7 +76,10 @@ class Model:
                 total = total + lim_t.stage(target, pose_next, motors_next, action, previous)
         if grasp_t.weight > 0 and grasp_t.support.size and motors_next.size:
             if motors_next[:, grasp_t.support].min() < grasp_t.floor.max():
-                total = total + grasp_t.stage(target, pose_next, motors_next, action, previous)
+                total = total + grasp_t.floor_part(motors_next)
+        if grasp_t.weight > 0 and self.nu is not None and margin_next is not None and margin_next.size:
+            if np.any(margin_next.min(axis=0) < grasp_t.margin_min):
+                total = total + grasp_t.margin_part(margin_next)
         return total
 
     def feasible(self, motors: np.ndarray) -> np.ndarray:
@@ -113,26 +118,30 @@ class Model:
         gap = np.maximum(0.0, d[:, None] - steps[None, :])
         return self.weights.pose * np.einsum("nj,nj->n", gap, gap)
 
-    def greedy_bound(self, pose, motors, target, previous: int | None) -> float:
+    def greedy_bound(self, pose, motors, target, previous: int | None, margin=None) -> float:
         """Cost of the greedy feasible sequence (an upper bound on the optimum), or inf."""
         A = self.n_actions
         acts = np.arange(A)
         s = np.asarray(pose, dtype=float)
         m = np.asarray(motors, dtype=float)
         csum = np.zeros(self.n_motors)
+        gsum = None if self.nu is None else np.zeros(self.nu.shape[1])
         prev = self.previous_index(previous)
         total = 0.0
         for _ in range(self.horizon):
             sn = s[None, :] + self.delta(np.broadcast_to(m + self.step * csum, (A, self.n_motors)), acts)
             cn = csum[None, :] + self.sigma
             mn = m + self.step * cn
-            c = self.stage_cost(target, sn, mn, acts, np.full(A, prev))
+            gn = None if gsum is None else gsum[None, :] + self.nu
+            c = self.stage_cost(target, sn, mn, acts, np.full(A, prev), None if gn is None else margin + gn)
             c = np.where(self.feasible(mn), c, np.inf)
             a = int(np.argmin(c))
             if not np.isfinite(c[a]):
                 return float("inf")
             total += float(c[a])
             s, csum, prev = sn[a], cn[a], a
+            if gn is not None:
+                gsum = gn[a]
         return total
 
 
@@ -168,9 +177,9 @@ class SearchMethod:
         self.model = model
 
     def solve(
-        self, pose: np.ndarray, motors: np.ndarray, target: np.ndarray, previous: int | None
+        self, pose: np.ndarray, motors: np.ndarray, target: np.ndarray, previous: int | None, margin=None
     ) -> SearchResult:
-        """Find the optimal sequence from one state.
+        """Find the optimal sequence from one state (``margin``: observed margins (K,) with a margin model).
 
         Raises
         ------
@@ -179,10 +188,11 @@ class SearchMethod:
         """
         raise NotImplementedError
 
-    def solve_batch(self, poses, motors, targets, previous) -> list[SearchResult]:
+    def solve_batch(self, poses, motors, targets, previous, margins=None) -> list[SearchResult]:
         """Solve B independent decisions; ``previous`` is a list (None allowed).
 
         The default solves them one by one; methods that can do better override it.
         Each result equals the single-state :meth:`solve` on the same inputs.
         """
-        return [self.solve(poses[b], motors[b], targets[b], previous[b]) for b in range(len(poses))]
+        g = [None] * len(poses) if margins is None else margins
+        return [self.solve(poses[b], motors[b], targets[b], previous[b], g[b]) for b in range(len(poses))]

@@ -18,5 +18,5 @@ class BranchAndBound(SearchMethod):
 
     name = "branch_and_bound"
 
-    def solve(self, pose, motors, target, previous):
-        return level_search(self.model, pose, motors, target, previous)
+    def solve(self, pose, motors, target, previous, margin=None):
+        return level_search(self.model, pose, motors, target, previous, margin)

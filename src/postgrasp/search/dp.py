@@ -25,7 +25,8 @@ def action_codes(model: Model) -> tuple[np.ndarray, int]:
     classes : int
         The number of classes P (the dimension of the count lattice).
     """
-    rows = np.concatenate([model.sigma, model.mu], axis=1)
+    parts = [model.sigma, model.mu] + ([] if model.nu is None else [model.nu])
+    rows = np.concatenate(parts, axis=1)  # a prefix's state: Σσ, Σμ (and Σν with a margin model)
     reps: list[np.ndarray] = []
     signs = []
     for a, row in enumerate(rows):
@@ -85,5 +86,5 @@ class DynamicProgramming(SearchMethod):
             )
         self.codes, self.classes = action_codes(model)
 
-    def solve(self, pose, motors, target, previous):
-        return level_search(self.model, pose, motors, target, previous, codes=self.codes)
+    def solve(self, pose, motors, target, previous, margin=None):
+        return level_search(self.model, pose, motors, target, previous, margin, codes=self.codes)

@@ -83,6 +83,12 @@ class Exhaustive(SearchMethod):
         mt = m.terms
         self.limit_term, self.grasp_term = mt[2], mt[3]
         self.floors = dict(zip(mt[3].support.tolist(), mt[3].floor.tolist()))
+        # Predictive margin: cumulative changes Σ_{j<=h} ν_{a_j} per sequence, (N, H, K).
+        if m.nu is not None:
+            self.margin_steps = np.cumsum(m.nu[seqs], axis=1)
+            self.margin_reach = self.margin_steps.min(axis=(0, 1))
+        else:
+            self.margin_steps = None
 
     # -------------------------------------------------------------- per state
 
@@ -90,7 +96,7 @@ class Exhaustive(SearchMethod):
     # IEEE operations in the same order (scalars in Python floats, arrays elementwise), so a
     # batch result equals the single-state result to the bit, whatever the batch size.
 
-    def _cost_single(self, pose, motors, target, previous) -> np.ndarray:
+    def _cost_single(self, pose, motors, target, previous, margin=None) -> np.ndarray:
         m = self.model
         w = m.weights
         e = [float(target[d]) - float(pose[d]) for d in range(pose.shape[0])]
@@ -111,9 +117,10 @@ class Exhaustive(SearchMethod):
         if prev >= 0:
             cost.reshape(m.n_actions, self.block)[...] += self.first_switch[prev][:, None]
         self._add_motor_terms(cost, motors)
+        self._add_margin_terms(cost, margin)
         return cost
 
-    def _cost_batch(self, poses, motors, targets, previous) -> np.ndarray:
+    def _cost_batch(self, poses, motors, targets, previous, margins=None) -> np.ndarray:
         m = self.model
         w = m.weights
         B, D = poses.shape
@@ -135,7 +142,19 @@ class Exhaustive(SearchMethod):
             if prev >= 0:
                 cost[b].reshape(m.n_actions, self.block)[...] += self.first_switch[prev][:, None]
             self._add_motor_terms(cost[b], motors[b])
+            self._add_margin_terms(cost[b], None if margins is None else margins[b])
         return cost
+
+    def _add_margin_terms(self, cost: np.ndarray, margin) -> None:
+        """Add the predictive grasp-margin part of P_stab in place (when it can be non-zero)."""
+        if self.margin_steps is None or margin is None:
+            return
+        gr = self.grasp_term
+        if gr.weight == 0 or not np.any(np.asarray(margin) + self.margin_reach < gr.margin_min):
+            return
+        x = np.asarray(margin)[None, None, :] + self.margin_steps  # (N, H, K)
+        short = np.maximum(0.0, gr.margin_min - x) / gr.margin_scale
+        cost += gr.weight * (short * short).sum(axis=(1, 2))
 
     def _add_motor_terms(self, cost: np.ndarray, motors: np.ndarray) -> None:
         """Add P_lim, P_stab and infeasibility (inf) in place, for motors that can reach a margin."""
@@ -170,11 +189,11 @@ class Exhaustive(SearchMethod):
         seq = tuple(int((idx // A ** (H - 1 - h)) % A) for h in range(H))
         return SearchResult(seq, float(cost[idx]), int(cost.size))
 
-    def solve(self, pose, motors, target, previous):
-        return self._result(self._cost_single(pose, motors, target, previous))
+    def solve(self, pose, motors, target, previous, margin=None):
+        return self._result(self._cost_single(pose, motors, target, previous, margin))
 
-    def solve_batch(self, poses, motors, targets, previous):
-        cost = self._cost_batch(np.asarray(poses), np.asarray(motors), np.asarray(targets), list(previous))
+    def solve_batch(self, poses, motors, targets, previous, margins=None):
+        cost = self._cost_batch(np.asarray(poses), np.asarray(motors), np.asarray(targets), list(previous), margins)
         return [self._result(row) for row in cost]
 
 
@@ -197,12 +216,14 @@ class LevelExhaustive(SearchMethod):
                 f"{n:,} sequences (limit {MAX_SEQUENCES:,}); use search = \"branch_and_bound\" or \"auto\""
             )
 
-    def solve(self, pose, motors, target, previous):
+    def solve(self, pose, motors, target, previous, margin=None):
         m = self.model
         A, H = m.n_actions, m.horizon
         actions = np.arange(A)
         s = np.asarray(pose, dtype=float)[None, :]
         c = np.zeros((1, m.n_motors))
+        use_margin = m.nu is not None and margin is not None
+        g = np.zeros((1, m.nu.shape[1] if use_margin else 0))
         cost = np.zeros(1)
         ok = np.ones(1, dtype=bool)
         last = np.array([m.previous_index(previous)])
@@ -212,9 +233,10 @@ class LevelExhaustive(SearchMethod):
             act = np.tile(actions, n)
             s = s[parent] + m.delta(motors + m.step * c[parent], act)
             c = c[parent] + m.sigma[act]
+            g = g[parent] + m.nu[act] if use_margin else g[parent]
             q = motors + m.step * c
             ok = ok[parent] & m.feasible(q)
-            cost = cost[parent] + m.stage_cost(target, s, q, act, last[parent])
+            cost = cost[parent] + m.stage_cost(target, s, q, act, last[parent], margin + g if use_margin else None)
             last = act
         cost = np.where(ok, cost, np.inf)
         idx = pick_first_min(cost)

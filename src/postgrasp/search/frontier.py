@@ -31,6 +31,7 @@ def level_search(
     motors: np.ndarray,
     target: np.ndarray,
     previous: int | None,
+    margin: np.ndarray | None = None,
     *,
     codes: np.ndarray | None = None,
     prune: bool = True,
@@ -49,11 +50,13 @@ def level_search(
     m = model
     A, H = m.n_actions, m.horizon
     acts = np.arange(A)
-    upper = m.greedy_bound(pose, motors, target, previous) if prune else np.inf
+    upper = m.greedy_bound(pose, motors, target, previous, margin) if prune else np.inf
     limit = upper + tie_tolerance(upper) if np.isfinite(upper) else np.inf
 
     s = pose[None, :]
     c = np.zeros((1, m.n_motors))  # cumulative normalised increments Σσ: m̂ = m + δ Σσ (the definition)
+    use_margin = m.nu is not None and margin is not None
+    g = np.zeros((1, m.nu.shape[1] if use_margin else 0))  # cumulative margin changes Σν
     G = np.zeros(1)
     last = np.array([m.previous_index(previous)])
     key = np.zeros(1, dtype=np.int64)
@@ -75,11 +78,12 @@ def level_search(
         ok = np.all((qn >= m.lower) & (qn <= m.upper), axis=1)
         par, act, qn, cn = par[ok], act[ok], qn[ok], cn[ok]
         sn = s[par] + (m.mu[act] if m.constant_table else m.delta(motors + m.step * c[par], act))
-        Gn = G[par] + m.stage_cost(target, sn, qn, act, last[par])
+        gn = g[par] + m.nu[act] if use_margin else g[par]
+        Gn = G[par] + m.stage_cost(target, sn, qn, act, last[par], margin + gn if use_margin else None)
         nodes += Gn.shape[0]
         if np.isfinite(limit):
             keep = Gn + m.pose_lower_bound(target, sn, H - h - 1) <= limit
-            par, act, sn, cn, Gn = par[keep], act[keep], sn[keep], cn[keep], Gn[keep]
+            par, act, sn, cn, Gn, gn = par[keep], act[keep], sn[keep], cn[keep], Gn[keep], gn[keep]
         if Gn.shape[0] == 0:
             # Every child is infeasible (with a finite bound the optimum always survives).
             _infeasible()
@@ -88,8 +92,9 @@ def level_search(
             if Gn.shape[0] > MERGE_ABOVE:  # merging pays off only on larger frontiers; both are exact
                 chosen = _merge(kn * A + act, Gn)
                 par, act, sn, cn, Gn, kn = par[chosen], act[chosen], sn[chosen], cn[chosen], Gn[chosen], kn[chosen]
+                gn = gn[chosen]
             key = kn
-        s, c, G, last = sn, cn, Gn, act
+        s, c, G, last, g = sn, cn, Gn, act, gn
         parents.append(par)
         actions.append(act)
     idx = pick_first_min(G)
