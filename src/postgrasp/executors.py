@@ -26,8 +26,10 @@ from .experiments import TrialResult, TrialSpec, run_chunk
 __all__ = ["EXECUTORS", "TrialStore", "chunks_of", "run_specs", "signature"]
 
 EXECUTORS = ("local", "ray")
-#: Trials per chunk (one lock-step batch).
+#: Trials per chunk (one lock-step batch) when serial, and the smallest chunk otherwise.
 CHUNK = 20
+#: The largest chunk handed to a worker.
+MAX_CHUNK = 200
 
 
 def signature(specs: Sequence[TrialSpec]) -> str:
@@ -135,7 +137,9 @@ def run_specs(
         raise ConfigError("--workers", workers, "must be an integer >= 1")
     done: dict[int, dict] = dict(store.done) if store is not None else {}
     todo = [i for i in range(len(specs)) if i not in done]
-    chunks = chunks_of(specs, todo)
+    # Larger chunks amortise the per-task cost of a pool or of Ray; chunking never changes a result.
+    size = CHUNK if (workers == 1 and executor == "local") else int(min(MAX_CHUNK, max(CHUNK, len(todo) // (8 * workers))))
+    chunks = chunks_of(specs, todo, size)
     total = len(specs)
 
     def finished(idx: list[int], metrics: list[dict]) -> None:
