@@ -286,14 +286,10 @@ class HandConfig:
 
 def load_hand_config(path: str | Path) -> HandConfig:
     """Read and validate a hand config file (see the module docstring)."""
+    from ..io.config import read_text
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError("config", str(p), "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError("config", str(p), f"cannot be read ({exc.__class__.__name__})") from None
-    return loads_hand_config(text, source=str(p), base=p.parent)
+    return loads_hand_config(read_text(p), source=str(p), base=p.parent)
 
 
 def loads_hand_config(text: str, source: str = "<string>", base: str | Path = ".") -> HandConfig:

@@ -52,14 +52,18 @@ def load_config(path: str | Path) -> Config:
     postgrasp.errors.ConfigError
         The file is missing, is not TOML, or a field is invalid.
     """
+    return loads_config(read_text(path), source=str(path))
+
+
+def read_text(path: str | Path, field: str = "config") -> str:
+    """A text file's content, or a :class:`ConfigError` naming ``field`` and the path."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigError("config", str(p), "no such file") from None
+        raise ConfigError(field, str(p), "no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError("config", str(p), f"cannot be read ({exc.__class__.__name__})") from None
-    return loads_config(text, source=str(p))
+        raise ConfigError(field, str(p), f"cannot be read ({exc.__class__.__name__})") from None
 
 
 def loads_config(text: str, source: str = "<string>") -> Config:
