@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 import postgrasp as pg
 
@@ -45,3 +46,21 @@ def test_lockstep_batch_equals_single_episodes():
         assert one.poses.tobytes() == ep.poses.tobytes()
         assert one.actions.tolist() == ep.actions.tolist()
         assert one.costs.tobytes() == ep.costs.tobytes()
+
+
+def test_online_updating_learns_the_executed_actions_true_effects():
+    from postgrasp.calibration import OnlineEffectTable
+
+    cfg = pg.paper_config("2d").replace(plant=pg.PlantSpec(effect_error=0.0, noise_sd=0.02))
+    true = cfg.effects.mu * 1.5  # the plant moves 50 % more than the planner's table says
+    online = OnlineEffectTable(cfg.effects.mu, window=5, min_samples=2)
+    fixed = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg, effects=true), [15, -8], seed=3)
+    ep = pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg, effects=true), [15, -8], seed=3, online=online)
+    assert ep.success
+    used = np.flatnonzero(online.counts() >= 2)
+    assert used.size >= 1
+    np.testing.assert_allclose(online.mu[used], true[used], atol=0.06)
+    # learning the larger effects, the planner needs no more steps than with its wrong table
+    assert ep.steps <= fixed.steps
+    with pytest.raises(ValueError, match="one episode"):
+        pg.run_episodes(pg.Planner(cfg), [pg.TablePlant(cfg), pg.TablePlant(cfg)], [[1, 1], [2, 2]], online=online)

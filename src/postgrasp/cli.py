@@ -105,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--search", metavar="METHOD", help="override the config's search method")
     s.add_argument("--plant", metavar="KIND", help="override the config's plant kind (table, mujoco)")
     s.add_argument("--plot", metavar="PNG", help="write the episode figure")
+    s.add_argument("--online", action="store_true",
+                   help="update the effect table online from the observed steps (median of the last 9 per action)")
     s.add_argument("--out", metavar="JSON", help="write the episode as JSON")
     s.add_argument("--log", metavar="MCAP", help="write every step to an MCAP log as it goes (pip extra mcap)")
 
@@ -293,7 +295,12 @@ def cmd_simulate(args) -> int:
             logger.on_step(k, plan, obs)
 
     try:
-        ep = run_episode(planner, plant, target, seed=args.seed, on_step=step)
+        online = None
+        if args.online:
+            from .calibration import OnlineEffectTable
+
+            online = OnlineEffectTable(cfg.effects.mu)
+        ep = run_episode(planner, plant, target, seed=args.seed, on_step=step, online=online)
     except BaseException as exc:
         if logger is not None:
             logger.finish("error", f"{exc.__class__.__name__}: {exc}")

@@ -96,6 +96,7 @@ def run_episodes(
     max_steps: int | None = None,
     record_terms: bool = True,
     on_step: Callable[[int, int, Plan, object], None] | None = None,
+    online=None,
 ) -> list[Episode]:
     """Close B loops in lock step, planning the B decisions of each step in one batch.
 
@@ -115,7 +116,15 @@ def run_episodes(
         Record the per-term cost of each decision (costs a breakdown per decision).
     on_step : callable, optional
         ``on_step(b, k, plan, observation)`` after each action of episode b.
+    online : optional
+        Online updating of the effect table (one episode only): an object with
+        ``update(action, change)`` and a ``mu`` table, e.g.
+        :class:`postgrasp.calibration.OnlineEffectTable`.  After each step the
+        observed pose change is fed to it, and the planner is rebuilt whenever
+        its table changes.
     """
+    if online is not None and len(plants) != 1:
+        raise ValueError("online updating runs one episode at a time")
     cfg = planner.cfg
     runs = [_Run(check_pose("target", t, cfg.n_axes)) for t in targets]
     seeds = [None] * len(runs) if seeds is None else list(seeds)
@@ -170,6 +179,11 @@ def run_episodes(
             run = runs[b]
             obs = plants[b].apply(plan.first)
             observe_margin(b, obs)
+            if online is not None:
+                online.update(plan.first, np.asarray(obs.pose, dtype=float) - run.poses[-1])
+                mu = online.mu
+                if not np.array_equal(mu, planner.cfg.effects.mu):
+                    planner = planner.with_effects(mu)
             run.actions.append(plan.first)
             run.costs.append(plan.cost)
             if record_terms:
@@ -206,6 +220,7 @@ def run_episode(
     threshold: float | None = None,
     max_steps: int | None = None,
     on_step: Callable[[int, Plan, object], None] | None = None,
+    online=None,
 ) -> Episode:
     """Close the loop until success or ``max_steps`` actions.
 
@@ -221,6 +236,8 @@ def run_episode(
         Override the config's task (1.0°/1.5°, 50 in the paper).
     on_step : callable, optional
         Called as ``on_step(k, plan, observation)`` after each action.
+    online : optional
+        Online updating of the effect table (see :func:`run_episodes`).
 
     Returns
     -------
@@ -228,5 +245,5 @@ def run_episode(
     """
     hook = None if on_step is None else (lambda b, k, plan, obs: on_step(k, plan, obs))
     return run_episodes(
-        planner, [plant], [target], [seed], threshold=threshold, max_steps=max_steps, on_step=hook
+        planner, [plant], [target], [seed], threshold=threshold, max_steps=max_steps, on_step=hook, online=online
     )[0]

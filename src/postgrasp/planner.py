@@ -93,8 +93,16 @@ class Planner:
         if horizon is not None:
             cfg = cfg.replace(horizon=horizon)
         self.cfg = cfg
+        self._search_name = search
         self.model = Model(cfg)
         self.search = make_search(self.model, cfg.search if search is None else search)
+
+    def with_effects(self, mu) -> "Planner":
+        """A planner for the same problem with the constant effect table ``mu`` (A, D) (online updating)."""
+        from .problem import EffectTable
+
+        eff = EffectTable(mu, axes=self.cfg.effects.axes)
+        return Planner(self.cfg.replace(effects=eff), search=self._search_name)
 
     @property
     def horizon(self) -> int:
