@@ -160,10 +160,8 @@ def _load(args) -> "object":
     if getattr(args, "search", None) is not None:
         changes["search"] = args.search
     if getattr(args, "plant", None) is not None:
-        from dataclasses import replace as _replace
-
         try:
-            changes["plant"] = _replace(cfg.plant, kind=args.plant)
+            changes["plant"] = replace(cfg.plant, kind=args.plant)
         except ConfigError as exc:
             raise ConfigError("--plant", exc.value, exc.reason) from None
     if changes:

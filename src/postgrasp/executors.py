@@ -106,10 +106,6 @@ def chunks_of(specs: Sequence[TrialSpec], todo: Iterable[int], size: int = CHUNK
     return out
 
 
-def _run_indexed(specs: list[TrialSpec]) -> list[dict]:
-    return run_chunk(specs)
-
-
 def run_specs(
     specs: Sequence[TrialSpec],
     *,
@@ -167,7 +163,7 @@ def _run_pool(specs, chunks, workers, finished) -> None:
     method = "fork" if sys.platform.startswith("linux") else "spawn"
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context(method))
     try:
-        pending = {pool.submit(_run_indexed, [specs[i] for i in idx]): idx for idx in chunks}
+        pending = {pool.submit(run_chunk, [specs[i] for i in idx]): idx for idx in chunks}
         while pending:
             ready, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in ready:
@@ -190,7 +186,7 @@ def _run_ray(specs, chunks, workers, address, finished) -> None:
             ray.init(num_cpus=workers, **kwargs)
         started = True
     try:
-        remote = ray.remote(num_cpus=1)(_run_indexed)
+        remote = ray.remote(num_cpus=1)(run_chunk)
         pending = {remote.remote([specs[i] for i in idx]): idx for idx in chunks}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)

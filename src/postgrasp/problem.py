@@ -11,8 +11,6 @@ D pose axes.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Sequence
-
 import numpy as np
 
 from .errors import ConfigError
@@ -553,8 +551,3 @@ def _tolist(value: object) -> object:
     if isinstance(value, np.ndarray):
         return value.tolist()
     return value
-
-
-def as_sequence(values: Sequence[float] | np.ndarray) -> list[float]:
-    """A plain list of floats (for printing and config files)."""
-    return [float(v) for v in np.asarray(values, dtype=float).reshape(-1)]

@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 
 from .episode import run_episode
-from .experiments import TRIALS, TrialResult, TrialSpec, _planner
+from .experiments import TRIALS, TrialResult, TrialSpec, _planner, _stat
 from .plants.table import TablePlant
 from .presets import TILT_TARGETS, TWO_DIM_TARGETS
 
@@ -52,11 +52,6 @@ def measure_latency(task: str, horizon: int, search: str, seed: int, episodes: i
             planner.plan(ep.poses[k], ep.motors[k], ep.target, prev)
             out.append(time.perf_counter() - t0)
     return np.array(out)
-
-
-def _stat(values) -> dict:
-    v = np.asarray(list(values), dtype=float)
-    return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if v.size > 1 else 0.0}
 
 
 def horizon_summary(

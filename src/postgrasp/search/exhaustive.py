@@ -11,6 +11,17 @@ from .base import Model, SearchMethod, SearchResult, pick_first_min
 MAX_SEQUENCES = 500_000
 
 
+def _check_size(model: Model, advice: str) -> None:
+    """Refuse (SearchError) to enumerate more than :data:`MAX_SEQUENCES` sequences."""
+    A, H = model.n_actions, model.horizon
+    n = A**H
+    if n > MAX_SEQUENCES:
+        raise SearchError(
+            f"exhaustive search at H = {H} would enumerate {A}^{H} = {n:,} sequences "
+            f"(limit {MAX_SEQUENCES:,}); use {advice}"
+        )
+
+
 class Exhaustive(SearchMethod):
     """Enumerate every sequence of length H and take the cheapest feasible one.
 
@@ -35,13 +46,7 @@ class Exhaustive(SearchMethod):
         super().__init__(model)
         if not model.constant_table:
             raise SearchError("the precomputed exhaustive search needs a constant effect table")
-        A, H = model.n_actions, model.horizon
-        n = A**H
-        if n > MAX_SEQUENCES:
-            raise SearchError(
-                f"exhaustive search at H = {H} would enumerate {A}^{H} = {n:,} sequences "
-                f"(limit {MAX_SEQUENCES:,}); use search = \"dp\", \"branch_and_bound\" or \"auto\""
-            )
+        _check_size(model, 'search = "dp", "branch_and_bound" or "auto"')
         self._prepare()
 
     def _prepare(self) -> None:
@@ -209,12 +214,7 @@ class LevelExhaustive(SearchMethod):
 
     def __init__(self, model: Model):
         super().__init__(model)
-        n = model.n_actions**model.horizon
-        if n > MAX_SEQUENCES:
-            raise SearchError(
-                f"exhaustive search at H = {model.horizon} would enumerate {model.n_actions}^{model.horizon} = "
-                f"{n:,} sequences (limit {MAX_SEQUENCES:,}); use search = \"branch_and_bound\" or \"auto\""
-            )
+        _check_size(model, 'search = "branch_and_bound" or "auto"')
 
     def solve(self, pose, motors, target, previous, margin=None):
         m = self.model

@@ -34,7 +34,6 @@ def level_search(
     margin: np.ndarray | None = None,
     *,
     codes: np.ndarray | None = None,
-    prune: bool = True,
 ) -> SearchResult:
     """Search all sequences of length ``model.horizon``.
 
@@ -44,13 +43,11 @@ def level_search(
         When given, prefixes whose summed codes and last action agree are merged
         (dynamic programming over net action counts); the codes must encode
         the action's net effect exactly (see :mod:`postgrasp.search.dp`).
-    prune : bool
-        Use the bound-based pruning.
     """
     m = model
     A, H = m.n_actions, m.horizon
     acts = np.arange(A)
-    upper = m.greedy_bound(pose, motors, target, previous, margin) if prune else np.inf
+    upper = m.greedy_bound(pose, motors, target, previous, margin)
     limit = upper + tie_tolerance(upper) if np.isfinite(upper) else np.inf
 
     s = pose[None, :]
@@ -97,12 +94,12 @@ def level_search(
         s, c, G, last, g = sn, cn, Gn, act, gn
         parents.append(par)
         actions.append(act)
-    idx = pick_first_min(G)
+    best = idx = pick_first_min(G)
     seq = []
     for h in range(H - 1, -1, -1):
         seq.append(int(actions[h][idx]))
         idx = int(parents[h][idx])
-    return SearchResult(tuple(reversed(seq)), float(G[pick_first_min(G)]), nodes)
+    return SearchResult(tuple(reversed(seq)), float(G[best]), nodes)
 
 
 def _merge(group: np.ndarray, cost: np.ndarray) -> np.ndarray:
