@@ -16,8 +16,11 @@ When the plant's observations carry a grasp margin (``info["margin"]``, as
 the MuJoCo hand's do), the per-action median change of the margin is
 identified too, for a margin-aware P_stab.
 
-:class:`OnlineEffectTable` updates a table from the steps observed in closed
-loop (a median over a sliding window per action).
+What an identification turns into lives beside it: planner config pieces
+(:mod:`postgrasp.calibration_config`) and its report
+(:mod:`postgrasp.calibration_report`).  Online learning in closed loop,
+:class:`~postgrasp.adapt.OnlineEffectTable`, is :mod:`postgrasp.adapt` (still
+importable from here).
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ from typing import Callable
 
 import numpy as np
 
+from . import calibration_config, calibration_report
+from .adapt import OnlineEffectTable
 from .errors import ConfigError, PlantError
 from .plants.base import Plant
 from .problem import Config, EffectTable, GraspFloor
@@ -86,117 +91,31 @@ class CalibrationResult:
         """The identified :class:`~postgrasp.problem.EffectTable`."""
         return EffectTable(self.mu, axes=self.axes)
 
+    # The config builders live in postgrasp.calibration_config, the report in postgrasp.calibration_report.
+
     def to_config(self, cfg: Config, name: str | None = None) -> Config:
-        """``cfg`` with its effect table replaced by the identified one."""
-        return cfg.replace(effects=self.table(), name=name or f"{cfg.name}-calibrated")
+        """See :func:`postgrasp.calibration_config.to_config`."""
+        return calibration_config.to_config(self, cfg, name)
 
     def margin_sensitivity(self, cfg: Config) -> np.ndarray:
-        """Grasp-margin change per unit increment of each motor, shape (M,).
-
-        A least-squares fit of the per-action margin effects to the action set
-        (``margin_effect ≈ sigma @ c``); NaN when the plant reports no margin.
-        """
-        ok = np.isfinite(self.margin_effect)
-        if not ok.any():
-            return np.full(cfg.actions.n_motors, np.nan)
-        c, *_ = np.linalg.lstsq(cfg.actions.sigma[ok], self.margin_effect[ok], rcond=None)
-        return c
+        """See :func:`postgrasp.calibration_config.margin_sensitivity`."""
+        return calibration_config.margin_sensitivity(self, cfg)
 
     def grasp_floor(self, cfg: Config, minimum: float, relative: float = 0.2) -> GraspFloor:
-        """Closure floors on the motors that carry the grasp margin, for P_stab.
-
-        With the margin modelled as linear in the references around the
-        reset grasp, ``margin(m) ≈ margin_0 + Σ_j c_j (m_j − m0_j) / δ``, the
-        floor of each motor with ``c_j > relative * max(c)`` is the reference at which
-        that motor alone would bring the margin down to ``minimum``; the
-        planner's P_stab then penalises going below it.  This is the margin
-        expressed in the closure-floor form the 0.1 planner supports.
-
-        Raises
-        ------
-        ConfigError
-            The plant reported no margin.
-        """
-        c = self.margin_sensitivity(cfg)
-        m0 = float(self.margin_start[0]) if self.margin_start.size else float("nan")
-        if not np.all(np.isfinite(c)) or not np.isfinite(m0):
-            raise ConfigError("grasp_floor", minimum, "the plant reports no grasp margin to build floors from")
-        step = cfg.actions.step
-        init = cfg.motors.initial
-        support, floor = [], []
-        cmax = float(np.max(c))
-        for j in np.flatnonzero((c > 0) & (c > relative * cmax)):
-            f = init[j] + step * (minimum - m0) / c[j]
-            support.append(int(j))
-            floor.append(float(np.clip(f, cfg.motors.lower, init[j])))
-        return GraspFloor(support=tuple(support), floor=np.array(floor))
+        """See :func:`postgrasp.calibration_config.grasp_floor`."""
+        return calibration_config.grasp_floor(self, cfg, minimum, relative)
 
     def margin_model(self, cfg: Config, minimum, scale=0.25, key: str = "margin") -> GraspFloor:
-        """``cfg.grasp`` plus a predictive margin: the identified per-action margin changes.
-
-        The planner then predicts the margin over the horizon,
-        ĝ_h = g_k + Σ_{j<h} Δg_{a_j}, and P_stab penalises ĝ_h below ``minimum``.
-
-        Raises
-        ------
-        ConfigError
-            The plant reported no margin.
-        """
-        eff = self.margin_effect
-        if not np.any(np.isfinite(eff)):
-            raise ConfigError("margin_min", minimum, "the plant reports no grasp margin to model")
-        eff = np.where(np.isfinite(eff), eff, 0.0).reshape(eff.shape[0], -1)
-        K = eff.shape[1]
-        return GraspFloor(
-            support=cfg.grasp.support,
-            floor=cfg.grasp.floor,
-            margin_effect=eff,
-            margin_min=np.broadcast_to(np.asarray(minimum, dtype=float), (K,)).copy(),
-            margin_scale=np.broadcast_to(np.asarray(scale, dtype=float), (K,)).copy(),
-            margin_key=key,
-        )
+        """See :func:`postgrasp.calibration_config.margin_model`."""
+        return calibration_config.margin_model(self, cfg, minimum, scale, key)
 
     def as_dict(self) -> dict:
-        """Plain data (JSON-ready)."""
-        return {
-            "axes": list(self.axes),
-            "names": list(self.names),
-            "starts": self.starts,
-            "mu": np.round(self.mu, 4).tolist(),
-            "spread": np.round(self.spread, 4).tolist(),
-            "kept": self.kept.tolist(),
-            "probes": self.probes.tolist(),
-            "timeouts": self.timeouts.tolist(),
-            "margin_effect": _jsonable(self.margin_effect),
-            "seconds": round(self.seconds, 3),
-        }
+        """See :func:`postgrasp.calibration_report.as_dict`."""
+        return calibration_report.as_dict(self)
 
     def markdown(self, reference: np.ndarray | None = None, reference_name: str = "Table 1") -> str:
-        """The table as Markdown, optionally next to a reference table (e.g. the paper's)."""
-        head = ["action"] + [f"{a} (median ± spread)" for a in self.axes]
-        if reference is not None:
-            head += [f"{a} ({reference_name})" for a in self.axes]
-        head += ["grasp kept"]
-        show_margin = self.margin_effect.ndim == 1 and np.any(np.isfinite(self.margin_effect))
-        if show_margin:
-            head += ["Δ margin"]
-        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for a, name in enumerate(self.names):
-            row = [name] + [f"{self.mu[a, d]:+.3f} ± {self.spread[a, d]:.3f}" for d in range(len(self.axes))]
-            if reference is not None:
-                row += [f"{reference[a, d]:+.1f}" for d in range(len(self.axes))]
-            row += [f"{self.kept[a]}/{self.probes[a]}"]
-            if show_margin:
-                row += [f"{self.margin_effect[a]:+.3f}"]
-            lines.append("| " + " | ".join(row) + " |")
-        return "\n".join(lines) + "\n"
-
-
-def _jsonable(arr: np.ndarray):
-    """Rounded lists with None for NaN (JSON-ready)."""
-    if arr.ndim > 1:
-        return [_jsonable(row) for row in arr]
-    return [None if not np.isfinite(v) else round(float(v), 4) for v in arr]
+        """See :func:`postgrasp.calibration_report.markdown`."""
+        return calibration_report.markdown(self, reference, reference_name)
 
 
 def _feasible(motors: np.ndarray, incr: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -351,50 +270,3 @@ def calibrate(
         seconds=time.perf_counter() - t0,
         timeouts=timeouts,
     )
-
-
-class OnlineEffectTable:
-    """An effect table updated from the steps observed in closed loop.
-
-    Each action keeps the last ``window`` observed pose changes; its row is
-    their median once at least ``min_samples`` are in, and the prior row
-    before that.  Use ``table()`` to rebuild a planner's config.
-
-    Parameters
-    ----------
-    prior : array_like, shape (A, D)
-        The starting table (e.g. a calibrated one).
-    window : int
-    min_samples : int
-    """
-
-    def __init__(self, prior, window: int = 9, min_samples: int = 3):
-        self.prior = np.array(prior, dtype=float)
-        if self.prior.ndim != 2:
-            raise ConfigError("prior", self.prior.tolist(), "must be an (A, D) table")
-        if window < 1:
-            raise ConfigError("window", window, "must be >= 1")
-        if not 1 <= min_samples <= window:
-            raise ConfigError("min_samples", min_samples, f"must be in 1..{window}")
-        self.window, self.min_samples = int(window), int(min_samples)
-        self._buf: list[list[np.ndarray]] = [[] for _ in range(self.prior.shape[0])]
-
-    def update(self, action: int, change) -> None:
-        """Record one observed pose change of ``action``."""
-        buf = self._buf[int(action)]
-        buf.append(np.asarray(change, dtype=float).reshape(self.prior.shape[1]))
-        if len(buf) > self.window:
-            buf.pop(0)
-
-    @property
-    def mu(self) -> np.ndarray:
-        """The current table, shape (A, D)."""
-        out = self.prior.copy()
-        for a, buf in enumerate(self._buf):
-            if len(buf) >= self.min_samples:
-                out[a] = np.median(np.array(buf), axis=0)
-        return out
-
-    def counts(self) -> np.ndarray:
-        """Samples held per action."""
-        return np.array([len(b) for b in self._buf])

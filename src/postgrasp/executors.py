@@ -1,5 +1,8 @@
 """Executors for many trials: serial, a local process pool, or a Ray cluster; and a resumable store.
 
+They run any :class:`~postgrasp.trials.TrialSpec`, whatever config it carries
+(the paper's presets or a user's config file).
+
 Whatever runs the trials, every trial draws from its own seed stream
 (``SeedSequence(seed, spawn_key=key)``), chunks are formed the same way, and
 results are put back in the order of the specs, so the numbers are identical to
@@ -21,7 +24,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from .errors import ConfigError
-from .experiments import TrialResult, TrialSpec, run_chunk
+from .trials import TrialResult, TrialSpec, chunk_key, run_chunk, spec_key
 
 __all__ = ["EXECUTORS", "TrialStore", "chunks_of", "run_specs", "signature"]
 
@@ -38,7 +41,7 @@ def signature(specs: Sequence[TrialSpec]) -> str:
 
     h = hashlib.sha256(__version__.encode())
     for s in specs:
-        h.update(repr((s.task, s.horizon, s.target, s.seed, s.key, s.group, s.search)).encode())
+        h.update(repr(spec_key(s)).encode())
     return h.hexdigest()[:16]
 
 
@@ -95,11 +98,10 @@ class TrialStore:
 
 
 def chunks_of(specs: Sequence[TrialSpec], todo: Iterable[int], size: int = CHUNK) -> list[list[int]]:
-    """Group spec indices into chunks sharing (task, horizon, search), in spec order."""
+    """Group spec indices into chunks sharing a config (:func:`~postgrasp.trials.chunk_key`), in spec order."""
     groups: dict[tuple, list[int]] = {}
     for i in todo:
-        s = specs[i]
-        groups.setdefault((s.task, s.horizon, s.search), []).append(i)
+        groups.setdefault(chunk_key(specs[i]), []).append(i)
     out = []
     for idx in groups.values():
         out.extend(idx[k : k + size] for k in range(0, len(idx), size))

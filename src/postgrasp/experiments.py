@@ -1,5 +1,9 @@
 """The paper's protocol (Tables 2 and 3, the horizon comparison) and its aggregation.
 
+The protocol is a list of :class:`~postgrasp.trials.TrialSpec` on the paper's
+presets, run by :mod:`postgrasp.executors`; this module imports both, neither
+imports it.
+
 Seeding contract: trial ``i`` of target ``t`` in group ``g`` of repeat ``r``
 draws its plant noise from ``SeedSequence(seed, spawn_key=(r, g, t, i))``.
 The result of a trial therefore depends only on the seed and its place in the
@@ -10,16 +14,13 @@ the 2-D H = 3 runs (common random numbers), so the comparison is paired.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from .episode import Episode, run_episode, run_episodes
-from .metrics import METRIC_NAMES, episode_metrics
-from .planner import Planner
-from .plants.table import TablePlant
-from .presets import TILT_TARGETS, TWO_DIM_TARGETS, paper_config
+from .executors import run_specs
+from .presets import PAPER_SWITCHES, PAPER_TABLE2, PAPER_TABLE3, TILT_TARGETS, TWO_DIM_TARGETS
+from .trials import TrialResult, TrialSpec, run_chunk, run_trial
 
 __all__ = [
     "TrialSpec",
@@ -35,100 +36,16 @@ __all__ = [
     "TRIALS",
 ]
 
+# TrialSpec, TrialResult, run_trial and run_chunk live in postgrasp.trials, the paper's tables in
+# postgrasp.presets; they stay importable from here.
+
 TRIALS = 20
 GROUP_KEYS = {"single_axis": 0, "two_dim": 1}
-
-#: Table 2: target -> (final error, average error, steps, action energy).
-PAPER_TABLE2 = {
-    (10.0,): (0.50, 5.24, 7.35, 14.60),
-    (15.0,): (0.43, 7.69, 11.25, 22.30),
-    (20.0,): (0.63, 10.03, 15.40, 30.80),
-    (-10.0,): (0.48, 5.23, 7.45, 14.80),
-    (-15.0,): (0.44, 7.71, 11.30, 22.60),
-    (-20.0,): (0.57, 9.97, 15.45, 30.90),
-}
-#: Table 3: target -> (final error, average error, steps, action energy).
-PAPER_TABLE3 = {
-    (10.0, 5.0): (1.05, 5.94, 7.15, 14.15),
-    (15.0, -8.0): (0.99, 8.68, 12.95, 25.80),
-    (-10.0, 8.0): (1.16, 6.61, 8.65, 17.10),
-    (-15.0, -10.0): (0.96, 9.43, 11.30, 22.55),
-    (20.0, 0.0): (0.94, 10.28, 16.25, 32.40),
-}
-#: Section 3.2: mean action switches in the 2-D task per horizon.
-PAPER_SWITCHES = {1: 3.70, 3: 3.13}
 TABLE_METRICS = ("final_error", "average_error", "steps", "action_energy")
 
 
-@dataclass(frozen=True)
-class TrialSpec:
-    """One trial, fully determined by its fields (picklable, for any executor)."""
-
-    task: str  # "tilt" or "2d"
-    horizon: int
-    target: tuple[float, ...]
-    seed: int
-    key: tuple[int, ...]  # spawn key (repeat, group, target index, trial)
-    group: str  # "single_axis", "two_dim" or "horizon_1"
-    search: str = "auto"
-    keep_episode: bool = False
-
-    @property
-    def repeat(self) -> int:
-        return self.key[0]
-
-
-@dataclass(frozen=True)
-class TrialResult:
-    spec: TrialSpec
-    metrics: dict
-    episode: Episode | None = None
-
-
-_PLANNERS: dict[tuple[str, int, str], Planner] = {}
-
-
-def _planner(task: str, horizon: int, search: str) -> Planner:
-    key = (task, horizon, search)
-    if key not in _PLANNERS:
-        _PLANNERS[key] = Planner(paper_config(task, horizon=horizon), search=search)
-    return _PLANNERS[key]
-
-
-def _trial_metrics(ep: Episode) -> dict:
-    metrics = episode_metrics(ep).as_dict()
-    metrics["motor_min"] = float(ep.motors.min())
-    metrics["motor_max"] = float(ep.motors.max())
-    return metrics
-
-
-def run_chunk(specs: Sequence[TrialSpec]) -> list[dict]:
-    """Run trials that share (task, horizon, search) in lock step; their metrics, in order.
-
-    Each trial's result is the same as :func:`run_trial`'s, to the bit.
-    """
-    if not specs:
-        return []
-    first = specs[0]
-    if any((s.task, s.horizon, s.search) != (first.task, first.horizon, first.search) for s in specs):
-        raise ValueError("a chunk must share task, horizon and search")
-    planner = _planner(first.task, first.horizon, first.search)
-    plants = [TablePlant(planner.cfg) for _ in specs]
-    seeds = [np.random.SeedSequence(s.seed, spawn_key=s.key) for s in specs]
-    episodes = run_episodes(planner, plants, [s.target for s in specs], seeds, record_terms=False)
-    return [_trial_metrics(ep) for ep in episodes]
-
-
-def run_trial(spec: TrialSpec) -> TrialResult:
-    """Run one trial of the protocol (with its episode if ``spec.keep_episode``)."""
-    planner = _planner(spec.task, spec.horizon, spec.search)
-    plant = TablePlant(planner.cfg)
-    ep = run_episode(planner, plant, spec.target, seed=np.random.SeedSequence(spec.seed, spawn_key=spec.key))
-    return TrialResult(spec, _trial_metrics(ep), ep if spec.keep_episode else None)
-
-
 def paper_protocol(repeats: int = 1, seed: int = 0, trials: int = TRIALS, search: str = "auto") -> list[TrialSpec]:
-    """All trials of ``repeats`` runs of the paper's protocol."""
+    """All trials of ``repeats`` runs of the paper's protocol (specs on the paper's presets)."""
     specs: list[TrialSpec] = []
     for r in range(repeats):
         for t, target in enumerate(TILT_TARGETS):
@@ -151,8 +68,6 @@ def run_trials(
     Keyword options go to :func:`postgrasp.executors.run_specs` (``workers``,
     ``executor``, ``address``, ``store``).
     """
-    from .executors import run_specs
-
     return run_specs(specs, progress=progress, **executor_options)
 
 

@@ -1,4 +1,4 @@
-"""The paper's figures (Fig. 1 and Fig. 2) from an :class:`~postgrasp.episode.Episode`.
+"""The paper's figures (Fig. 1 and Fig. 2) from an :class:`~postgrasp.episode.Episode`, and the horizon study's.
 
 matplotlib is imported here only, with the non-interactive Agg backend.
 """
@@ -12,7 +12,7 @@ import numpy as np
 from .episode import Episode
 from .problem import Config
 
-__all__ = ["episode_figure", "figure_png"]
+__all__ = ["episode_figure", "figure_png", "horizon_study_png"]
 
 
 def _plt():
@@ -22,6 +22,15 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _png(fig, dpi: float | None = 110) -> bytes:
+    """``fig`` as PNG bytes (``dpi=None``: the figure's own); the figure is closed."""
+    plt = _plt()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def _motors_panel(ax, ep: Episode, cfg: Config) -> None:
@@ -115,9 +124,37 @@ def episode_figure(ep: Episode, cfg: Config, title: str | None = None):
 
 def figure_png(ep: Episode, cfg: Config, title: str | None = None) -> bytes:
     """The episode figure as PNG bytes (written by the caller, all at once)."""
+    return _png(episode_figure(ep, cfg, title))
+
+
+def horizon_study_png(doc: dict) -> bytes:
+    """Switches, steps and decision latency against the horizon, both tasks (PNG bytes).
+
+    ``doc`` is the horizon study's document (:func:`postgrasp.studies.horizon_summary`).
+    """
     plt = _plt()
-    fig = episode_figure(ep, cfg, title)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    for task, marker, color in (("tilt", "o", "C0"), ("2d", "s", "C1")):
+        rows = [row for row in doc["rows"] if row["task"] == task]
+        H = [row["horizon"] for row in rows]
+        for ax, key, label in ((axes[0], "switches", "action switches per trial"), (axes[1], "steps", "steps to threshold")):
+            mean = np.array([row[key]["mean"] for row in rows])
+            sd = np.array([row[key]["sd"] for row in rows])
+            ax.errorbar(H, mean, yerr=sd, marker=marker, color=color, capsize=3, label=f"{task} task")
+            ax.set_ylabel(label)
+        if rows and "latency_ms" in rows[0]:
+            axes[2].plot(H, [row["latency_ms"]["median"] for row in rows], marker=marker, color=color,
+                         label=f"{task}: median")
+            axes[2].plot(H, [row["latency_ms"]["p99"] for row in rows], marker=marker, color=color, ls="--",
+                         label=f"{task}: p99")
+    axes[2].set_yscale("log")
+    axes[2].set_ylabel("decision latency (ms)")
+    for ax in axes:
+        ax.set_xlabel("prediction horizon H")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_title("(A) Switching", fontsize=10)
+    axes[1].set_title("(B) Adjustment steps", fontsize=10)
+    axes[2].set_title("(C) Decision latency (one core)", fontsize=10)
+    fig.tight_layout()
+    return _png(fig)

@@ -1,4 +1,4 @@
-"""The paper's settings (Table 1 and Section 2.3) as ready configs."""
+"""The paper's settings (Table 1 and Section 2.3) as ready configs, and its reference results (Tables 2, 3)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,16 @@ import numpy as np
 from .errors import ConfigError
 from .problem import ActionSet, Config, CostWeights, EffectTable, GraspFloor, MotorRange, PlantSpec, Task
 
-__all__ = ["paper_config", "PRESETS", "preset", "PAPER_SIGMA", "PAPER_MU"]
+__all__ = [
+    "paper_config",
+    "PRESETS",
+    "preset",
+    "PAPER_SIGMA",
+    "PAPER_MU",
+    "PAPER_TABLE2",
+    "PAPER_TABLE3",
+    "PAPER_SWITCHES",
+]
 
 MOTORS = ("thumb", "index", "middle", "ring", "pinky")
 
@@ -49,6 +58,26 @@ PAPER_MU = np.array(
 #: Paper targets, Section 3.
 TILT_TARGETS = ((10.0,), (15.0,), (20.0,), (-10.0,), (-15.0,), (-20.0,))
 TWO_DIM_TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0), (-15.0, -10.0), (20.0, 0.0))
+
+#: Table 2: target -> (final error, average error, steps, action energy).
+PAPER_TABLE2 = {
+    (10.0,): (0.50, 5.24, 7.35, 14.60),
+    (15.0,): (0.43, 7.69, 11.25, 22.30),
+    (20.0,): (0.63, 10.03, 15.40, 30.80),
+    (-10.0,): (0.48, 5.23, 7.45, 14.80),
+    (-15.0,): (0.44, 7.71, 11.30, 22.60),
+    (-20.0,): (0.57, 9.97, 15.45, 30.90),
+}
+#: Table 3: target -> (final error, average error, steps, action energy).
+PAPER_TABLE3 = {
+    (10.0, 5.0): (1.05, 5.94, 7.15, 14.15),
+    (15.0, -8.0): (0.99, 8.68, 12.95, 25.80),
+    (-10.0, 8.0): (1.16, 6.61, 8.65, 17.10),
+    (-15.0, -10.0): (0.96, 9.43, 11.30, 22.55),
+    (20.0, 0.0): (0.94, 10.28, 16.25, 32.40),
+}
+#: Section 3.2: mean action switches in the 2-D task per horizon.
+PAPER_SWITCHES = {1: 3.70, 3: 3.13}
 
 
 def paper_config(task: str = "2d", horizon: int = 3) -> Config:

@@ -1,5 +1,9 @@
 """Studies beyond the paper: the horizon study (the paper's H = 1 vs 3 comparison, extended).
 
+The study's specs, its decision-latency measurement and its summary document
+live here; the document's Markdown is :func:`postgrasp.io.results.horizon_study_markdown`
+and its figure :func:`postgrasp.plots.horizon_study_png`.
+
 Seeding is the paper protocol's: trial i of target t of task g in repeat r uses
 ``SeedSequence(seed, spawn_key=(r, g, t, i))`` for every horizon, so horizons are
 compared on the same noise (paired).
@@ -7,16 +11,16 @@ compared on the same noise (paired).
 
 from __future__ import annotations
 
-import io
 import time
 from typing import Sequence
 
 import numpy as np
 
 from .episode import run_episode
-from .experiments import TRIALS, TrialResult, TrialSpec, _planner, _stat
-from .plants.table import TablePlant
+from .experiments import TRIALS, _stat
+from .plants import make_plant
 from .presets import TILT_TARGETS, TWO_DIM_TARGETS
+from .trials import TrialResult, TrialSpec, paper_trial_config, planner_for
 
 __all__ = ["horizon_specs", "horizon_summary", "horizon_markdown", "horizon_plot", "measure_latency"]
 
@@ -40,8 +44,8 @@ def horizon_specs(
 
 def measure_latency(task: str, horizon: int, search: str, seed: int, episodes: int = 6) -> np.ndarray:
     """Single-decision wall times (s) on closed-loop episodes of the task, one decision at a time."""
-    planner = _planner(task, horizon, search)
-    plant = TablePlant(planner.cfg)
+    planner = planner_for(paper_trial_config(task, horizon, search))
+    plant = make_plant(planner.cfg)
     targets = TILT_TARGETS if task == "tilt" else TWO_DIM_TARGETS
     out = []
     for e in range(episodes):
@@ -89,60 +93,14 @@ def horizon_summary(
     }
 
 
-def horizon_markdown(doc: dict) -> str:
-    """The study as a Markdown table."""
-    r = doc["repeats"]
-
-    def cell(stat, digits=2):
-        return f"{stat['mean']:.{digits}f}" + (f" ± {stat['sd']:.{digits}f}" if r > 1 else "")
-
-    lines = [
-        f"Horizon study: {doc['episodes']} episodes ({doc['trials']} trials per target, {r} repeat(s), seed {doc['seed']})",
-        "",
-        "| task | H | switches | steps | action energy | final error (°) | average error (°) | success | latency median (ms) | latency p99 (ms) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for row in doc["rows"]:
-        lat = row.get("latency_ms", {})
-        lines.append(
-            f"| {row['task']} | {row['horizon']} | {cell(row['switches'])} | {cell(row['steps'])} | "
-            f"{cell(row['action_energy'])} | {cell(row['final_error'])} | {cell(row['average_error'])} | "
-            f"{100 * row['success_rate']['mean']:.1f} % | {lat.get('median', float('nan')):.3f} | "
-            f"{lat.get('p99', float('nan')):.3f} |"
-        )
-    return "\n".join(lines) + "\n"
+#: Names that moved (the study's Markdown to io.results, its figure to plots), still importable from here.
+_MOVED = {"horizon_markdown": ("io.results", "horizon_study_markdown"), "horizon_plot": ("plots", "horizon_study_png")}
 
 
-def horizon_plot(doc: dict) -> bytes:
-    """Switches, steps and decision latency against the horizon, both tasks (PNG bytes)."""
-    from .plots import _plt
+def __getattr__(name: str):
+    if name in _MOVED:
+        import importlib
 
-    plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    for task, marker, color in (("tilt", "o", "C0"), ("2d", "s", "C1")):
-        rows = [row for row in doc["rows"] if row["task"] == task]
-        H = [row["horizon"] for row in rows]
-        for ax, key, label in ((axes[0], "switches", "action switches per trial"), (axes[1], "steps", "steps to threshold")):
-            mean = np.array([row[key]["mean"] for row in rows])
-            sd = np.array([row[key]["sd"] for row in rows])
-            ax.errorbar(H, mean, yerr=sd, marker=marker, color=color, capsize=3, label=f"{task} task")
-            ax.set_ylabel(label)
-        if rows and "latency_ms" in rows[0]:
-            axes[2].plot(H, [row["latency_ms"]["median"] for row in rows], marker=marker, color=color,
-                         label=f"{task}: median")
-            axes[2].plot(H, [row["latency_ms"]["p99"] for row in rows], marker=marker, color=color, ls="--",
-                         label=f"{task}: p99")
-    axes[2].set_yscale("log")
-    axes[2].set_ylabel("decision latency (ms)")
-    for ax in axes:
-        ax.set_xlabel("prediction horizon H")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    axes[0].set_title("(A) Switching", fontsize=10)
-    axes[1].set_title("(B) Adjustment steps", fontsize=10)
-    axes[2].set_title("(C) Decision latency (one core)", fontsize=10)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+        module, attr = _MOVED[name]
+        return getattr(importlib.import_module(f"{__package__}.{module}"), attr)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -57,8 +57,11 @@ def _need_study(parser) -> int:
 
 def cmd_study_horizon(args) -> int:
     from ..executors import TrialStore, run_specs
+    from ..io.results import horizon_study_markdown
+    from ..plots import horizon_study_png
     from ..problem import SEARCH_METHODS
-    from ..studies import horizon_markdown, horizon_plot, horizon_specs, horizon_summary, measure_latency
+    from ..studies import horizon_specs, horizon_summary, measure_latency
+    from ..trials import paper_trial_config, planner_for
 
     for h in args.horizons:
         if h < 1:
@@ -78,10 +81,8 @@ def cmd_study_horizon(args) -> int:
         raise ConfigError("--out", args.out, "exists and is not a folder")
     horizons = sorted(args.horizons)
     # Fail early (before any trial) if a method cannot run at some horizon.
-    from ..experiments import _planner
-
     for H in horizons:
-        _planner("2d", H, args.search)
+        planner_for(paper_trial_config("2d", H, args.search))
 
     t0 = time.perf_counter()
     specs = horizon_specs(horizons, args.repeats, args.seed, args.trials, args.search)
@@ -103,11 +104,11 @@ def cmd_study_horizon(args) -> int:
     latencies = {(task, H): measure_latency(task, H, args.search, args.seed) for task in ("tilt", "2d") for H in horizons}
     doc = horizon_summary(results, horizons, args.repeats, args.seed, args.trials, latencies)
     doc["search"] = args.search
-    md = horizon_markdown(doc)
+    md = horizon_study_markdown(doc)
     files = {
         "horizon_study.json": json.dumps(doc, indent=2) + "\n",
         "horizon_study.md": md,
-        "horizon_study.png": horizon_plot(doc),
+        "horizon_study.png": horizon_study_png(doc),
     }
     for name, data in files.items():
         write_atomic(out / name, data)

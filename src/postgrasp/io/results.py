@@ -1,13 +1,14 @@
-"""Result tables: Markdown next to the paper's values, and JSON."""
+"""Result tables: Markdown next to the paper's values (and of the horizon study), and JSON."""
 
 from __future__ import annotations
 
 import json
 from typing import Any
 
-from ..experiments import PAPER_SWITCHES, PAPER_TABLE2, PAPER_TABLE3, TABLE_METRICS
+from ..experiments import TABLE_METRICS
+from ..presets import PAPER_SWITCHES, PAPER_TABLE2, PAPER_TABLE3
 
-__all__ = ["table2_markdown", "table3_markdown", "horizon_markdown", "to_json"]
+__all__ = ["table2_markdown", "table3_markdown", "horizon_markdown", "horizon_study_markdown", "to_json"]
 
 _HEAD = "| Target (°) | Final error (°) | Average error (°) | Steps | Action energy | Success |"
 _RULE = "|---|---|---|---|---|---|"
@@ -73,6 +74,30 @@ def horizon_markdown(doc: dict) -> str:
             f"| {h} | " + " | ".join(cells) + f" | {100 * row['success_rate']['mean']:.0f} % |"
         )
     return "\n".join(lines) + "\n" + _note(doc)
+
+
+def horizon_study_markdown(doc: dict) -> str:
+    """The horizon study (:func:`postgrasp.studies.horizon_summary`) as a Markdown table."""
+    r = doc["repeats"]
+
+    def cell(stat, digits=2):
+        return f"{stat['mean']:.{digits}f}" + (f" ± {stat['sd']:.{digits}f}" if r > 1 else "")
+
+    lines = [
+        f"Horizon study: {doc['episodes']} episodes ({doc['trials']} trials per target, {r} repeat(s), seed {doc['seed']})",
+        "",
+        "| task | H | switches | steps | action energy | final error (°) | average error (°) | success | latency median (ms) | latency p99 (ms) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in doc["rows"]:
+        lat = row.get("latency_ms", {})
+        lines.append(
+            f"| {row['task']} | {row['horizon']} | {cell(row['switches'])} | {cell(row['steps'])} | "
+            f"{cell(row['action_energy'])} | {cell(row['final_error'])} | {cell(row['average_error'])} | "
+            f"{100 * row['success_rate']['mean']:.1f} % | {lat.get('median', float('nan')):.3f} | "
+            f"{lat.get('p99', float('nan')):.3f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def to_json(doc: Any) -> str:

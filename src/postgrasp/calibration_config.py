@@ -1,0 +1,94 @@
+"""Planner config pieces built from an identification (:class:`~postgrasp.calibration.CalibrationResult`).
+
+The identified effect table as a config, the grasp margin's sensitivity to
+each motor, closure floors for P_stab, and a predictive margin model.  The
+result's methods of the same names call these.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .errors import ConfigError
+from .problem import Config, GraspFloor
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .calibration import CalibrationResult
+
+__all__ = ["to_config", "margin_sensitivity", "grasp_floor", "margin_model"]
+
+
+def to_config(res: "CalibrationResult", cfg: Config, name: str | None = None) -> Config:
+    """``cfg`` with its effect table replaced by the identified one."""
+    return cfg.replace(effects=res.table(), name=name or f"{cfg.name}-calibrated")
+
+
+def margin_sensitivity(res: "CalibrationResult", cfg: Config) -> np.ndarray:
+    """Grasp-margin change per unit increment of each motor, shape (M,).
+
+    A least-squares fit of the per-action margin effects to the action set
+    (``margin_effect ≈ sigma @ c``); NaN when the plant reports no margin.
+    """
+    ok = np.isfinite(res.margin_effect)
+    if not ok.any():
+        return np.full(cfg.actions.n_motors, np.nan)
+    c, *_ = np.linalg.lstsq(cfg.actions.sigma[ok], res.margin_effect[ok], rcond=None)
+    return c
+
+
+def grasp_floor(res: "CalibrationResult", cfg: Config, minimum: float, relative: float = 0.2) -> GraspFloor:
+    """Closure floors on the motors that carry the grasp margin, for P_stab.
+
+    With the margin modelled as linear in the references around the
+    reset grasp, ``margin(m) ≈ margin_0 + Σ_j c_j (m_j − m0_j) / δ``, the
+    floor of each motor with ``c_j > relative * max(c)`` is the reference at which
+    that motor alone would bring the margin down to ``minimum``; the
+    planner's P_stab then penalises going below it.  This is the margin
+    expressed in the closure-floor form the 0.1 planner supports.
+
+    Raises
+    ------
+    ConfigError
+        The plant reported no margin.
+    """
+    c = margin_sensitivity(res, cfg)
+    m0 = float(res.margin_start[0]) if res.margin_start.size else float("nan")
+    if not np.all(np.isfinite(c)) or not np.isfinite(m0):
+        raise ConfigError("grasp_floor", minimum, "the plant reports no grasp margin to build floors from")
+    step = cfg.actions.step
+    init = cfg.motors.initial
+    support, floor = [], []
+    cmax = float(np.max(c))
+    for j in np.flatnonzero((c > 0) & (c > relative * cmax)):
+        f = init[j] + step * (minimum - m0) / c[j]
+        support.append(int(j))
+        floor.append(float(np.clip(f, cfg.motors.lower, init[j])))
+    return GraspFloor(support=tuple(support), floor=np.array(floor))
+
+
+def margin_model(res: "CalibrationResult", cfg: Config, minimum, scale=0.25, key: str = "margin") -> GraspFloor:
+    """``cfg.grasp`` plus a predictive margin: the identified per-action margin changes.
+
+    The planner then predicts the margin over the horizon,
+    ĝ_h = g_k + Σ_{j<h} Δg_{a_j}, and P_stab penalises ĝ_h below ``minimum``.
+
+    Raises
+    ------
+    ConfigError
+        The plant reported no margin.
+    """
+    eff = res.margin_effect
+    if not np.any(np.isfinite(eff)):
+        raise ConfigError("margin_min", minimum, "the plant reports no grasp margin to model")
+    eff = np.where(np.isfinite(eff), eff, 0.0).reshape(eff.shape[0], -1)
+    K = eff.shape[1]
+    return GraspFloor(
+        support=cfg.grasp.support,
+        floor=cfg.grasp.floor,
+        margin_effect=eff,
+        margin_min=np.broadcast_to(np.asarray(minimum, dtype=float), (K,)).copy(),
+        margin_scale=np.broadcast_to(np.asarray(scale, dtype=float), (K,)).copy(),
+        margin_key=key,
+    )
