@@ -8,7 +8,7 @@ import time
 import pytest
 
 import postgrasp as pg
-from postgrasp.executors import TrialStore, chunks_of, run_specs
+from postgrasp.executors import TrialStore, chunks_of, run_specs, signature
 from postgrasp.experiments import paper_protocol, run_trial
 
 
@@ -130,3 +130,101 @@ def test_reproduce_sigint_saves_and_says_how_to_resume(tmp_path):
     assert proc.returncode == 130
     assert "rerun the same command to resume" in err and "Traceback" not in err
     assert not (out / "results.json").exists()
+
+
+USER_CONFIG = """
+name = "three-finger"
+
+[actions]
+step = 2.0
+motors = ["a", "b", "c"]
+names = ["hold", "a+", "b+", "a-", "b-", "c+", "c-"]
+sigma = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+
+[effects]
+axes = ["tilt", "rotation"]
+mu = [[0, 0], [0.6, -0.2], [0.3, 0.7], [-0.6, 0.2], [-0.3, -0.7], [0.5, 0.5], [-0.5, -0.5]]
+
+[motors]
+lower = 10.0
+upper = 70.0
+initial = [40.0, 40.0, 40.0]
+margin = 4.0
+
+[weights]
+pose = 1.0
+magnitude = 0.1
+limit = 20.0
+stability = 5.0
+switching = 0.3
+
+[task]
+initial_pose = [0.0, 0.0]
+threshold = 0.8
+max_steps = 40
+
+[planner]
+horizon = 2
+search = "branch_and_bound"
+
+[plant]
+kind = "table"
+effect_error = 0.2
+noise_sd = 0.15
+"""
+
+
+def test_a_user_config_through_the_process_pool_equals_serial(tmp_path):
+    from postgrasp.io.config import load_config
+    from postgrasp.trials import config_trials
+
+    path = tmp_path / "mine.toml"
+    path.write_text(USER_CONFIG)
+    cfg = load_config(path)
+    specs = config_trials(cfg, [(6.0, 2.0), (-4.0, 5.0), (3.0, -7.0)], trials=4, seed=5, repeats=2)
+    assert {(s.task, s.horizon, s.search) for s in specs} == {("three-finger", 2, "branch_and_bound")}
+    serial = [r.metrics for r in run_specs(specs)]
+    assert [r.metrics for r in run_specs(specs, workers=2)] == serial
+    assert serial == [run_trial(s).metrics for s in specs]
+    assert len({m["steps"] for m in serial}) > 1 and all(10.0 <= m["motor_min"] for m in serial)
+    # a store of a user config resumes (here in the pool) after an interruption
+    path = tmp_path / "trials.jsonl"
+
+    def stop(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_specs(specs, store=TrialStore(path, specs), progress=stop)
+    store = TrialStore(path, specs)
+    assert 0 < len(store.done) < len(specs)
+    assert [r.metrics for r in run_specs(specs, workers=2, store=store)] == serial
+    assert len(TrialStore(path, specs).done) == len(specs)
+    # ... and is told apart from the same trials on another config
+    other = config_trials(cfg.replace(weights=pg.CostWeights(1.0, 0.1, 20.0, 5.0, 0.0)), [(6.0, 2.0), (-4.0, 5.0), (3.0, -7.0)],
+                          trials=4, seed=5, repeats=2)
+    with pytest.raises(pg.ConfigError, match="different run"):
+        TrialStore(path, other)
+
+
+def test_existing_paper_stores_keep_their_signature(specs):
+    import hashlib
+
+    from postgrasp import __version__
+
+    # the signature a store of the paper's protocol had before specs carried configs
+    h = hashlib.sha256(__version__.encode())
+    for s in specs:
+        h.update(repr((s.task, s.horizon, s.target, s.seed, s.key, s.group, s.search)).encode())
+    assert signature(specs) == h.hexdigest()[:16]
+
+
+@pytest.mark.slow
+def test_ray_runs_user_and_paper_configs_in_one_run(tmp_path, specs, serial):
+    pytest.importorskip("ray")
+    from postgrasp.io.config import loads_config
+    from postgrasp.trials import config_trials
+
+    mine = config_trials(loads_config(USER_CONFIG), [(6.0, 2.0), (-4.0, 5.0)], trials=3, seed=1)
+    mixed = list(specs) + mine
+    expected = serial + [run_trial(s).metrics for s in mine]
+    assert [r.metrics for r in run_specs(mixed, workers=2, executor="ray")] == expected

@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .cliutil import Progress, add_executor_args, check_executor_args, interrupted_message
+from .cliutil import Progress, add_executor_args, check_executor_args, interrupted_message, load_config_args
 from .cliutil import check_output_path as _check_output_path
 from .cliutil import write_atomic as _write_atomic
 from .errors import ConfigError, PostgraspError
@@ -141,36 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
 #: Modules that add subcommands (see ``build_parser``); they import their back-ends lazily.
 COMMAND_MODULES = (
     "postgrasp.commands.study",
-    "postgrasp.commands.mujoco",
+    "postgrasp.commands.model",
+    "postgrasp.commands.calibrate",
+    "postgrasp.commands.render",
+    "postgrasp.commands.reach",
     "postgrasp.commands.hardware",
 )
-
-
-# ----------------------------------------------------------------------------- helpers
-
-
-def _load(args) -> "object":
-    from .io.config import load_config
-    from .presets import preset
-
-    cfg = load_config(args.config) if args.config else preset(args.preset)
-    changes = {}
-    if getattr(args, "horizon", None) is not None:
-        changes["horizon"] = args.horizon
-    if getattr(args, "search", None) is not None:
-        changes["search"] = args.search
-    if getattr(args, "plant", None) is not None:
-        try:
-            changes["plant"] = replace(cfg.plant, kind=args.plant)
-        except ConfigError as exc:
-            raise ConfigError("--plant", exc.value, exc.reason) from None
-    if changes:
-        try:
-            cfg = cfg.replace(**changes)
-        except ConfigError as exc:
-            flag = {"planner.horizon": "--horizon", "planner.search": "--search"}.get(exc.field, exc.field)
-            raise ConfigError(flag, exc.value, exc.reason) from None
-    return cfg
 
 
 # ----------------------------------------------------------------------------- commands
@@ -252,7 +228,7 @@ def cmd_simulate(args) -> int:
     from .plots import figure_png
     from .problem import check_pose
 
-    cfg = _load(args)
+    cfg = load_config_args(args)
     plot = _check_output_path("--plot", args.plot, ".png")
     outp = _check_output_path("--out", args.out, ".json")
     logp = _check_output_path("--log", args.log, ".mcap")
@@ -295,7 +271,7 @@ def cmd_simulate(args) -> int:
     try:
         online = None
         if args.online:
-            from .calibration import OnlineEffectTable
+            from .adapt import OnlineEffectTable
 
             online = OnlineEffectTable(cfg.effects.mu)
         ep = run_episode(planner, plant, target, seed=args.seed, on_step=step, online=online)

@@ -1,4 +1,4 @@
-"""Helpers shared by the CLI commands: atomic writes, output checks, progress."""
+"""Helpers shared by the CLI commands: the config source, atomic writes, output checks, progress."""
 
 from __future__ import annotations
 
@@ -10,7 +10,46 @@ from pathlib import Path
 
 from .errors import ConfigError
 
-__all__ = ["write_atomic", "check_output_path", "Progress"]
+__all__ = ["add_source_args", "load_config_args", "write_atomic", "check_output_path", "Progress"]
+
+
+def add_source_args(parser, required: bool = False) -> None:
+    """``--config FILE`` or ``--preset NAME`` (one of them; without either, ``paper-2d``)."""
+    g = parser.add_mutually_exclusive_group(required=required)
+    g.add_argument("--config", metavar="FILE", help="a TOML config")
+    g.add_argument("--preset", metavar="NAME", help="paper-2d or paper-tilt (default paper-2d)")
+
+
+def load_config_args(args, kind: str | None = None):
+    """The config a command's arguments name, with their overrides applied.
+
+    From ``--config`` or ``--preset`` (``paper-2d`` without either), then
+    ``--horizon``, ``--search`` and the plant kind (``kind``, else ``--plant``)
+    where the command has them.  A new plant kind starts without the old
+    kind's options.  Errors name the flag.
+    """
+    from .io.config import load_config
+    from .presets import preset
+    from .problem import PlantSpec
+
+    cfg = load_config(args.config) if getattr(args, "config", None) else preset(getattr(args, "preset", None) or "paper-2d")
+    changes = {}
+    for name in ("horizon", "search"):
+        if getattr(args, name, None) is not None:
+            changes[name] = getattr(args, name)
+    kind = kind or getattr(args, "plant", None)
+    if kind is not None and kind != cfg.plant.kind:
+        try:
+            changes["plant"] = PlantSpec(kind=kind, effect_error=cfg.plant.effect_error, noise_sd=cfg.plant.noise_sd)
+        except ConfigError as exc:
+            raise ConfigError("--plant", exc.value, exc.reason) from None
+    if changes:
+        try:
+            cfg = cfg.replace(**changes)
+        except ConfigError as exc:
+            flag = {"planner.horizon": "--horizon", "planner.search": "--search"}.get(exc.field, exc.field)
+            raise ConfigError(flag, exc.value, exc.reason) from None
+    return cfg
 
 
 def write_atomic(path: Path, data: bytes | str) -> None:

@@ -12,10 +12,11 @@ import numpy as np
 from .episode import Episode
 from .problem import Config
 
-__all__ = ["episode_figure", "figure_png", "horizon_study_png"]
+__all__ = ["episode_figure", "figure_png", "horizon_study_png", "png_bytes", "pyplot"]
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg back-end (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -24,9 +25,9 @@ def _plt():
     return plt
 
 
-def _png(fig, dpi: float | None = 110) -> bytes:
+def png_bytes(fig, dpi: float | None = 110) -> bytes:
     """``fig`` as PNG bytes (``dpi=None``: the figure's own); the figure is closed."""
-    plt = _plt()
+    plt = pyplot()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
@@ -63,7 +64,7 @@ def _error_panel(ax, ep: Episode, label: str) -> None:
 
 def episode_figure(ep: Episode, cfg: Config, title: str | None = None):
     """A four-panel figure of one episode, laid out as the paper's Fig. 1 (D = 1) or Fig. 2 (D ≥ 2)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 7.5))
     (a, b), (c, d) = axes
     k = np.arange(ep.poses.shape[0])
@@ -124,7 +125,7 @@ def episode_figure(ep: Episode, cfg: Config, title: str | None = None):
 
 def figure_png(ep: Episode, cfg: Config, title: str | None = None) -> bytes:
     """The episode figure as PNG bytes (written by the caller, all at once)."""
-    return _png(episode_figure(ep, cfg, title))
+    return png_bytes(episode_figure(ep, cfg, title))
 
 
 def horizon_study_png(doc: dict) -> bytes:
@@ -132,7 +133,7 @@ def horizon_study_png(doc: dict) -> bytes:
 
     ``doc`` is the horizon study's document (:func:`postgrasp.studies.horizon_summary`).
     """
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
     for task, marker, color in (("tilt", "o", "C0"), ("2d", "s", "C1")):
         rows = [row for row in doc["rows"] if row["task"] == task]
@@ -157,4 +158,4 @@ def horizon_study_png(doc: dict) -> bytes:
     axes[1].set_title("(B) Adjustment steps", fontsize=10)
     axes[2].set_title("(C) Decision latency (one core)", fontsize=10)
     fig.tight_layout()
-    return _png(fig)
+    return png_bytes(fig)

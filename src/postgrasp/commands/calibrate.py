@@ -1,0 +1,113 @@
+"""``postgrasp calibrate``: identify the action-effect table from any plant and write a config."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from ..cliutil import Progress, add_source_args, check_output_path, load_config_args, write_atomic
+from ..errors import ConfigError
+
+EXAMPLES = """examples:
+  postgrasp calibrate --plant mujoco --starts 20 --out table.toml
+  postgrasp calibrate --config examples/mujoco-2d.toml --starts 20 --out examples/mujoco-2d-calibrated.toml
+  postgrasp calibrate --plant table --preset paper-2d --starts 50 --out table-plant.toml
+"""
+
+
+def register(sub, parser_class, formatter_class) -> None:
+    """Add ``calibrate`` to the CLI."""
+    c = sub.add_parser(
+        "calibrate",
+        help="identify the action-effect table from a plant and write a config",
+        description="Probe each action from N start states of the plant (random walks from the reset grasp), "
+        "fit the effect table with the per-action median, print it with its spread and grasp-kept counts, "
+        "and write the config with the identified table.",
+        epilog=EXAMPLES,
+        formatter_class=formatter_class,
+    )
+    add_source_args(c)
+    c.add_argument("--plant", metavar="KIND", help="plant kind (table, mujoco); overrides the config's")
+    c.add_argument("--starts", type=int, default=20, metavar="N", help="start states (default 20)")
+    c.add_argument("--walk", type=int, default=4, metavar="W", help="random-walk length to each start (default 4)")
+    c.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default 0)")
+    c.add_argument("--out", metavar="TOML", help="write the calibrated config")
+    c.add_argument("--grasp-floor", type=float, metavar="G",
+                   help="also write [grasp] closure floors from the identified grasp-margin effects so that "
+                   "P_stab keeps the predicted margin above G (plants that report a margin)")
+    c.add_argument("--floor-relative", type=float, default=0.2, metavar="R",
+                   help="floor only the motors whose margin sensitivity is at least R times the largest (default 0.2)")
+    c.add_argument("--margin-min", type=float, metavar="G",
+                   help="also write a predictive grasp margin ([grasp] margin_effect = the identified per-action "
+                   "margin changes) so that P_stab keeps the predicted margin above G (plants that report a margin)")
+    c.add_argument("--margin-key", default="margin", metavar="KEY",
+                   help="the observation entry holding the margin(s), e.g. normal_force for per-finger forces "
+                   "(default margin)")
+    c.add_argument("--margin-scale", type=float, default=0.25, metavar="S",
+                   help="margin shortfall that costs as much as one step below a closure floor (default 0.25)")
+    c.add_argument("--json", metavar="JSON", help="write the calibration statistics")
+    c.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    c.set_defaults(func=cmd_calibrate)
+
+
+def cmd_calibrate(args) -> int:
+    from ..calibration import calibrate
+    from ..io.config import dump_config
+    from ..plants import make_plant
+
+    out = check_output_path("--out", args.out, ".toml")
+    js = check_output_path("--json", args.json, ".json")
+    if args.starts < 1:
+        raise ConfigError("--starts", args.starts, "must be >= 1")
+    if args.walk < 0:
+        raise ConfigError("--walk", args.walk, "must be >= 0")
+    if args.seed < 0:
+        raise ConfigError("--seed", args.seed, "must be >= 0")
+    if args.margin_scale <= 0:
+        raise ConfigError("--margin-scale", args.margin_scale, "must be > 0")
+    cfg = load_config_args(args)
+    plant = make_plant(cfg, seed=args.seed)
+    res = calibrate(plant, cfg, starts=args.starts, walk=args.walk, seed=args.seed,
+                    progress=_StartProgress("calibrate", not args.quiet), margin_key=args.margin_key)
+    new = res.to_config(cfg)
+    if args.grasp_floor is not None:
+        try:
+            floor = res.grasp_floor(cfg, args.grasp_floor, relative=args.floor_relative)
+        except ConfigError as exc:
+            raise ConfigError("--grasp-floor", args.grasp_floor, exc.reason) from None
+        new = new.replace(grasp=floor, name=f"{new.name}-floor")
+        sens = res.margin_sensitivity(cfg)
+        print(f"# margin at the grasp {res.margin_start[0]:.3f}; per-motor margin change per step "
+              + ", ".join(f"{n} {v:+.3f}" for n, v in zip(cfg.actions.motors, sens))
+              + "; floors " + ", ".join(f"{cfg.actions.motors[j]} {f:.1f}°" for j, f in zip(floor.support, floor.floor)))
+    if args.margin_min is not None:
+        try:
+            grasp = res.margin_model(new, args.margin_min, args.margin_scale, key=args.margin_key)
+        except ConfigError as exc:
+            raise ConfigError("--margin-min", args.margin_min, exc.reason) from None
+        new = new.replace(grasp=grasp, name=f"{new.name}-margin")
+        print(f"# {args.margin_key} at the grasp (first entry) {res.margin_start[0]:.3f}; predictive P_stab keeps "
+              f"the predicted {args.margin_key} above {args.margin_min:g} (scale {args.margin_scale:g})")
+    print(f"# {cfg.plant.kind} plant, {args.starts} start states (walks of {args.walk}), seed {args.seed}: "
+          f"{int(res.probes.sum())} probes in {res.seconds:.1f} s")
+    print(res.markdown(cfg.effects.mu, reference_name="config"))
+    lost = int(res.probes.sum() - res.kept.sum())
+    print(f"# grasp kept in {int(res.kept.sum())}/{int(res.probes.sum())} probes ({lost} lost); "
+          f"settle timeouts {int(res.timeouts.sum())}")
+    if out is not None:
+        text = dump_config(new)
+        header = (f"# Effect table calibrated by: postgrasp calibrate --plant {cfg.plant.kind} --starts {args.starts} "
+                  f"--walk {args.walk} --seed {args.seed}\n")
+        write_atomic(out, header + text)
+        print(f"wrote {out}")
+    if js is not None:
+        write_atomic(js, json.dumps(res.as_dict(), indent=2) + "\n")
+    return 0
+
+
+class _StartProgress(Progress):
+    def __call__(self, done: int, total: int) -> None:
+        if self.enabled and (done == total or done % max(1, total // 5) == 0):
+            print(f"{self.label}: {done}/{total} start states, {time.perf_counter() - self.t0:.1f} s", file=sys.stderr, flush=True)
+

@@ -1,0 +1,106 @@
+"""``postgrasp reach``: closed-loop trials over targets on a plant, the reach map (library: :mod:`postgrasp.reach`)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..cliutil import Progress, add_source_args, check_output_path, load_config_args, write_atomic
+from ..errors import ConfigError
+
+EXAMPLES = """examples:
+  postgrasp reach --config examples/mujoco-2d-calibrated.toml --target 4 -1 --target -4 1 --trials 10
+  postgrasp reach --config examples/mujoco-tilt-calibrated.toml --grid -12 12 2 --trials 1 --out reach.json
+"""
+
+
+def register(sub, parser_class, formatter_class) -> None:
+    """Add ``reach`` to the CLI."""
+    s = sub.add_parser(
+        "reach",
+        help="closed-loop study over targets on a plant (the reach map)",
+        description="Run the planner in closed loop on the config's plant for each target, several trials "
+        "each (observation noise from the config), and classify each failure: out of reach, slip "
+        "(grasp lost or palm contact), limit cycle.",
+        epilog=EXAMPLES,
+        formatter_class=formatter_class,
+    )
+    add_source_args(s)
+    s.add_argument("--target", type=float, nargs="+", action="append", metavar="DEG", help="a target (repeatable)")
+    s.add_argument("--grid", type=float, nargs=3, metavar=("LO", "HI", "STEP"), help="targets on a grid (each axis)")
+    s.add_argument("--trials", type=int, default=10, metavar="N", help="trials per target (default 10)")
+    s.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
+    s.add_argument("--plant", metavar="KIND", help="override the config's plant kind")
+    s.add_argument("--out", metavar="JSON", help="write the results")
+    s.add_argument("--plot", metavar="PNG", help="write the reach map (targets coloured by outcome)")
+    s.add_argument("--load", metavar="JSON", help="summarise (and --plot) a results file of an earlier run instead of running")
+    s.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    s.set_defaults(func=cmd_reach)
+
+
+def cmd_reach(args) -> int:
+    from ..problem import check_pose
+    from ..reach import reach_png, run_reach, summarize
+
+    out = check_output_path("--out", args.out, ".json")
+    plot = check_output_path("--plot", args.plot, ".png")
+    if args.trials < 1:
+        raise ConfigError("--trials", args.trials, "must be >= 1")
+    if args.seed < 0:
+        raise ConfigError("--seed", args.seed, "must be >= 0")
+    if args.load is not None:
+        try:
+            doc = json.loads(Path(args.load).read_text())
+            recs = doc["records"]
+        except (OSError, ValueError, KeyError) as exc:
+            raise ConfigError("--load", args.load, f"is not a results file of postgrasp reach ({exc.__class__.__name__})") from None
+        _print_reach(doc, summarize(recs))
+        if plot is not None:
+            write_atomic(plot, reach_png(doc, f"{doc['config']} on the {doc['plant']} plant, H = {doc['horizon']}"))
+        return 0
+    if not (getattr(args, "config", None) or getattr(args, "preset", None)):
+        raise ConfigError("--config", None, "is required (or --load a results file)")
+    cfg = load_config_args(args)
+    D = cfg.n_axes
+    targets = [check_pose("--target", t, D) for t in (args.target or [])]
+    if args.grid is not None:
+        lo, hi, st = args.grid
+        if not st > 0 or hi < lo:
+            raise ConfigError("--grid", list(args.grid), "must be LO HI STEP with LO <= HI and STEP > 0")
+        axis = np.arange(lo, hi + st / 2, st)
+        mesh = np.meshgrid(*([axis] * D), indexing="ij")
+        targets += [np.array(p) for p in np.stack([m.ravel() for m in mesh], axis=1) if np.linalg.norm(p) > 0]
+    if not targets:
+        raise ConfigError("--target", None, "give at least one --target or a --grid")
+    t0 = time.perf_counter()
+    recs = run_reach(cfg, targets, args.trials, args.seed, progress=Progress("reach", not args.quiet))
+    rows = summarize(recs)
+    doc = {"config": cfg.name, "plant": cfg.plant.kind, "horizon": cfg.horizon, "threshold": cfg.task.threshold,
+           "noise_sd": cfg.plant.noise_sd, "axes": list(cfg.effects.axes), "trials": args.trials, "seed": args.seed,
+           "seconds": round(time.perf_counter() - t0, 1), "summary": rows, "records": recs}
+    _print_reach(doc, rows)
+    if out is not None:
+        write_atomic(out, json.dumps(doc, indent=1) + "\n")
+    if plot is not None:
+        write_atomic(plot, reach_png(doc, f"{cfg.name} on the {cfg.plant.kind} plant, H = {cfg.horizon}"))
+    return 0
+
+
+def _print_reach(doc: dict, rows: list[dict]) -> None:
+    axes = doc.get("axes") or (["tilt", "rotation"] if len(rows[0]["target"]) == 2 else ["tilt"])
+    print(f"# {doc['config']} on the {doc['plant']} plant: H = {doc['horizon']}, threshold {doc['threshold']:g}°, "
+          f"noise {doc['noise_sd']:g}°, {doc['trials']} trials per target, seed {doc['seed']}")
+    print("| target (" + ", ".join(axes) + ") | success | mean steps | mean final error | outcomes |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        steps = "—" if r["mean_steps"] is None else f"{r['mean_steps']:.1f}"
+        err = "—" if r["mean_final_error"] is None else f"{r['mean_final_error']:.2f}"
+        oc = ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items()))
+        print(f"| {[float(v) for v in r['target']]} | {100 * r['success_rate']:.0f} % | {steps} | {err} | {oc} |")
+    recs = doc["records"]
+    n_ok = sum(r["success"] for r in recs)
+    extra = f"; {doc['seconds']} s" if "seconds" in doc else ""
+    print(f"# {n_ok}/{len(recs)} trials converged ({100 * n_ok / max(1, len(recs)):.1f} %){extra}")
