@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import postgrasp as pg
-from postgrasp.calibration import OnlineEffectTable
+from postgrasp.adapt import OnlineEffectTable
 from postgrasp.io import load_config
 
 TARGETS = [(4, 8), (5, -8), (-5, 8), (6, 0), (0, 12), (-12, 0), (10, 5), (-10, -8)]

@@ -2,30 +2,27 @@
 
 The identified effect table as a config, the grasp margin's sensitivity to
 each motor, closure floors for P_stab, and a predictive margin model.  The
-result's methods of the same names call these.
+result's methods of the same names call these; ``res`` is always a
+:class:`~postgrasp.calibration.CalibrationResult` (not imported here: that
+module imports this one).
 """
 
 from __future__ import annotations
-
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import ConfigError
 from .problem import Config, GraspFloor
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .calibration import CalibrationResult
-
 __all__ = ["to_config", "margin_sensitivity", "grasp_floor", "margin_model"]
 
 
-def to_config(res: "CalibrationResult", cfg: Config, name: str | None = None) -> Config:
+def to_config(res, cfg: Config, name: str | None = None) -> Config:
     """``cfg`` with its effect table replaced by the identified one."""
     return cfg.replace(effects=res.table(), name=name or f"{cfg.name}-calibrated")
 
 
-def margin_sensitivity(res: "CalibrationResult", cfg: Config) -> np.ndarray:
+def margin_sensitivity(res, cfg: Config) -> np.ndarray:
     """Grasp-margin change per unit increment of each motor, shape (M,).
 
     A least-squares fit of the per-action margin effects to the action set
@@ -38,7 +35,7 @@ def margin_sensitivity(res: "CalibrationResult", cfg: Config) -> np.ndarray:
     return c
 
 
-def grasp_floor(res: "CalibrationResult", cfg: Config, minimum: float, relative: float = 0.2) -> GraspFloor:
+def grasp_floor(res, cfg: Config, minimum: float, relative: float = 0.2) -> GraspFloor:
     """Closure floors on the motors that carry the grasp margin, for P_stab.
 
     With the margin modelled as linear in the references around the
@@ -68,7 +65,7 @@ def grasp_floor(res: "CalibrationResult", cfg: Config, minimum: float, relative:
     return GraspFloor(support=tuple(support), floor=np.array(floor))
 
 
-def margin_model(res: "CalibrationResult", cfg: Config, minimum, scale=0.25, key: str = "margin") -> GraspFloor:
+def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin") -> GraspFloor:
     """``cfg.grasp`` plus a predictive margin: the identified per-action margin changes.
 
     The planner then predicts the margin over the horizon,

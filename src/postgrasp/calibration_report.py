@@ -1,21 +1,18 @@
 """The report of an identification (:class:`~postgrasp.calibration.CalibrationResult`): Markdown and JSON-ready data.
 
-The result's ``markdown`` and ``as_dict`` methods call these.
+The result's ``markdown`` and ``as_dict`` methods call these; ``res`` is always a
+:class:`~postgrasp.calibration.CalibrationResult` (not imported here: that
+module imports this one).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .calibration import CalibrationResult
 
 __all__ = ["as_dict", "markdown"]
 
 
-def as_dict(res: "CalibrationResult") -> dict:
+def as_dict(res) -> dict:
     """Plain data (JSON-ready): the table, its spread, the counts and the margin effects."""
     return {
         "axes": list(res.axes),
@@ -31,7 +28,7 @@ def as_dict(res: "CalibrationResult") -> dict:
     }
 
 
-def markdown(res: "CalibrationResult", reference: np.ndarray | None = None, reference_name: str = "Table 1") -> str:
+def markdown(res, reference: np.ndarray | None = None, reference_name: str = "Table 1") -> str:
     """The table as Markdown, optionally next to a reference table (e.g. the paper's)."""
     head = ["action"] + [f"{a} (median ± spread)" for a in res.axes]
     if reference is not None:
