@@ -98,7 +98,7 @@ class TrialSpec:
     def __post_init__(self) -> None:
         if self.config is None:
             if self.task not in PAPER_TASKS:
-                raise ConfigError("task", self.task, f"needs a config (a spec without one is one of {', '.join(PAPER_TASKS)})")
+                raise ConfigError("task", self.task, f"is not a paper task ({', '.join(PAPER_TASKS)}): the spec needs a config")
             object.__setattr__(self, "config", paper_trial_config(self.task, self.horizon, self.search))
         elif (self.config.horizon, self.config.search) != (self.horizon, self.search):
             raise ConfigError(
