@@ -1,0 +1,280 @@
+"""One camera frame to the object's pose relative to the palm: :class:`MarkerTracker`.
+
+Per frame: detect the layout's ArUco tags (AprilTag corner refinement: sub-pixel corners that stay
+right on steeply inclined tags); solve the palm's pose from all its tags' corners jointly and the
+object's from all of its own (a perspective-n-point fit, refined by Levenberg-Marquardt; for coplanar
+tags both IPPE solutions are kept); take the object's rotation in the palm's frame,
+``R_po = R_cp^T R_co`` (so the camera may move), choosing among the candidate solutions the one
+nearest the last accepted rotation; and report, relative to the zero rotation ``R_0`` (the first
+accepted frame, or a saved zero), the rotation vector of ``R_po R_0^T`` in the palm frame, in degrees:
+tilt about palm x, rotation about palm z, twist about palm y -- the MuJoCo plant's angles and the
+runtime's axes (docs/hardware.md, "Camera tracking").
+
+A frame is rejected, with a reason counted in :attr:`MarkerTracker.rejected`, when: it cannot be read
+or has the wrong size (``unreadable``); no configured tag of the object or of the palm is found
+(``marker_missing``); the RMS reprojection error of the chosen solution exceeds the bound
+(``reprojection``); or the pose moved more than ``max_jump_deg`` on an axis from the last accepted
+one (``jump``).  Tags of the dictionary that the layout does not configure are ignored and counted in
+:attr:`MarkerTracker.unknown_ids`.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .markers import DEFAULT_LAYOUT, MarkerLayout, dictionary, need_cv2
+
+__all__ = ["MarkerTracker", "TrackResult", "AXES3", "REASONS"]
+
+#: The angles the tracker measures, in the order of :attr:`TrackResult.angles`.
+AXES3 = ("tilt", "rotation", "twist")
+_AXIS = {"tilt": 0, "rotation": 2, "twist": 1}  # palm-frame component of each angle
+REASONS = ("unreadable", "marker_missing", "reprojection", "jump")
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """The outcome of one frame.
+
+    Attributes
+    ----------
+    pose : ndarray or None
+        The tracker's axes (degrees), None if rejected.
+    reason, detail : str or None
+        Why it was rejected (one of :data:`REASONS`) and a sentence; None if accepted.
+    angles : ndarray or None
+        Tilt, rotation, twist (degrees) when a pose was solved (also for a ``jump``).
+    reprojection_px : float or None
+        RMS reprojection error of the chosen solution over every corner used.
+    ids : tuple of int
+        The configured tags found.
+    """
+
+    pose: np.ndarray | None
+    reason: str | None
+    detail: str | None
+    angles: np.ndarray | None = None
+    reprojection_px: float | None = None
+    ids: tuple[int, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        return self.pose is not None
+
+
+class MarkerTracker:
+    """Frame -> pose (or a reason), see the module docstring.
+
+    Parameters
+    ----------
+    intrinsics : Intrinsics
+    layout : MarkerLayout
+    axes : sequence of str
+        The pose axes reported (the planner's, e.g. ``("tilt", "rotation")``).
+    max_reprojection_px : float
+        Bound on the RMS reprojection error of an accepted frame.
+    max_jump_deg : float
+        Largest change on any axis from the last accepted pose.
+    zero : array_like (4,), optional
+        A saved zero: the object-in-palm orientation (unit quaternion w, x, y, z) of pose zero; default:
+        the first accepted frame.
+    refinement : str
+        ``"apriltag"`` (default), ``"subpix"``, ``"contour"`` or ``"none"`` corner refinement.
+    """
+
+    def __init__(self, intrinsics, layout: MarkerLayout = DEFAULT_LAYOUT, axes=("tilt", "rotation"),
+                 max_reprojection_px: float = 1.0, max_jump_deg: float = 10.0, zero=None, refinement: str = "apriltag"):
+        cv2 = need_cv2()
+        self.cv2 = cv2
+        for a in axes:
+            if a not in _AXIS:
+                raise ConfigError("axes", list(axes), f"the tracker measures {', '.join(AXES3)}")
+        if not max_reprojection_px > 0:
+            raise ConfigError("max_reprojection_px", max_reprojection_px, "must be > 0")
+        if not max_jump_deg > 0:
+            raise ConfigError("max_jump_deg", max_jump_deg, "must be > 0")
+        methods = {"apriltag": cv2.aruco.CORNER_REFINE_APRILTAG, "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+                   "contour": cv2.aruco.CORNER_REFINE_CONTOUR, "none": cv2.aruco.CORNER_REFINE_NONE}
+        if refinement not in methods:
+            raise ConfigError("refinement", refinement, f"must be one of {', '.join(methods)}")
+        self.intrinsics = intrinsics
+        self.layout = layout
+        self.axes = tuple(axes)
+        self._sel = [AXES3.index(a) for a in self.axes]
+        self.max_reprojection_px = float(max_reprojection_px)
+        self.max_jump_deg = float(max_jump_deg)
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = methods[refinement]
+        self.detector = cv2.aruco.ArucoDetector(dictionary(layout.dictionary), params)
+        self._K, self._dist = intrinsics.K, intrinsics.dist
+        self._by_id = layout.by_id()
+        self._corners = {m.id: m.corners(layout.size).astype(np.float64) for m in layout.markers}
+        self.zero_rotation: np.ndarray | None = None if zero is None else _quat_to_mat(zero)
+        self._last_rel: np.ndarray | None = self.zero_rotation
+        self._last_pose: np.ndarray | None = None
+        self.accepted = 0
+        self.rejected: collections.Counter = collections.Counter()
+        self.unknown_ids: collections.Counter = collections.Counter()
+
+    # ------------------------------------------------------------------ zero
+
+    @property
+    def zero(self) -> list[float] | None:
+        """The zero as a unit quaternion (w, x, y, z), once set."""
+        return None if self.zero_rotation is None else _mat_to_quat(self.zero_rotation).tolist()
+
+    def zero_toml(self) -> str:
+        """The zero as a file for ``postgrasp track --zero``."""
+        q = ", ".join(repr(float(v)) for v in self.zero)
+        return ("# pose zero of postgrasp track: the object's orientation in the palm frame (unit quaternion w, x, y, z)\n"
+                f"[zero]\nquaternion = [{q}]\nlayout = \"{self.layout.dictionary}, {len(self.layout.markers)} tags\"\n")
+
+    @staticmethod
+    def load_zero(path: str | Path, field: str = "--zero") -> list[float]:
+        """Read a zero file written by :meth:`zero_toml`."""
+        from ..io.config import read_text
+
+        try:
+            data = tomllib.loads(read_text(path, field))
+            q = [float(v) for v in data["zero"]["quaternion"]]
+        except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
+            raise ConfigError(field, str(path), "is not a zero file of postgrasp track ([zero] quaternion = [w, x, y, z])") from None
+        if len(q) != 4 or not all(math.isfinite(v) for v in q) or abs(math.sqrt(sum(v * v for v in q)) - 1) > 1e-6:
+            raise ConfigError(f"{field} zero.quaternion", q, "must be a unit quaternion of 4 numbers")
+        return q
+
+    # ------------------------------------------------------------------ tracking
+
+    def estimate(self, image) -> TrackResult:
+        """The pose in one frame (BGR or grey image), or a rejection with its reason."""
+        cv2 = self.cv2
+        if image is None or image.ndim not in (2, 3):
+            return self._reject("unreadable", "the frame could not be read")
+        if image.shape[:2] != (self.intrinsics.height, self.intrinsics.width):
+            return self._reject("unreadable", f"frame is {image.shape[1]}x{image.shape[0]}, the intrinsics are "
+                                              f"{self.intrinsics.width}x{self.intrinsics.height}")
+        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        corners, ids, _ = self.detector.detectMarkers(grey)
+        found = {"object": [], "palm": []}
+        for c, i in zip(corners, [] if ids is None else ids.ravel()):
+            m = self._by_id.get(int(i))
+            if m is None:
+                self.unknown_ids[int(i)] += 1
+                continue
+            found[m.body].append((m.id, c.reshape(4, 2).astype(np.float64)))
+        seen = tuple(sorted(i for body in found.values() for i, _ in body))
+        for body in ("object", "palm"):
+            if not found[body]:
+                return self._reject("marker_missing", f"no {body} tag in view (configured "
+                                    f"{[m.id for m in self.layout.on(body)]}, found {seen or 'none'})", ids=seen)
+        palm = self._candidates(found["palm"])
+        obj = self._candidates(found["object"])
+        best = None
+        for Rp, tp, ep in palm:
+            for Ro, to, eo in obj:
+                rel = Rp.T @ Ro
+                err = math.sqrt((ep ** 2 * 4 * len(found["palm"]) + eo ** 2 * 4 * len(found["object"]))
+                                / (4 * len(seen)))
+                near = 0.0 if self._last_rel is None else _angle(rel, self._last_rel)
+                key = (err > self.max_reprojection_px, near if self._last_rel is not None else err)
+                if best is None or key < best[0]:
+                    best = (key, rel, err)
+        _, rel, err = best
+        if err > self.max_reprojection_px:
+            return self._reject("reprojection", f"RMS reprojection error {err:.2f} px over the bound "
+                                f"{self.max_reprojection_px:g} px (tags {list(seen)})", err=err, ids=seen)
+        zero = self.zero_rotation if self.zero_rotation is not None else rel
+        v = np.degrees(_rotvec(rel @ zero.T))
+        angles = np.array([v[0], v[2], v[1]])
+        pose = angles[self._sel]
+        if self._last_pose is not None:
+            jump = float(np.max(np.abs(pose - self._last_pose)))
+            if jump > self.max_jump_deg:
+                return self._reject("jump", f"pose {np.round(pose, 2).tolist()} is {jump:.1f}° from the last accepted "
+                                    f"{np.round(self._last_pose, 2).tolist()} (limit {self.max_jump_deg:g}°)",
+                                    angles=angles, err=err, ids=seen)
+        self.zero_rotation = zero
+        self._last_rel = rel
+        self._last_pose = pose
+        self.accepted += 1
+        return TrackResult(pose, None, None, angles, err, seen)
+
+    def _candidates(self, tags) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """Pose candidates (R_c<-body, t, RMS px) of one body from its tags' corners."""
+        cv2 = self.cv2
+        P = np.concatenate([self._corners[i] for i, _ in tags])
+        p = np.concatenate([c for _, c in tags])
+        centred = P - P.mean(axis=0)
+        planar = np.linalg.svd(centred, compute_uv=False)[-1] < 1e-6
+        flag = cv2.SOLVEPNP_IPPE if planar else cv2.SOLVEPNP_SQPNP
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(P, p, self._K, self._dist, flags=flag)
+        out = []
+        for rv, tv in zip(rvecs[:n], tvecs[:n]):
+            rv, tv = cv2.solvePnPRefineLM(P, p, self._K, self._dist, rv.copy(), tv.copy())
+            proj, _ = cv2.projectPoints(P, rv, tv, self._K, self._dist)
+            e = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - p) ** 2, axis=1))))
+            out.append((cv2.Rodrigues(rv)[0], tv.ravel(), e))
+        return out
+
+    def _reject(self, reason: str, detail: str, angles=None, err=None, ids=()) -> TrackResult:
+        self.rejected[reason] += 1
+        return TrackResult(None, reason, detail, angles, err, ids)
+
+    def summary(self) -> str:
+        """One line: frames accepted, rejected by reason, unknown tags seen."""
+        rej = ", ".join(f"{r} {self.rejected[r]}" for r in REASONS if self.rejected[r]) or "none"
+        unk = f"; unconfigured tags seen: {dict(sorted(self.unknown_ids.items()))}" if self.unknown_ids else ""
+        return f"{self.accepted} frames accepted, rejected: {rej}{unk}"
+
+
+# ----------------------------------------------------------------------------- rotations
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (radians) of a rotation matrix (via its quaternion: exact near 0 and pi)."""
+    q = _mat_to_quat(R)
+    if q[0] < 0:
+        q = -q
+    s = np.linalg.norm(q[1:])
+    if s < 1e-15:
+        return 2.0 * q[1:]
+    return q[1:] / s * 2.0 * math.atan2(s, q[0])
+
+
+def _angle(A: np.ndarray, B: np.ndarray) -> float:
+    return float(np.linalg.norm(_rotvec(A @ B.T)))
+
+
+def _mat_to_quat(R: np.ndarray) -> np.ndarray:
+    m = np.asarray(R, dtype=float)
+    tr = np.trace(m)
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = [0.0] * 4
+        q[0] = (m[k, j] - m[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (m[j, i] + m[i, j]) / s
+        q[1 + k] = (m[k, i] + m[i, k]) / s
+    q = np.array(q)
+    return q / np.linalg.norm(q)
+
+
+def _quat_to_mat(q) -> np.ndarray:
+    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
