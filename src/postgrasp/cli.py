@@ -146,6 +146,7 @@ COMMAND_MODULES = (
     "postgrasp.commands.render",
     "postgrasp.commands.reach",
     "postgrasp.commands.hardware",
+    "postgrasp.commands.vision",
 )
 
 

@@ -47,6 +47,9 @@ BODIES = ("object", "palm")
 
 def need_cv2(field: str = "vision"):
     """Import and return ``cv2``, or raise the one-line error of the missing ``vision`` extra."""
+    import os
+
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")  # no warnings of OpenCV's back-ends on stderr
     try:
         import cv2
     except ImportError:
@@ -54,6 +57,10 @@ def need_cv2(field: str = "vision"):
     if not hasattr(cv2, "aruco") or not hasattr(cv2.aruco, "ArucoDetector"):
         raise ConfigError(field, f"cv2 {cv2.__version__}",
                           "needs OpenCV 5 with ArUco (pip install 'postgrasp[vision]')")
+    try:
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    except AttributeError:  # pragma: no cover - builds without the logging module
+        pass
     return cv2
 
 
@@ -193,6 +200,6 @@ DEFAULT_LAYOUT = MarkerLayout(
         Marker(0, "object", (0.0, 0.0, 0.02), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
         Marker(1, "object", (-0.04, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
         Marker(10, "palm", (-0.034, -0.058, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
-        Marker(11, "palm", (-0.037, 0.07, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
+        Marker(11, "palm", (-0.035, 0.07, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
     ),
 )

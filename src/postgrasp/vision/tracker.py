@@ -37,6 +37,8 @@ __all__ = ["MarkerTracker", "TrackResult", "AXES3", "REASONS"]
 AXES3 = ("tilt", "rotation", "twist")
 _AXIS = {"tilt": 0, "rotation": 2, "twist": 1}  # palm-frame component of each angle
 REASONS = ("unreadable", "marker_missing", "reprojection", "jump")
+#: Subtracted from both coordinates of AprilTag-refined corners (see MarkerTracker).
+APRILTAG_SHIFT = 0.5
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,9 @@ class MarkerTracker:
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = methods[refinement]
         self.detector = cv2.aruco.ArucoDetector(dictionary(layout.dictionary), params)
+        # OpenCV's AprilTag refinement returns corners in a pixel-corner convention: (+0.41, +0.41) px
+        # on average on rendered tags, std 0.1 px (docs/hardware.md); shift them to pixel centres.
+        self._shift = APRILTAG_SHIFT if refinement == "apriltag" else 0.0
         self._K, self._dist = intrinsics.K, intrinsics.dist
         self._by_id = layout.by_id()
         self._corners = {m.id: m.corners(layout.size).astype(np.float64) for m in layout.markers}
@@ -168,7 +173,7 @@ class MarkerTracker:
             if m is None:
                 self.unknown_ids[int(i)] += 1
                 continue
-            found[m.body].append((m.id, c.reshape(4, 2).astype(np.float64)))
+            found[m.body].append((m.id, c.reshape(4, 2).astype(np.float64) - self._shift))
         seen = tuple(sorted(i for body in found.values() for i, _ in body))
         for body in ("object", "palm"):
             if not found[body]:

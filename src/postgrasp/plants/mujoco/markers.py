@@ -1,7 +1,7 @@
 """The MuJoCo hand with fiducial markers and a fixed tracking camera, rendered offscreen.
 
 :func:`marker_mjcf` adds to the hand's MJCF (:func:`~.model.build_mjcf`): one thin textured box per
-tag of a :class:`~postgrasp.vision.markers.MarkerLayout` (the tag with a white margin of half a
+tag of a :class:`~postgrasp.vision.markers.MarkerLayout` (the tag with a white margin of one
 module), visual only (``contype = conaffinity = 0``, ``mass = 0``), the object's tags in the object's
 body after its geom, the palm's in a static body appended after every other body; and the tracking
 camera ``tracker``.  Every existing body, geom and joint keeps its index, and the physics is not
@@ -68,7 +68,7 @@ class TrackingCamera:
         return Intrinsics(self.width, self.height, K, [0.0] * 5)
 
 
-def tag_png(dictionary_name: str, tag_id: int, margin_modules: float = 0.5) -> tuple[bytes, float]:
+def tag_png(dictionary_name: str, tag_id: int, margin_modules: float = 1.0) -> tuple[bytes, float]:
     """A tag's image as PNG bytes with a white margin, and the ratio (image side / tag side)."""
     from ...vision.markers import dictionary, need_cv2
 
@@ -262,3 +262,22 @@ def reachable_states(plant, n: int, seed: int = 0, steps=(1, 3)):
             continue
         yield k
         k += 1
+
+
+def marker_frames(scene: MarkerScene, n: int, seed: int = 0):
+    """``n`` frames of :func:`reachable_states` of the scene's plant: yields (name, BGR image, truth), the
+    truth being the plant's noise-free angles on the tracker's axes (tilt, rotation)."""
+    for k in reachable_states(scene.plant, n, seed):
+        rgb = scene.render()
+        yield f"{k:04d}.png", np.ascontiguousarray(rgb[:, :, ::-1]), scene.plant.angles()[:2]
+
+
+def board_frames(scene: BoardScene, n: int, seed: int = 0):
+    """``n`` views of the board at random poses (0.35-0.5 m away, turned up to 35° out of the image
+    plane and 20° in it): yields (name, BGR image)."""
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        out = rng.uniform(-35.0, 35.0, size=2)
+        tilt = (out[0], out[1], rng.uniform(-20.0, 20.0))
+        rgb = scene.render(rng.uniform(0.35, 0.5), tilt, offset=rng.uniform(-0.03, 0.03, size=2))
+        yield f"board-{k:04d}.png", np.ascontiguousarray(rgb[:, :, ::-1])

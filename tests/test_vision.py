@@ -1,0 +1,283 @@
+"""Camera tracking: layout, intrinsics, board specs, the tracker on rendered frames of the MuJoCo twin
+(accuracy against the physics), camera calibration on rendered ChArUco views, the CLI's bad input, the
+pose source, and that the tags do not change the hand's physics.
+
+Frames are rendered by the real CLI in a subprocess (``postgrasp camera render``); tests that need
+them skip when no offscreen GL back-end (EGL or OSMesa) is installed.
+"""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+cv2 = pytest.importorskip("cv2", reason="needs opencv-python-headless (pip install 'postgrasp[vision]')")
+
+from postgrasp.errors import ConfigError  # noqa: E402
+from postgrasp.vision.camera import BoardSpec, Intrinsics  # noqa: E402
+from postgrasp.vision.markers import DEFAULT_LAYOUT, Marker, MarkerLayout  # noqa: E402
+from postgrasp.vision.tracker import MarkerTracker  # noqa: E402
+
+BOARD = "charuco:7x5:0.03:0.022"
+
+
+def cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "postgrasp", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _render(out, *args):
+    r = cli("camera", "render", *args, "--out", out)
+    if r.returncode != 0 and ("EGL or OSMesa" in r.stderr or "offscreen rendering failed" in r.stderr):
+        pytest.skip("needs an offscreen GL back-end: apt-get install libegl1 (or libosmesa6)")
+    if r.returncode != 0 and "mujoco" in r.stderr and "extra" in r.stderr:
+        pytest.skip("needs mujoco (pip install 'postgrasp[mujoco]')")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    """30 frames of the twin at random reachable states, with truth.jsonl and intrinsics.toml."""
+    return _render(tmp_path_factory.mktemp("vision") / "frames", "--markers", "--poses", 30, "--seed", 3)
+
+
+@pytest.fixture(scope="module")
+def board_views(tmp_path_factory):
+    return _render(tmp_path_factory.mktemp("vision") / "board", "--board", BOARD, "--poses", 10)
+
+
+def read_jsonl(path):
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+# ----------------------------------------------------------------------------- pure parts
+
+
+def test_layout_round_trip_and_bad_layouts_name_the_field(tmp_path):
+    p = tmp_path / "layout.toml"
+    p.write_text(DEFAULT_LAYOUT.dumps())
+    assert MarkerLayout.load(p) == DEFAULT_LAYOUT
+    m = DEFAULT_LAYOUT.markers
+    with pytest.raises(ConfigError, match=r"markers\.marker\[1\]\.id = 0: is configured twice"):
+        MarkerLayout("DICT_4X4_50", 0.03, (m[0], Marker(0, "palm", (0, 0, 0), (1, 0, 0), (0, 1, 0))))
+    with pytest.raises(ConfigError, match=r"markers\.marker\[0\]\.id = 77: is not an id of DICT_4X4_50"):
+        MarkerLayout("DICT_4X4_50", 0.03, (Marker(77, "object", (0, 0, 0), (1, 0, 0), (0, 1, 0)),) + m[2:])
+    with pytest.raises(ConfigError, match="needs at least one marker on the palm"):
+        MarkerLayout("DICT_4X4_50", 0.03, m[:2])
+    with pytest.raises(ConfigError, match=r"markers\.marker\[0\]\.up.*orthogonal"):
+        MarkerLayout("DICT_4X4_50", 0.03, (Marker(0, "object", (0, 0, 0), (1, 0, 0), (1, 0, 0)),) + m[2:])
+    p.write_text(DEFAULT_LAYOUT.dumps().replace('dictionary = "DICT_4X4_50"', 'dictionary = "DICT_9X9_1"'))
+    with pytest.raises(ConfigError, match=r"markers\.dictionary = 'DICT_9X9_1'"):
+        MarkerLayout.load(p)
+
+
+def test_board_specs_parse_or_fail_with_one_line():
+    b = BoardSpec.parse("charuco:7x5:0.03:0.022")
+    assert (b.cols, b.rows, b.square, b.marker, b.dictionary) == (7, 5, 0.03, 0.022, "DICT_5X5_100")
+    assert BoardSpec.parse(str(b)) == b
+    for bad in ("charuco:7x5:0.03", "chess:7x5:0.03:0.02", "charuco:7by5:0.03:0.02", "charuco:7x5:0.02:0.03",
+                "charuco:7x5:0.03:0.02:DICT_NOPE", "charuco:30x30:0.03:0.02:DICT_4X4_50"):
+        with pytest.raises(ConfigError, match=r"^--board = "):
+            BoardSpec.parse(bad)
+
+
+def test_intrinsics_round_trip_and_wrong_shapes(tmp_path):
+    i = Intrinsics(640, 480, [[600.0, 0, 320], [0, 601.0, 240], [0, 0, 1]], [0.1, -0.2, 0, 0, 0], {"views": 3})
+    p = tmp_path / "cam.toml"
+    p.write_text(i.dumps())
+    assert Intrinsics.load(p) == i
+    with pytest.raises(ConfigError, match=r"camera\.matrix.*3x3"):
+        Intrinsics(640, 480, [[600.0, 0, 320], [0, 601.0, 240]], [0.0] * 5)
+    with pytest.raises(ConfigError, match=r"camera\.distortion.*4, 5, 8, 12, 14"):
+        Intrinsics(640, 480, i.matrix, [0.1, 0.2, 0.3])
+    p.write_text(i.dumps().replace("width = 640", "widht = 640"))
+    with pytest.raises(ConfigError, match="camera needs exactly width, height, matrix, distortion"):
+        Intrinsics.load(p)
+
+
+def test_missing_extra_is_one_line(monkeypatch):
+    from postgrasp.vision.markers import need_cv2
+
+    monkeypatch.setitem(sys.modules, "cv2", None)
+    with pytest.raises(ConfigError, match=r"needs the vision extra: pip install 'postgrasp\[vision\]'"):
+        need_cv2("track")
+
+
+def test_tag_geoms_leave_the_physics_unchanged():
+    mujoco = pytest.importorskip("mujoco", reason="needs mujoco (pip install 'postgrasp[mujoco]')")
+    from postgrasp.plants.mujoco import HandParams, build_mjcf
+    from postgrasp.plants.mujoco.markers import TrackingCamera, marker_mjcf
+
+    xml = build_mjcf(HandParams())
+    xml2, assets = marker_mjcf(xml, DEFAULT_LAYOUT, TrackingCamera())
+    m1 = mujoco.MjModel.from_xml_string(xml)
+    m2 = mujoco.MjModel.from_xml_string(xml2, assets)
+    assert m2.ngeom == m1.ngeom + len(DEFAULT_LAYOUT.markers) and m2.nbody == m1.nbody + 1
+    for g in range(m1.ngeom):  # every original geom keeps its index
+        assert mujoco.mj_id2name(m1, mujoco.mjtObj.mjOBJ_GEOM, g) == mujoco.mj_id2name(m2, mujoco.mjtObj.mjOBJ_GEOM, g)
+    tags = range(m1.ngeom, m2.ngeom)
+    assert all(m2.geom_contype[g] == 0 and m2.geom_conaffinity[g] == 0 for g in tags)
+    np.testing.assert_array_equal(m1.body_mass, m2.body_mass[: m1.nbody])
+    np.testing.assert_array_equal(m1.body_inertia, m2.body_inertia[: m1.nbody])
+    d1, d2 = mujoco.MjData(m1), mujoco.MjData(m2)
+    d1.ctrl[:] = d2.ctrl[:] = 0.004
+    mujoco.mj_step(m1, d1, 600)
+    mujoco.mj_step(m2, d2, 600)
+    assert d1.ncon > 0
+    np.testing.assert_array_equal(d1.qpos, d2.qpos)
+
+
+# ----------------------------------------------------------------------------- rendered frames
+
+
+def test_tracker_accuracy_on_rendered_frames(frames, tmp_path):
+    out = tmp_path / "poses.jsonl"
+    r = cli("track", "--camera", frames, "--intrinsics", frames / "intrinsics.toml", "--out", out,
+            "--preview", tmp_path / "preview.png")
+    assert r.returncode == 0, r.stderr
+    assert "30 frames accepted, rejected: none" in r.stdout
+    truth = {d["frame"]: d["pose"] for d in read_jsonl(frames / "truth.jsonl")}
+    got = read_jsonl(out)
+    assert [d["frame"] for d in got] == sorted(truth) and got[0]["pose"] == [0.0, 0.0]
+    err = np.abs([np.subtract(d["pose"], truth[d["frame"]]) for d in got])
+    span = np.abs(list(truth.values())).max(axis=0)
+    assert span[0] > 2.0 and span[1] > 5.0  # the states move the object
+    assert np.all(np.median(err, axis=0) <= 0.1), err
+    assert np.all(np.percentile(err, 95, axis=0) <= 0.3), err
+    assert cv2.imread(str(tmp_path / "preview.png")).shape == (480, 640, 3)
+
+
+def test_track_sends_datagrams_stamped_at_capture_and_saves_the_zero(frames, tmp_path):
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(5.0)
+    port = rx.getsockname()[1]
+    zero = tmp_path / "zero.toml"
+    t0 = time.time()
+    r = cli("track", "--camera", frames, "--intrinsics", frames / "intrinsics.toml", "--send", f"127.0.0.1:{port}",
+            "--zero", zero)
+    assert r.returncode == 0, r.stderr
+    msgs = [json.loads(rx.recv(65536)) for _ in range(30)]
+    rx.close()
+    assert all(set(m) == {"pose", "stamp"} and len(m["pose"]) == 2 for m in msgs)
+    stamps = [m["stamp"] for m in msgs]
+    assert t0 <= stamps[0] and stamps == sorted(stamps) and stamps[-1] <= time.time()
+    assert msgs[0]["pose"] == [0.0, 0.0]
+    # a saved zero: tracking from frame 5 on still measures against frame 0's grasp
+    q = MarkerTracker.load_zero(zero)
+    tr = MarkerTracker(Intrinsics.load(frames / "intrinsics.toml"), zero=q)
+    truth = read_jsonl(frames / "truth.jsonl")
+    res = tr.estimate(cv2.imread(str(frames / truth[5]["frame"])))
+    assert res.ok and np.max(np.abs(res.pose - truth[5]["pose"])) < 0.3
+    assert np.max(np.abs(truth[5]["pose"])) > 1.0
+
+
+def test_camera_calibration_recovers_the_focal_length(board_views, tmp_path):
+    out = tmp_path / "cam.toml"
+    r = cli("camera", "calibrate", "--images", board_views, "--board", BOARD, "--out", out)
+    assert r.returncode == 0, r.stderr
+    got, true = Intrinsics.load(out), Intrinsics.load(board_views / "intrinsics.toml")
+    assert abs(got.fx / true.fx - 1) < 0.01 and abs(got.fy / true.fy - 1) < 0.01
+    assert got.dist[2] == got.dist[3] == got.dist[4] == 0.0  # tangential and k3 fixed
+    assert got.info["reprojection_error_px"] < 0.5
+
+
+def test_rejections_are_counted_while_running(frames, tmp_path):
+    import shutil
+
+    src = tmp_path / "mixed"
+    src.mkdir()
+    names = sorted(p.name for p in frames.glob("*.png"))[:6]
+    for n in names:
+        shutil.copy(frames / n, src / n)
+    blank = np.full((480, 640, 3), 128, np.uint8)
+    cv2.imwrite(str(src / "0002a.png"), blank)  # no tag in view
+    (src / "0003a.png").write_bytes(b"not a png")  # unreadable
+    out = tmp_path / "poses.jsonl"
+    r = cli("track", "--camera", src, "--intrinsics", frames / "intrinsics.toml", "--out", out)
+    assert r.returncode == 0, r.stderr
+    got = {d["frame"]: d for d in read_jsonl(out)}
+    assert got["0002a.png"] == {"frame": "0002a.png", "pose": None, "reason": "marker_missing"}
+    assert got["0003a.png"]["reason"] == "unreadable"
+    assert "6 frames accepted, rejected: unreadable 1, marker_missing 1" in r.stdout
+    assert "0002a.png rejected (marker_missing): no object tag in view" in r.stderr
+    # an implausible jump: a limit below the change between two frames
+    tr = MarkerTracker(Intrinsics.load(frames / "intrinsics.toml"), max_jump_deg=0.01)
+    imgs = [cv2.imread(str(frames / n)) for n in names[:2]]
+    assert tr.estimate(imgs[0]).ok
+    res = tr.estimate(imgs[1])
+    assert res.reason == "jump" and tr.rejected["jump"] == 1
+
+
+def test_camera_pose_source_feeds_the_runtime_validator(frames):
+    from postgrasp.hardware.camera_source import CameraPoseSource
+    from postgrasp.hardware.pose import PoseSource, PoseValidator
+    from postgrasp.vision.frames import FrameSource
+
+    tr = MarkerTracker(Intrinsics.load(frames / "intrinsics.toml"))
+    src = CameraPoseSource(FrameSource(str(frames)), tr, PoseValidator(2, max_age_s=5.0, max_jump_deg=30.0))
+    assert isinstance(src, PoseSource)
+    src.open()
+    reading = src.wait(time.monotonic(), time.monotonic() + 10.0)
+    assert reading is not None and reading.pose.shape == (2,)
+    deadline = time.monotonic() + 20.0
+    while src.processed < 30 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    src.close()
+    truth = read_jsonl(frames / "truth.jsonl")
+    assert np.max(np.abs(src.latest().pose - truth[-1]["pose"])) < 0.3
+    assert src.rejections() == [] and src.validator.accepted == 30
+
+
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(frames, board_views, tmp_path):
+    intr = frames / "intrinsics.toml"
+    out = tmp_path / "p.jsonl"
+    bad_intr = tmp_path / "bad.toml"
+    bad_intr.write_text(intr.read_text().replace("distortion = [0.0, 0.0, 0.0, 0.0, 0.0]", "distortion = [0.0, 0.0]"))
+    small = tmp_path / "small.toml"
+    small.write_text(intr.read_text().replace("width = 640", "width = 320"))
+    layout = tmp_path / "layout.toml"
+    layout.write_text(DEFAULT_LAYOUT.dumps().replace("id = 11", "id = 60"))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    cases = [
+        (("--camera", board_views, "--intrinsics", intr), "the first frame gives no pose: no object tag in view"),
+        (("--camera", empty, "--intrinsics", intr), "folder holds no images"),
+        (("--camera", tmp_path / "nope", "--intrinsics", intr), "is not a camera index, a video file or a folder"),
+        (("--camera", "97", "--intrinsics", intr), "camera index cannot be opened"),
+        (("--camera", frames, "--intrinsics", bad_intr), "camera.distortion = [0.0, 0.0]"),
+        (("--camera", frames, "--intrinsics", small), "frames must be 320x480 as the intrinsics say"),
+        (("--camera", frames, "--intrinsics", intr, "--layout", layout), "markers.marker[3].id = 60: is not an id"),
+        (("--camera", frames, "--intrinsics", intr, "--send", "localhost"), "--send = 'localhost': must be HOST:PORT"),
+    ]
+    for args, message in cases:
+        r = cli("track", *args, "--out", out)
+        assert r.returncode == 2, (args, r.stderr)
+        assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert not out.exists()
+    r = cli("camera", "calibrate", "--images", board_views, "--board", "charuco:7x5:0.03", "--out", tmp_path / "c.toml")
+    assert r.returncode == 2 and "--board = 'charuco:7x5:0.03': must be" in r.stderr
+    r = cli("camera", "calibrate", "--images", frames, "--board", BOARD, "--out", tmp_path / "c.toml")
+    assert r.returncode == 2 and "needs at least 3 images showing the board" in r.stderr
+    r = cli("camera", "render", "--markers", "--poses", 2, "--out", frames)
+    assert r.returncode == 2 and "must be a new or empty folder" in r.stderr
+    assert not (tmp_path / "c.toml").exists()
+
+
+def test_camera_board_writes_printable_pngs(tmp_path):
+    out = tmp_path / "board.png"
+    r = cli("camera", "board", "--out", out, "--dpi", 200)
+    assert r.returncode == 0, r.stderr
+    board = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    px = 200 / 0.0254
+    sq = round(0.03 * px)
+    assert board.shape == (6 * sq, 8 * sq)  # 7 x 5 squares and half a square of margin
+    sheet = cv2.imread(str(tmp_path / "board-markers.png"), cv2.IMREAD_GRAYSCALE)
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50))
+    _, ids, _ = det.detectMarkers(sheet)
+    assert sorted(ids.ravel().tolist()) == [m.id for m in DEFAULT_LAYOUT.markers]
