@@ -2,7 +2,7 @@
 on one core, and camera calibration against the true intrinsics.
 
 Frames: the tracking camera (640x480) at N random reachable states of the default hand (frame 0 the
-reset grasp, pose zero), as ``postgrasp camera render --markers`` writes them.  Accuracy: |tracked -
+reset grasp, pose zero), as ``postgrasp render --markers`` writes them.  Accuracy: |tracked -
 physics| for tilt and rotation, median / p95 / max.  Speed: ``MarkerTracker.estimate`` per frame, one
 thread pinned to one core; the baseline, measured in the same run on the same frames, is the tracker
 without corner refinement (``refinement="none"``); ratios are medians.  Calibration: 15 rendered
@@ -31,7 +31,7 @@ def main() -> None:
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
 
-    from postgrasp.commands.mujoco import choose_gl
+    from postgrasp.plants.mujoco.render import choose_gl
 
     choose_gl()
     import cv2

@@ -2,7 +2,7 @@
 (accuracy against the physics), camera calibration on rendered ChArUco views, the CLI's bad input, the
 pose source, and that the tags do not change the hand's physics.
 
-Frames are rendered by the real CLI in a subprocess (``postgrasp camera render``); tests that need
+Frames are rendered by the real CLI in a subprocess (``postgrasp render --markers`` / ``--board``); tests that need
 them skip when no offscreen GL back-end (EGL or OSMesa) is installed.
 """
 
@@ -31,7 +31,7 @@ def cli(*args, timeout=300):
 
 
 def _render(out, *args):
-    r = cli("camera", "render", *args, "--out", out)
+    r = cli("render", *args, "--out", out)
     if r.returncode != 0 and ("EGL or OSMesa" in r.stderr or "offscreen rendering failed" in r.stderr):
         pytest.skip("needs an offscreen GL back-end: apt-get install libegl1 (or libosmesa6)")
     if r.returncode != 0 and "mujoco" in r.stderr and "extra" in r.stderr:
@@ -264,7 +264,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(frames, board_views, tm
     assert r.returncode == 2 and "--board = 'charuco:7x5:0.03': must be" in r.stderr
     r = cli("camera", "calibrate", "--images", frames, "--board", BOARD, "--out", tmp_path / "c.toml")
     assert r.returncode == 2 and "needs at least 3 images showing the board" in r.stderr
-    r = cli("camera", "render", "--markers", "--poses", 2, "--out", frames)
+    r = cli("render", "--markers", "--poses", 2, "--out", frames)
     assert r.returncode == 2 and "must be a new or empty folder" in r.stderr
     assert not (tmp_path / "c.toml").exists()
 

@@ -15,6 +15,8 @@ from ..errors import ConfigError
 EXAMPLES = """examples:
   postgrasp render --out grasp.png
   postgrasp render --config examples/mujoco-2d.toml --actions a1 a1 a7 --out after.png
+  postgrasp render --markers --poses 200 --out frames/        # tracking-camera frames, truth.jsonl, intrinsics.toml
+  postgrasp render --board charuco:7x5:0.03:0.022 --poses 15 --out board/
 """
 
 
@@ -28,10 +30,13 @@ def register(sub, parser_class, formatter_class) -> None:
         formatter_class=formatter_class,
     )
     add_source_args(r)
-    r.add_argument("--out", required=True, metavar="PNG", help="output .png")
+    r.add_argument("--out", required=True, metavar="PNG", help="output .png (a folder with --markers or --board)")
     r.add_argument("--actions", nargs="*", default=[], metavar="A", help="action names or indices to apply first")
     r.add_argument("--camera", default="both", choices=("front", "side", "both"), help="camera (default both)")
     r.add_argument("--size", type=int, nargs=2, default=(480, 640), metavar=("H", "W"), help="image size per camera")
+    from .vision import add_render_args
+
+    add_render_args(r)
     r.set_defaults(func=cmd_render)
 
 
@@ -49,6 +54,10 @@ def _action_index(cfg, token: str) -> int:
 
 
 def cmd_render(args) -> int:
+    if args.markers or args.board is not None:
+        from .vision import render_frames
+
+        return render_frames(args)
     from ..plants.mujoco.render import choose_gl, render_png
 
     choose_gl()  # before MuJoCo is imported

@@ -3,8 +3,8 @@
 ``postgrasp track``              frames -> object pose relative to the palm -> UDP pose datagrams / JSONL
 ``postgrasp camera calibrate``   intrinsics and distortion from ChArUco board images
 ``postgrasp camera board``       the ChArUco board and the hand's tags as printable PNGs
-``postgrasp camera render``      rendered frames of the MuJoCo twin (tracking camera) or of the board,
-                                 with the truth and the true intrinsics
+``postgrasp render --markers``   rendered frames of the MuJoCo twin (tracking camera) or of the board
+``postgrasp render --board SPEC`` (:func:`render_frames`), with the truth and the true intrinsics
 
 OpenCV and MuJoCo are imported only inside the command functions.
 """
@@ -36,8 +36,8 @@ Pose zero is the grasp in the first frame (which must show the object's and the 
     "camera": """examples:
   postgrasp camera board --out board.png                      # print at 100 %: squares 30 mm
   postgrasp camera calibrate --images shots/ --board charuco:7x5:0.03:0.022 --out cam.toml
-  postgrasp camera render --board charuco:7x5:0.03:0.022 --poses 15 --out board-frames/
-  postgrasp camera render --markers --poses 200 --out frames/
+  postgrasp render --board charuco:7x5:0.03:0.022 --poses 15 --out board-frames/
+  postgrasp render --markers --poses 200 --out frames/
 """,
 }
 
@@ -75,9 +75,9 @@ def register(sub, parser_class, formatter_class) -> None:
 
     c = sub.add_parser(
         "camera",
-        help="camera calibration: print the board, calibrate, render test frames",
+        help="camera calibration: print the board, calibrate",
         description="Camera intrinsics for the tracker: print a ChArUco board (and the hand's tags), "
-        "calibrate from photos of it, or render frames of the MuJoCo twin to test with.",
+        "or calibrate from photos of it (test frames: postgrasp render --board / --markers).",
         epilog=EXAMPLES["camera"],
         formatter_class=formatter_class,
     )
@@ -98,20 +98,7 @@ def register(sub, parser_class, formatter_class) -> None:
     cb.add_argument("--layout", metavar="TOML", help="marker layout (default: the MuJoCo twin's)")
     cb.add_argument("--dpi", type=int, default=300, metavar="N", help="print resolution (default 300)")
     cb.set_defaults(func=cmd_camera_board)
-    cr = csub.add_parser("render", help="rendered test frames of the MuJoCo twin or of the board (offscreen)",
-                         epilog=EXAMPLES["camera"], formatter_class=formatter_class)
-    what = cr.add_mutually_exclusive_group(required=True)
-    what.add_argument("--markers", action="store_true",
-                      help="the hand with tags from the tracking camera at random reachable states "
-                      "(frame 0 the reset grasp); writes truth.jsonl")
-    what.add_argument("--board", metavar="SPEC", help="the ChArUco board at random poses")
-    cr.add_argument("--poses", type=int, default=20, metavar="N", help="frames (default 20)")
-    cr.add_argument("--out", required=True, metavar="DIR", help="new (or empty) folder for the frames, "
-                    "intrinsics.toml (the camera's true intrinsics) and truth.jsonl")
-    cr.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default 0)")
-    cr.add_argument("--config", metavar="FILE", help="planner config whose [plant.options] set the MuJoCo hand")
-    cr.set_defaults(func=cmd_camera_render)
-    c.set_defaults(func=cmd_camera_render, camera_action=None)
+    c.set_defaults(func=cmd_camera, camera_action=None)
 
 
 # ----------------------------------------------------------------------------- shared checks
@@ -310,13 +297,24 @@ def markers_sheet(cv2, layout, px_m: float) -> np.ndarray:
     return np.concatenate(tiles, axis=1)
 
 
-# ----------------------------------------------------------------------------- camera render
+# ----------------------------------------------------------------------------- render --markers / --board
 
 
-def cmd_camera_render(args) -> int:
-    if getattr(args, "camera_action", None) != "render":
-        raise ConfigError("camera", getattr(args, "camera_action", None), "needs an action: calibrate, board or render")
-    return render_frames(args)
+def cmd_camera(args) -> int:
+    raise ConfigError("camera", getattr(args, "camera_action", None), "needs an action: calibrate or board")
+
+
+def add_render_args(r) -> None:
+    """``render --markers | --board SPEC --poses N [--seed S]`` (``--out`` is then a folder)."""
+    what = r.add_mutually_exclusive_group()
+    what.add_argument("--markers", action="store_true",
+                      help="frames of the hand with tags from the tracking camera at --poses random reachable "
+                      "states (frame 0 the reset grasp) into the folder --out, with truth.jsonl and intrinsics.toml "
+                      "(pip extra vision)")
+    what.add_argument("--board", metavar="SPEC", help="frames of the ChArUco board SPEC at --poses random poses into "
+                      "the folder --out, with intrinsics.toml (pip extra vision)")
+    r.add_argument("--poses", type=int, default=20, metavar="N", help="frames for --markers or --board (default 20)")
+    r.add_argument("--seed", type=int, default=0, metavar="S", help="seed for --markers or --board (default 0)")
 
 
 def render_frames(args) -> int:
@@ -333,7 +331,8 @@ def render_frames(args) -> int:
     if args.seed < 0:
         raise ConfigError("--seed", args.seed, "must be >= 0")
     board = BoardSpec.parse(args.board) if args.board is not None else None
-    from .mujoco import _load, choose_gl
+    from ..cliutil import load_config_args
+    from ..plants.mujoco.render import choose_gl
 
     choose_gl()  # before MuJoCo is imported
     from ..plants.mujoco.markers import BoardScene, MarkerScene, TrackingCamera, board_frames, marker_frames
@@ -352,7 +351,7 @@ def render_frames(args) -> int:
             from ..plants.mujoco.plant import MujocoPlant
             from dataclasses import replace
 
-            cfg = _load(args, kind="mujoco")
+            cfg = load_config_args(args, kind="mujoco")
             plant = MujocoPlant.from_config(cfg.replace(plant=replace(cfg.plant, noise_sd=0.0)), seed=args.seed)
             scene = MarkerScene(plant, DEFAULT_LAYOUT, camera)
             truth = []

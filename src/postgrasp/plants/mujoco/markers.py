@@ -12,7 +12,7 @@ tracking camera (copying the plant's ``qpos``): the plant itself is the unchange
 in front of the same camera, for camera calibration against the true intrinsics.
 
 MuJoCo and OpenCV (for the tag and board images) are imported inside the functions.  Call
-:func:`~postgrasp.commands.mujoco.choose_gl` before MuJoCo is first imported.
+:func:`~postgrasp.plants.mujoco.render.choose_gl` before MuJoCo is first imported.
 """
 
 from __future__ import annotations
