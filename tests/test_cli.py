@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import pytest
+from extras import needs
 
 from postgrasp.cli import main
 from postgrasp.io import dump_config
@@ -107,14 +108,16 @@ def test_help_everywhere(capsys):
 
 
 @pytest.mark.slow
-def test_reproduce_same_numbers_for_any_executor(tmp_path):
+@pytest.mark.parametrize("executor", [pytest.param(["--workers", "2"], id="local"),
+                                      pytest.param(["--executor", "ray", "--workers", "2"], id="ray", marks=needs.ray)])
+def test_reproduce_same_numbers_for_any_executor(tmp_path, executor):
     docs = []
-    for extra in ([], ["--workers", "2"], ["--executor", "ray", "--workers", "2"]):
+    for extra in ([], executor):
         out = tmp_path / ("o" + "".join(extra))
         p = run("reproduce", "--repeats", "2", "--trials", "4", "--quiet", "--out", str(out), *extra)
         assert p.returncode == 0, p.stderr
         docs.append(json.loads((out / "results.json").read_text()))
-    assert docs[0] == docs[1] == docs[2]
+    assert docs[0] == docs[1]
 
 
 def test_simulate_writes_an_mcap_log_that_log_summary_reads(tmp_path):

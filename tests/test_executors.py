@@ -80,10 +80,10 @@ def test_store_ignores_a_cut_line_and_rejects_another_run(tmp_path, specs):
 def test_bad_executor_options(specs):
     with pytest.raises(pg.ConfigError) as e:
         run_specs(specs, executor="dask")
-    assert e.value.field == "--executor"
+    assert isinstance(e.value, pg.InputError) and e.value.field == "executor"  # the CLI says --executor
     with pytest.raises(pg.ConfigError) as e:
         run_specs(specs, workers=0)
-    assert e.value.field == "--workers"
+    assert e.value.field == "workers"
 
 
 def _cli(*args):

@@ -12,8 +12,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from extras import needs, require
+from servo_emulator import ServoEmulator, example_hand_dict, free_udp_port, start_positions
+from servo_emulator import hang_guard  # noqa: F401 (autouse)
+
 from postgrasp.hardware import PoseRejected
+from postgrasp.hardware.config import hand_config_from_dict
 from postgrasp.hardware.pose import PoseValidator, UdpPoseSender, UdpPoseSource
+from postgrasp.hardware.runtime import Runtime, make_io
 
 
 def _v(**kw):
@@ -124,13 +130,6 @@ def test_validator_never_lets_a_bad_reading_through(readings):
 
 # ----------------------------------------------------------------------------- the loop-level property
 
-pytest.importorskip("dynamixel_sdk")
-
-from servo_emulator import ServoEmulator, example_hand_dict, free_udp_port, start_positions  # noqa: E402
-from servo_emulator import hang_guard  # noqa: E402, F401 (autouse)
-
-from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
-from postgrasp.hardware.runtime import Runtime, make_io  # noqa: E402
 
 _pose_values = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
@@ -141,12 +140,14 @@ _pose_values = st.one_of(
 
 @pytest.fixture(scope="module")
 def loop_bench():
+    require("dynamixel")
     emu = ServoEmulator([1, 2, 3, 4, 5], seed=1).start()
     yield emu
     emu.stop()
 
 
 @pytest.mark.slow
+@needs.dynamixel
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(stream=st.lists(st.lists(_pose_values, min_size=2, max_size=2), min_size=1, max_size=12),
        target=st.lists(st.floats(min_value=-60, max_value=60), min_size=2, max_size=2))

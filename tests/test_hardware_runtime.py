@@ -11,15 +11,13 @@ import time
 
 import numpy as np
 import pytest
+from extras import require
+from servo_emulator import Rig, ServoEmulator, example_hand_dict, free_udp_port, start_positions
+from servo_emulator import hang_guard  # noqa: F401 (autouse)
 
-pytest.importorskip("dynamixel_sdk")
-
-from servo_emulator import Rig, ServoEmulator, example_hand_dict, free_udp_port, start_positions  # noqa: E402
-from servo_emulator import hang_guard  # noqa: E402, F401 (autouse)
-
-from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
-from postgrasp.hardware.runtime import Runtime, make_io  # noqa: E402
-from postgrasp.plants import TablePlant  # noqa: E402
+from postgrasp.hardware.config import hand_config_from_dict
+from postgrasp.hardware.runtime import Runtime, make_io
+from postgrasp.plants import TablePlant
 
 IDS = [1, 2, 3, 4, 5]
 
@@ -65,6 +63,9 @@ class Bench:
 
 @pytest.fixture
 def bench(tmp_path):
+    """A Bench factory: the real SDK on the emulator, logging to MCAP (the tests without it need no extra)."""
+    require("dynamixel")
+    require("mcap")
     made = []
 
     def make(**kw):

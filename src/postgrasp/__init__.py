@@ -5,13 +5,14 @@ Finite-action-set receding-horizon planning of motor references (Hu & Li).
 
 from .costs import TERM_NAMES
 from .episode import Episode, run_episode, run_episodes
-from .errors import ConfigError, InfeasibleError, PlantError, PostgraspError, SearchError
+from .errors import ConfigError, InfeasibleError, InputError, PlantError, PostgraspError, SearchError
 from .metrics import Metrics, episode_metrics
 from .planner import Plan, Planner
 from .plants import Observation, Plant, TablePlant
 from .presets import paper_config, preset
 from .problem import ActionSet, Config, CostWeights, EffectTable, GraspFloor, MotorRange, PlantSpec, Task
 
+#: The version, in this one place (pyproject.toml reads it from here).
 __version__ = "0.1.0"
 
 __all__ = [
@@ -23,6 +24,7 @@ __all__ = [
     "Episode",
     "GraspFloor",
     "InfeasibleError",
+    "InputError",
     "Metrics",
     "MotorRange",
     "Observation",

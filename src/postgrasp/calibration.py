@@ -34,8 +34,8 @@ import numpy as np
 
 from . import calibration_config, calibration_report
 from .adapt import OnlineEffectTable
-from .errors import ConfigError, PlantError
-from .plants.base import Plant
+from .errors import ConfigError, InputError, PlantError
+from .plants.base import Plant, StatefulPlant
 from .problem import Config, EffectTable, GraspFloor
 
 __all__ = ["CalibrationResult", "calibrate", "OnlineEffectTable", "MAD_SCALE"]
@@ -174,9 +174,9 @@ def calibrate(
     CalibrationResult
     """
     if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
-        raise ConfigError("starts", starts, "must be an integer >= 1")
+        raise InputError("starts", starts, "must be an integer >= 1")
     if isinstance(walk, bool) or not isinstance(walk, (int, np.integer)) or walk < 0:
-        raise ConfigError("walk", walk, "must be an integer >= 0")
+        raise InputError("walk", walk, "must be an integer >= 0")
     t0 = time.perf_counter()
     incr = cfg.actions.increments
     A, D = cfg.actions.n_actions, cfg.n_axes
@@ -189,7 +189,7 @@ def calibrate(
     kept = np.zeros(A, dtype=int)
     probes = np.zeros(A, dtype=int)
     timeouts = np.zeros(A, dtype=int)
-    snap = hasattr(plant, "save_state") and hasattr(plant, "restore_state")
+    snap = isinstance(plant, StatefulPlant)
     plant_seed = int(plant_seeds.generate_state(1)[0])
     obs0 = plant.reset(seed=plant_seed)
     motors0 = np.asarray(obs0.motors, dtype=float)

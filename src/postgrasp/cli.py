@@ -23,7 +23,7 @@ import numpy as np
 from .cliutil import Progress, add_executor_args, check_executor_args, interrupted_message, load_config_args
 from .cliutil import check_output_path as _check_output_path
 from .cliutil import write_atomic as _write_atomic
-from .errors import ConfigError, PostgraspError
+from .errors import ConfigError, InputError, PostgraspError
 
 EXAMPLES = {
     "reproduce": """examples:
@@ -165,7 +165,7 @@ def cmd_reproduce(args) -> int:
         raise ConfigError("--trials", args.trials, "must be >= 1")
     if args.seed < 0:
         raise ConfigError("--seed", args.seed, "must be >= 0")
-    from .problem import SEARCH_METHODS
+    from .search import SEARCH_METHODS
 
     if args.search not in SEARCH_METHODS:
         raise ConfigError("--search", args.search, f"must be one of {', '.join(SEARCH_METHODS)}")
@@ -322,6 +322,23 @@ def cmd_config(args) -> int:
 COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "config": cmd_config}
 
 
+#: Library call parameters that commands pass on from a flag: an InputError naming one is
+#: reported with the flag (library errors never name flags).
+FLAGS = {"store": "--out", "executor": "--executor", "workers": "--workers", "log": "--log", "csv": "--csv"}
+#: Phrases of library messages that refer to a call parameter, and the flag to say instead.
+PHRASES = {"fresh=True": "--fresh", "the target argument": "--target"}
+
+
+def as_flags(exc: PostgraspError) -> str:
+    """The one-line message of ``exc``, with call parameters named by their flags."""
+    text = str(exc)
+    if isinstance(exc, InputError) and exc.field in FLAGS:
+        text = str(ConfigError(FLAGS[exc.field], exc.value, exc.reason))
+    for phrase, flag in PHRASES.items():
+        text = text.replace(phrase, flag)
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -332,7 +349,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return func(args)
     except PostgraspError as exc:
-        print(f"postgrasp {args.command}: error: {exc}", file=sys.stderr)
+        print(f"postgrasp {args.command}: error: {as_flags(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"postgrasp {args.command}: interrupted", file=sys.stderr)

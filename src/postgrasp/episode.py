@@ -9,7 +9,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .costs import TERM_NAMES
-from .errors import PlantError
+from .errors import InputError, PlantError
 from .planner import Plan, Planner
 from .plants.base import Plant, SeedLike
 from .problem import check_pose
@@ -124,7 +124,7 @@ def run_episodes(
         its table changes.
     """
     if online is not None and len(plants) != 1:
-        raise ValueError("online updating runs one episode at a time")
+        raise InputError("plants", len(plants), "online updating runs one episode at a time")
     cfg = planner.cfg
     runs = [_Run(check_pose("target", t, cfg.n_axes)) for t in targets]
     seeds = [None] * len(runs) if seeds is None else list(seeds)

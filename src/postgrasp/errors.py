@@ -2,6 +2,12 @@
 
 Every error the library raises on purpose derives from :class:`PostgraspError`.
 The CLI turns each into one line on stderr and exit code 2.
+
+:class:`ConfigError` is a bad value in a config (a file, a preset, a problem
+noun); :class:`InputError` a bad argument of a library call.  Both name the
+field (a config field's dotted name, or the call's parameter name) and the
+value.  Library errors never name a command-line flag: the CLI maps parameter
+names to its flags (``postgrasp.cli.FLAGS``).
 """
 
 from __future__ import annotations
@@ -9,6 +15,7 @@ from __future__ import annotations
 __all__ = [
     "PostgraspError",
     "ConfigError",
+    "InputError",
     "InfeasibleError",
     "SearchError",
     "PlantError",
@@ -37,6 +44,15 @@ class ConfigError(PostgraspError, ValueError):
         self.value = value
         self.reason = reason
         super().__init__(f"{field} = {_short(value)}: {reason}")
+
+
+class InputError(ConfigError):
+    """An argument of a library call is invalid (a bad call, not a bad config file).
+
+    Same parameters as :class:`ConfigError`, with ``field`` the parameter's
+    name (e.g. ``"workers"``).  It derives from :class:`ConfigError` so that
+    code catching ``ConfigError`` for bad call arguments keeps working.
+    """
 
 
 class InfeasibleError(PostgraspError):

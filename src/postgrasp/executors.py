@@ -23,7 +23,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-from .errors import ConfigError
+from .errors import InputError
 from .trials import TrialResult, TrialSpec, chunk_key, run_chunk, spec_key
 
 __all__ = ["EXECUTORS", "TrialStore", "chunks_of", "run_specs", "signature"]
@@ -69,12 +69,12 @@ class TrialStore:
         try:
             head = json.loads(lines[0])
         except (json.JSONDecodeError, IndexError):
-            raise ConfigError("--out", str(self.path.parent), f"{self.path.name} is not a postgrasp trial store") from None
+            raise InputError("store", str(self.path.parent), f"{self.path.name} is not a postgrasp trial store") from None
         if head.get("signature") != self.sig:
-            raise ConfigError(
-                "--out",
+            raise InputError(
+                "store",
                 str(self.path.parent),
-                f"{self.path.name} holds trials of a different run; use another --out, or --fresh to start over",
+                f"{self.path.name} holds trials of a different run; use another folder, or fresh=True to start over",
             )
         for line in lines[1:]:
             if not line:
@@ -130,9 +130,9 @@ def run_specs(
         Where finished trials are written as they finish (and read from on resume).
     """
     if executor not in EXECUTORS:
-        raise ConfigError("--executor", executor, f"must be one of {', '.join(EXECUTORS)}")
+        raise InputError("executor", executor, f"must be one of {', '.join(EXECUTORS)}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ConfigError("--workers", workers, "must be an integer >= 1")
+        raise InputError("workers", workers, "must be an integer >= 1")
     done: dict[int, dict] = dict(store.done) if store is not None else {}
     todo = [i for i in range(len(specs)) if i not in done]
     # Larger chunks amortise the per-task cost of a pool or of Ray; chunking never changes a result.
@@ -178,7 +178,7 @@ def _run_ray(specs, chunks, workers, address, finished) -> None:
     try:
         import ray
     except ModuleNotFoundError:
-        raise ConfigError("--executor", "ray", "needs the ray extra: pip install 'postgrasp[ray]'") from None
+        raise InputError("executor", "ray", "needs the ray extra: pip install 'postgrasp[ray]'") from None
     started = False
     if not ray.is_initialized():
         kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)

@@ -1,10 +1,16 @@
-"""The paper's settings (Table 1 and Section 2.3) as ready configs, and its reference results (Tables 2, 3)."""
+"""The paper's settings (Table 1 and Section 2.3) as ready configs, and its reference results (Tables 2, 3).
+
+The problem's dataclass defaults are the paper's values (step δ, motor range
+and margin, weights λ, thresholds, step limit, plant noise; see
+:mod:`postgrasp.problem`); what is specific to the paper's hand is here: σ, μ,
+the motor names and the support motors with their closure floors.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, InputError
 from .problem import ActionSet, Config, CostWeights, EffectTable, GraspFloor, MotorRange, PlantSpec, Task
 
 __all__ = [
@@ -96,20 +102,19 @@ def paper_config(task: str = "2d", horizon: int = 3) -> Config:
     Config
     """
     if task not in ("2d", "tilt"):
-        raise ConfigError("task", task, 'must be "2d" or "tilt"')
+        raise InputError("task", task, 'must be "2d" or "tilt"')
     two = task == "2d"
     mu = PAPER_MU if two else PAPER_MU[:, :1]
     axes = ("tilt", "rotation") if two else ("tilt",)
     return Config(
-        actions=ActionSet(PAPER_SIGMA, step=3.0, names=tuple(f"a{i}" for i in range(11)), motors=MOTORS),
+        actions=ActionSet(PAPER_SIGMA, motors=MOTORS),
         effects=EffectTable(mu, axes=axes),
-        motors=MotorRange(lower=0.0, upper=90.0, initial=np.full(5, 45.0), margin=3.0),
-        weights=CostWeights(pose=1.0, magnitude=0.05, limit=50.0, stability=10.0, switching=0.1),
-        task=Task(initial_pose=np.zeros(len(axes)), threshold=1.5 if two else 1.0, max_steps=50),
+        motors=MotorRange(initial=MotorRange.default_initial(len(MOTORS))),
+        weights=CostWeights(),
+        task=Task(initial_pose=Task.default_initial_pose(len(axes)), threshold=Task.default_threshold(len(axes))),
         grasp=GraspFloor(support=(3, 4), floor=np.array([45.0, 45.0])),
         horizon=horizon,
-        search="auto",
-        plant=PlantSpec(kind="table", effect_error=0.1, noise_sd=0.1),
+        plant=PlantSpec(),
         name=f"paper-{task}",
     )
 

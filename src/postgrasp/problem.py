@@ -6,14 +6,30 @@ config file) and the value.  Angles are in degrees.
 
 Shapes: ``sigma`` is (A, M) for A actions over M motors, ``mu`` is (A, D) for
 D pose axes.
+
+The field defaults are the paper's values (Table 1, Section 2.3); a config
+file's defaults are these same defaults (:mod:`postgrasp.io.config` reads
+them from the fields), and :func:`postgrasp.presets.paper_config` adds only
+what is specific to the paper's hand.  Defaults that depend on the problem's
+size are class methods: :meth:`MotorRange.default_initial`,
+:meth:`Task.default_threshold`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
+from typing import ClassVar
+
 import numpy as np
 
 from .errors import ConfigError
+from .validation import array as _array
+from .validation import choice as _choice
+from .validation import is_numeric as _is_numeric
+from .validation import names as _names
+from .validation import number as _number
+from .validation import pose as check_pose
+from .validation import tolist as _tolist
 
 __all__ = [
     "ActionSet",
@@ -25,58 +41,6 @@ __all__ = [
     "PlantSpec",
     "Config",
 ]
-
-
-# ----------------------------------------------------------------------------- helpers
-
-
-def _float(name: str, value: object, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(name, value, "must be a number")
-    out = float(value)
-    if not np.isfinite(out):
-        raise ConfigError(name, value, "must be finite")
-    if positive and out <= 0:
-        raise ConfigError(name, value, "must be > 0")
-    if nonneg and out < 0:
-        raise ConfigError(name, value, "must be >= 0")
-    return out
-
-
-def _int(name: str, value: object, *, minimum: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigError(name, value, "must be an integer")
-    out = int(value)
-    if minimum is not None and out < minimum:
-        raise ConfigError(name, value, f"must be >= {minimum}")
-    return out
-
-
-def _matrix(name: str, value: object, ndim: int) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(name, value, f"must be a {ndim}-D array of numbers") from None
-    if arr.ndim != ndim or arr.size == 0:
-        shape = "a non-empty list" if ndim == 1 else "a non-empty list of equal-length rows"
-        raise ConfigError(name, value, f"must be {shape} (got shape {arr.shape})")
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(name, value, "must contain only finite numbers")
-    arr.setflags(write=False)
-    return arr
-
-
-def _names(name: str, value: object, count: int, default_prefix: str) -> tuple[str, ...]:
-    if value is None:
-        return tuple(f"{default_prefix}{i}" for i in range(count))
-    if isinstance(value, str) or not all(isinstance(v, str) for v in value):  # type: ignore[union-attr]
-        raise ConfigError(name, value, "must be a list of strings")
-    names = tuple(value)  # type: ignore[arg-type]
-    if len(names) != count:
-        raise ConfigError(name, value, f"must have {count} entries (got {len(names)})")
-    if len(set(names)) != len(names):
-        raise ConfigError(name, value, "must not repeat a name")
-    return names
 
 
 # ----------------------------------------------------------------------------- nouns
@@ -105,9 +69,9 @@ class ActionSet:
     motors: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
-        sigma = _matrix("actions.sigma", self.sigma, 2)
+        sigma = _array("actions.sigma", self.sigma, 2)
         object.__setattr__(self, "sigma", sigma)
-        object.__setattr__(self, "step", _float("actions.step", self.step, positive=True))
+        object.__setattr__(self, "step", _number("actions.step", self.step, positive=True))
         object.__setattr__(self, "names", _names("actions.names", self.names, sigma.shape[0], "a"))
         object.__setattr__(self, "motors", _names("actions.motors", self.motors, sigma.shape[1], "m"))
 
@@ -168,13 +132,13 @@ class EffectTable:
     reference: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        mu = _matrix("effects.mu", self.mu, 2)
+        mu = _array("effects.mu", self.mu, 2)
         object.__setattr__(self, "mu", mu)
         default = {1: ("tilt",), 2: ("tilt", "rotation"), 3: ("tilt", "rotation", "twist")}
         axes = self.axes if self.axes is not None else default.get(mu.shape[1])
         object.__setattr__(self, "axes", _names("effects.axes", axes, mu.shape[1], "s"))
         if self.jacobian is not None:
-            jac = _matrix("effects.jacobian", self.jacobian, 3)
+            jac = _array("effects.jacobian", self.jacobian, 3)
             if jac.shape[:2] != mu.shape:
                 raise ConfigError(
                     "effects.jacobian", _tolist(self.jacobian),
@@ -182,7 +146,7 @@ class EffectTable:
                 )
             if self.reference is None:
                 raise ConfigError("effects.reference", None, "is required with effects.jacobian")
-            ref = _matrix("effects.reference", self.reference, 1)
+            ref = _array("effects.reference", self.reference, 1)
             if ref.shape[0] != jac.shape[2]:
                 raise ConfigError("effects.reference", _tolist(self.reference), f"must have {jac.shape[2]} entries")
             object.__setattr__(self, "jacobian", jac)
@@ -240,21 +204,29 @@ class MotorRange:
 
     lower: float = 0.0
     upper: float = 90.0
-    initial: np.ndarray = field(default_factory=lambda: np.full(5, 45.0))
+    initial: np.ndarray = field(default_factory=lambda: MotorRange.default_initial(5))
     margin: float = 3.0
 
+    #: The initial reference of every motor by default (degrees): the middle of the paper's range.
+    INITIAL: ClassVar[float] = 45.0
+
+    @classmethod
+    def default_initial(cls, n_motors: int) -> np.ndarray:
+        """The default initial references of ``n_motors`` motors, shape (n_motors,)."""
+        return np.full(n_motors, cls.INITIAL)
+
     def __post_init__(self) -> None:
-        lower = _float("motors.lower", self.lower)
-        upper = _float("motors.upper", self.upper)
+        lower = _number("motors.lower", self.lower)
+        upper = _number("motors.upper", self.upper)
         if not lower < upper:
             raise ConfigError("motors.upper", self.upper, f"must be greater than motors.lower = {lower:g}")
-        initial = _matrix("motors.initial", self.initial, 1)
+        initial = _array("motors.initial", self.initial, 1)
         bad = np.flatnonzero((initial < lower) | (initial > upper))
         if bad.size:
             raise ConfigError(
                 f"motors.initial[{bad[0]}]", float(initial[bad[0]]), f"must lie in [{lower:g}, {upper:g}]"
             )
-        margin = _float("motors.margin", self.margin, positive=True)
+        margin = _number("motors.margin", self.margin, positive=True)
         if margin > (upper - lower) / 2:
             raise ConfigError("motors.margin", self.margin, "must be at most half the motor range")
         object.__setattr__(self, "lower", lower)
@@ -335,7 +307,7 @@ class GraspFloor:
         if not isinstance(self.margin_key, str) or not self.margin_key:
             raise ConfigError("grasp.margin_key", self.margin_key, "must be a non-empty string")
         self._check_margin()
-        support = tuple(_int("grasp.support", s, minimum=0) for s in self.support)
+        support = tuple(_number("grasp.support", s, integer=True, lo=0) for s in self.support)
         if len(set(support)) != len(support):
             raise ConfigError("grasp.support", list(self.support), "must not repeat a motor")
         floor = np.array(self.floor, dtype=float).reshape(-1)
@@ -373,8 +345,8 @@ class CostWeights:
     switching: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("pose", "magnitude", "limit", "stability", "switching"):
-            object.__setattr__(self, name, _float(f"weights.{name}", getattr(self, name), nonneg=True))
+        for f in fields(self):
+            object.__setattr__(self, f.name, _number(f"weights.{f.name}", getattr(self, f.name), nonneg=True))
 
 
 @dataclass(frozen=True, eq=False)
@@ -401,13 +373,23 @@ class Task:
     Q: np.ndarray | None = None
     target: np.ndarray | None = None
 
+    @classmethod
+    def default_threshold(cls, n_axes: int) -> float:
+        """The paper's stop threshold for D pose axes: the field default (1.0°) for one, 1.5° for more."""
+        return cls.threshold if n_axes == 1 else 1.5
+
+    @classmethod
+    def default_initial_pose(cls, n_axes: int) -> np.ndarray:
+        """The default start pose s₀ of D pose axes: zero, shape (D,)."""
+        return np.zeros(n_axes)
+
     def __post_init__(self) -> None:
-        s0 = _matrix("task.initial_pose", self.initial_pose, 1)
+        s0 = _array("task.initial_pose", self.initial_pose, 1)
         d = s0.shape[0]
         object.__setattr__(self, "initial_pose", s0)
-        object.__setattr__(self, "threshold", _float("task.threshold", self.threshold, positive=True))
-        object.__setattr__(self, "max_steps", _int("task.max_steps", self.max_steps, minimum=0))
-        Q = np.eye(d) if self.Q is None else _matrix("task.Q", self.Q, 2)
+        object.__setattr__(self, "threshold", _number("task.threshold", self.threshold, positive=True))
+        object.__setattr__(self, "max_steps", _number("task.max_steps", self.max_steps, integer=True, lo=0))
+        Q = np.eye(d) if self.Q is None else _array("task.Q", self.Q, 2)
         if Q.shape != (d, d):
             raise ConfigError("task.Q", _tolist(self.Q), f"must be {d}x{d}, one row per pose axis")
         if not np.allclose(Q, Q.T):
@@ -445,17 +427,12 @@ class PlantSpec:
     options: dict = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
-        if self.kind not in PLANT_KINDS:
-            raise ConfigError("plant.kind", self.kind, f"must be one of {', '.join(PLANT_KINDS)}")
-        object.__setattr__(self, "effect_error", _float("plant.effect_error", self.effect_error, nonneg=True))
-        object.__setattr__(self, "noise_sd", _float("plant.noise_sd", self.noise_sd, nonneg=True))
+        _choice("plant.kind", self.kind)  # the kinds are registered by postgrasp.plants
+        object.__setattr__(self, "effect_error", _number("plant.effect_error", self.effect_error, nonneg=True))
+        object.__setattr__(self, "noise_sd", _number("plant.noise_sd", self.noise_sd, nonneg=True))
         if not isinstance(self.options, dict):
             raise ConfigError("plant.options", self.options, "must be a table")
         object.__setattr__(self, "options", dict(self.options))
-
-
-PLANT_KINDS = ("table", "mujoco")
-SEARCH_METHODS = ("auto", "exhaustive", "branch_and_bound", "dp")
 
 
 @dataclass(frozen=True, eq=False)
@@ -478,9 +455,8 @@ class Config:
     name: str = "custom"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "horizon", _int("planner.horizon", self.horizon, minimum=1))
-        if self.search not in SEARCH_METHODS:
-            raise ConfigError("planner.search", self.search, f"must be one of {', '.join(SEARCH_METHODS)}")
+        object.__setattr__(self, "horizon", _number("planner.horizon", self.horizon, integer=True, lo=1))
+        _choice("planner.search", self.search)  # the methods are registered by postgrasp.search.registry
         A, M = self.actions.sigma.shape
         if self.effects.n_actions != A:
             raise ConfigError(
@@ -524,30 +500,3 @@ class Config:
     def replace(self, **changes: object) -> "Config":
         """A copy with some fields replaced (validated again)."""
         return replace(self, **changes)  # type: ignore[arg-type]
-
-
-def check_pose(name: str, value: object, dim: int) -> np.ndarray:
-    """Validate a pose-like vector of length ``dim`` and return it as float64."""
-    try:
-        arr = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ConfigError(name, value, "must be a list of numbers") from None
-    if arr.shape != (dim,):
-        raise ConfigError(name, _tolist(value), f"must have {dim} entries, one per pose axis (got {arr.size})")
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(name, _tolist(value), "must contain only finite numbers")
-    return arr
-
-
-def _is_numeric(value: object) -> bool:
-    try:
-        np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        return False
-    return True
-
-
-def _tolist(value: object) -> object:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return value

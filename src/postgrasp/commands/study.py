@@ -59,7 +59,7 @@ def cmd_study_horizon(args) -> int:
     from ..executors import TrialStore, run_specs
     from ..io.results import horizon_study_markdown
     from ..plots import horizon_study_png
-    from ..problem import SEARCH_METHODS
+    from ..search import SEARCH_METHODS
     from ..studies import horizon_specs, horizon_summary, measure_latency
     from ..trials import paper_trial_config, planner_for
 

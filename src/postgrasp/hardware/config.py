@@ -16,15 +16,17 @@ planner's motor references; ticks exist only inside the motor back-end.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..problem import Config
+from ..io.config import PLANNER_KEYS, config_from_dict, load_config, read_text
+from ..presets import preset
+from ..validation import defaults, document, keys, number, parse_toml, pose, section, string
 
 __all__ = [
     "ServoSpec",
@@ -46,63 +48,7 @@ OPERATING_MODES = {"current_position": 5, "position": 3}
 #: Position range of X-series servos in (single-turn) position and current-based position modes.
 SERVO_TICK_RANGE = (0, 4095)
 
-_SCHEMA: dict[str, tuple[str, ...]] = {
-    "hand": ("name",),
-    "planner": ("preset", "file", "config", "horizon", "search"),
-    "motors": (
-        "backend", "port", "baudrate", "protocol", "operating_mode", "current_limit_ma", "current_unit_ma",
-        "retries", "reconnect_attempts", "reconnect_delay_ms", "latency_timer_ms", "servo",
-    ),
-    "servo": ("name", "id", "direction", "zero_ticks", "deg_per_tick", "min_ticks", "max_ticks"),
-    "pose_source": ("kind", "host", "port", "max_age_ms", "max_jump_deg", "max_abs_deg"),
-    "safety": (
-        "watchdog_ms", "decision_deadline_ms", "max_deadline_misses", "torque_on_exit",
-        "settle_tolerance_deg", "max_goal_resends",
-    ),
-    "runtime": ("wait", "period_ms", "settle_timeout_ms", "poll_ms", "target", "seed", "max_steps"),
-}
 _REQUIRED_SECTIONS = ("planner", "motors", "pose_source")
-
-
-# ----------------------------------------------------------------------------- value checks
-
-
-def _num(name: str, value: Any, *, positive=False, nonneg=False, integer=False, lo=None, hi=None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(name, value, "must be an integer" if integer else "must be a number")
-    if integer and not isinstance(value, int):
-        raise ConfigError(name, value, "must be an integer")
-    if not math.isfinite(value):
-        raise ConfigError(name, value, "must be finite")
-    if positive and value <= 0:
-        raise ConfigError(name, value, "must be > 0")
-    if nonneg and value < 0:
-        raise ConfigError(name, value, "must be >= 0")
-    if lo is not None and value < lo:
-        raise ConfigError(name, value, f"must be >= {lo}")
-    if hi is not None and value > hi:
-        raise ConfigError(name, value, f"must be <= {hi}")
-    return value
-
-
-def _str(name: str, value: Any, choices: tuple[str, ...] | None = None) -> str:
-    if not isinstance(value, str):
-        raise ConfigError(name, value, "must be a string")
-    if choices is not None and value not in choices:
-        raise ConfigError(name, value, f"unknown value (known: {', '.join(choices)})")
-    return value
-
-
-def _table(data: dict, name: str, dotted: str | None = None) -> dict:
-    sec = data.get(name, {})
-    dotted = dotted or name
-    if not isinstance(sec, dict):
-        raise ConfigError(dotted, sec, f"must be a table ([{dotted}])")
-    known = _SCHEMA[name]
-    for key in sec:
-        if key not in known:
-            raise ConfigError(f"{dotted}.{key}", sec[key], f"unknown key (known: {', '.join(known)})")
-    return sec
 
 
 # ----------------------------------------------------------------------------- the nouns
@@ -140,11 +86,11 @@ class ServoSpec:
     def deg_to_ticks(self, deg: float) -> int:
         """Goal ticks of a reference in degrees, rounded and clamped to ``[min_ticks, max_ticks]``.
 
-        Raises ValueError for a non-finite reference (there is no safe goal for it).
+        Raises InputError (a ValueError) for a non-finite reference (there is no safe goal for it).
         """
         x = self.zero_ticks + self.direction * float(deg) / self.deg_per_tick
         if not math.isfinite(x):
-            raise ValueError(f"reference {deg!r}° of servo {self.name!r} is not finite")
+            raise InputError("deg", deg, f"reference of servo {self.name!r} is not finite")
         x = min(max(x, self.min_ticks), self.max_ticks)
         t = int(round(x))
         return min(max(t, self.min_ticks), self.max_ticks)
@@ -179,7 +125,7 @@ class MotorsSpec:
     reconnect_attempts: int = 2
     reconnect_delay_ms: float = 50.0
     latency_timer_ms: float = 16.0
-    servos: tuple[ServoSpec, ...] = ()
+    servos: tuple[ServoSpec, ...] = field(default=(), metadata={"key": "servo"})
 
 
 @dataclass(frozen=True)
@@ -283,39 +229,67 @@ class HandConfig:
 
 # ----------------------------------------------------------------------------- loading
 
+#: The sections of a hand config and their keys: the fields of the spec each one builds
+#: (``[planner]``: where the planning problem comes from, and the planner config's own keys).
+_SCHEMA: dict[str, tuple[str, ...]] = {
+    "hand": ("name",),
+    "planner": ("preset", "file", "config", *PLANNER_KEYS),
+    "motors": keys(MotorsSpec),
+    "servo": keys(ServoSpec),
+    "pose_source": keys(PoseSourceSpec),
+    "safety": keys(SafetySpec),
+    "runtime": keys(RuntimeSpec),
+}
+#: Keys a [[motors.servo]] table must give although its spec has a default (the calibration).
+_SERVO_REQUIRED = ("name", "id", "zero_ticks")
+
+
+def _table(data: dict, name: str, dotted: str | None = None) -> dict:
+    return section(data, name, _SCHEMA[name], dotted=dotted)
+
+
+class _Section:
+    """A section's checked values: ``sec(key, ...)`` is the given value, else the spec's default, checked."""
+
+    def __init__(self, sec: dict, spec: type, dotted: str):
+        self.sec = sec
+        self.defaults = defaults(spec)
+        self.dotted = dotted
+
+    def value(self, key: str) -> Any:
+        return self.sec[key] if key in self.sec else self.defaults[key]
+
+    def __call__(self, key: str, **rule: Any) -> Any:
+        """The value of ``key`` checked by :func:`~postgrasp.validation.number` with ``rule``."""
+        return number(f"{self.dotted}.{key}", self.value(key), **rule)
+
+    def string(self, key: str, known: tuple[str, ...] | None = None) -> str:
+        return string(f"{self.dotted}.{key}", self.value(key), known)
+
 
 def load_hand_config(path: str | Path) -> HandConfig:
     """Read and validate a hand config file (see the module docstring)."""
-    from ..io.config import read_text
-
     p = Path(path)
     return loads_hand_config(read_text(p), source=str(p), base=p.parent)
 
 
 def loads_hand_config(text: str, source: str = "<string>", base: str | Path = ".") -> HandConfig:
     """Parse and validate a hand config from TOML text; ``base`` resolves ``planner.file``."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("config", source, f"is not valid TOML ({exc})") from None
-    return hand_config_from_dict(data, source=source, base=base)
+    return hand_config_from_dict(parse_toml(text, source), source=source, base=base)
 
 
 def _planner(sec: dict, base: Path) -> Config:
-    from ..io.config import config_from_dict, load_config
-    from ..presets import preset
-
     given = [k for k in ("preset", "file", "config") if k in sec]
     if len(given) != 1:
         raise ConfigError("planner", sorted(sec), "needs exactly one of preset, file or config")
     key = given[0]
     if key == "preset":
         try:
-            cfg = preset(_str("planner.preset", sec["preset"]))
+            cfg = preset(string("planner.preset", sec["preset"]))
         except ConfigError as exc:
             raise ConfigError("planner.preset", exc.value, exc.reason) from None
     elif key == "file":
-        path = Path(_str("planner.file", sec["file"]))
+        path = Path(string("planner.file", sec["file"]))
         path = path if path.is_absolute() else base / path
         try:
             cfg = load_config(path)
@@ -328,11 +302,7 @@ def _planner(sec: dict, base: Path) -> Config:
             cfg = config_from_dict(sec["config"])
         except ConfigError as exc:
             raise ConfigError(f"planner.config.{exc.field}", exc.value, exc.reason) from None
-    changes = {}
-    if "horizon" in sec:
-        changes["horizon"] = sec["horizon"]
-    if "search" in sec:
-        changes["search"] = sec["search"]
+    changes = {k: sec[k] for k in PLANNER_KEYS if k in sec}
     if changes:
         try:
             cfg = cfg.replace(**changes)
@@ -352,26 +322,24 @@ def _servos(raw: Any, cfg: Config) -> tuple[ServoSpec, ...]:
         f = f"motors.servo[{i}]"
         if not isinstance(item, dict):
             raise ConfigError(f, item, "must be a table")
-        sec = _table({"servo": item}, "servo", f)
-        for key in ("name", "id", "zero_ticks"):
-            if key not in sec:
-                raise ConfigError(f"{f}.{key}", None, "is required")
-        name = _str(f"{f}.name", sec["name"])
+        sec = section({"servo": item}, "servo", _SCHEMA["servo"], dotted=f, required=_SERVO_REQUIRED)
+        v = _Section(sec, ServoSpec, f)
+        name = v.string("name")
         if name not in names:
             raise ConfigError(f"{f}.name", name, f"is not a planner motor (known: {', '.join(names)})")
         if name in by_name:
             raise ConfigError(f"{f}.name", name, "names a motor that already has a servo")
-        sid = int(_num(f"{f}.id", sec["id"], integer=True, lo=0, hi=252))
+        sid = v("id", integer=True, lo=0, hi=252)
         if sid in ids:
             raise ConfigError(f"{f}.id", sid, f"duplicate motor ID (also motors.servo[{ids[sid]}].id)")
         ids[sid] = i
-        direction = sec.get("direction", 1)
+        direction = v.value("direction")
         if direction not in (1, -1) or isinstance(direction, bool):
             raise ConfigError(f"{f}.direction", direction, "must be 1 or -1")
-        zero = float(_num(f"{f}.zero_ticks", sec["zero_ticks"]))
-        dpt = float(_num(f"{f}.deg_per_tick", sec.get("deg_per_tick", 360.0 / 4096), positive=True))
-        mn = int(_num(f"{f}.min_ticks", sec.get("min_ticks", lo_mod), integer=True))
-        mx = int(_num(f"{f}.max_ticks", sec.get("max_ticks", hi_mod), integer=True))
+        zero = v("zero_ticks")
+        dpt = v("deg_per_tick", positive=True)
+        mn = v("min_ticks", integer=True)
+        mx = v("max_ticks", integer=True)
         if not lo_mod <= mn <= hi_mod:
             raise ConfigError(f"{f}.min_ticks", mn, f"is outside the servo's range {lo_mod}..{hi_mod}")
         if not lo_mod <= mx <= hi_mod:
@@ -398,94 +366,86 @@ def _servos(raw: Any, cfg: Config) -> tuple[ServoSpec, ...]:
 
 
 def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path = ".") -> HandConfig:
-    """Build a validated :class:`HandConfig` from a parsed TOML document."""
-    if not isinstance(data, dict):
-        raise ConfigError("config", data, "must be a table")
-    sections = tuple(k for k in _SCHEMA if k != "servo")
-    for key in data:
-        if key not in sections:
-            raise ConfigError(key, data[key], f"unknown section (known: {', '.join(sections)})")
+    """Build a validated :class:`HandConfig` from a parsed TOML document.
+
+    A missing key takes the default of its spec's dataclass field.
+    """
+    document(data, tuple(k for k in _SCHEMA if k != "servo"))
     for key in _REQUIRED_SECTIONS:
         if key not in data:
             raise ConfigError(key, None, f"is required (a [{key}] section)")
     base = Path(base)
     hand = _table(data, "hand")
-    name = _str("hand.name", hand.get("name", "hand"))
+    name = string("hand.name", hand.get("name", "hand"))
     cfg = _planner(_table(data, "planner"), base)
 
     m = _table(data, "motors")
     if "backend" not in m:
         raise ConfigError("motors.backend", None, f"is required (one of {', '.join(BACKENDS)})")
-    backend = _str("motors.backend", m["backend"], BACKENDS)
+    backend = string("motors.backend", m["backend"], BACKENDS)
     servos = _servos(m.get("servo"), cfg) if backend == "dynamixel" else ()
     if backend == "plant" and "servo" in m:
         servos = _servos(m["servo"], cfg)
-    protocol = m.get("protocol", 2.0)
-    if protocol != 2.0 or isinstance(protocol, bool):
+    v = _Section(m, MotorsSpec, "motors")
+    protocol = v.value("protocol")
+    if protocol != MotorsSpec.protocol or isinstance(protocol, bool):
         raise ConfigError("motors.protocol", protocol, "only Protocol 2.0 is supported")
     motors = MotorsSpec(
         backend=backend,
-        port=_str("motors.port", m.get("port", "/dev/ttyUSB0")),
-        baudrate=int(_num("motors.baudrate", m.get("baudrate", 1_000_000), integer=True, positive=True)),
-        protocol=2.0,
-        operating_mode=_str("motors.operating_mode", m.get("operating_mode", "current_position"),
-                            tuple(OPERATING_MODES)),
-        current_limit_ma=float(_num("motors.current_limit_ma", m.get("current_limit_ma", 300.0), positive=True)),
-        current_unit_ma=float(_num("motors.current_unit_ma", m.get("current_unit_ma", 2.69), positive=True)),
-        retries=int(_num("motors.retries", m.get("retries", 2), integer=True, lo=0, hi=20)),
-        reconnect_attempts=int(_num("motors.reconnect_attempts", m.get("reconnect_attempts", 2),
-                                    integer=True, lo=0, hi=20)),
-        reconnect_delay_ms=float(_num("motors.reconnect_delay_ms", m.get("reconnect_delay_ms", 50.0), nonneg=True)),
-        latency_timer_ms=float(_num("motors.latency_timer_ms", m.get("latency_timer_ms", 16.0),
-                                    positive=True, hi=1000)),
+        port=v.string("port"),
+        baudrate=v("baudrate", integer=True, positive=True),
+        protocol=MotorsSpec.protocol,
+        operating_mode=v.string("operating_mode", tuple(OPERATING_MODES)),
+        current_limit_ma=v("current_limit_ma", positive=True),
+        current_unit_ma=v("current_unit_ma", positive=True),
+        retries=v("retries", integer=True, lo=0, hi=20),
+        reconnect_attempts=v("reconnect_attempts", integer=True, lo=0, hi=20),
+        reconnect_delay_ms=v("reconnect_delay_ms", nonneg=True),
+        latency_timer_ms=v("latency_timer_ms", positive=True, hi=1000),
         servos=servos,
     )
 
     ps = _table(data, "pose_source")
     if "kind" not in ps:
         raise ConfigError("pose_source.kind", None, f"is required (one of {', '.join(POSE_SOURCES)})")
-    kind = _str("pose_source.kind", ps["kind"], POSE_SOURCES)
-    host = _str("pose_source.host", ps.get("host", "127.0.0.1"))
+    v = _Section(ps, PoseSourceSpec, "pose_source")
+    kind = v.string("kind", POSE_SOURCES)
     pose_source = PoseSourceSpec(
         kind=kind,
-        host=host,
-        port=int(_num("pose_source.port", ps.get("port", 9870), integer=True, lo=0, hi=65535)),
-        max_age_ms=float(_num("pose_source.max_age_ms", ps.get("max_age_ms", 250.0), positive=True)),
-        max_jump_deg=float(_num("pose_source.max_jump_deg", ps.get("max_jump_deg", 10.0), positive=True)),
-        max_abs_deg=float(_num("pose_source.max_abs_deg", ps.get("max_abs_deg", 180.0), positive=True)),
+        host=v.string("host"),
+        port=v("port", integer=True, lo=0, hi=65535),
+        max_age_ms=v("max_age_ms", positive=True),
+        max_jump_deg=v("max_jump_deg", positive=True),
+        max_abs_deg=v("max_abs_deg", positive=True),
     )
     if kind == "plant" and backend != "plant":
         raise ConfigError("pose_source.kind", kind, 'a plant pose source needs motors.backend = "plant"')
 
-    s = _table(data, "safety")
+    v = _Section(_table(data, "safety"), SafetySpec, "safety")
     safety = SafetySpec(
-        watchdog_ms=float(_num("safety.watchdog_ms", s.get("watchdog_ms", 500.0), positive=True)),
-        decision_deadline_ms=float(_num("safety.decision_deadline_ms", s.get("decision_deadline_ms", 200.0),
-                                        positive=True)),
-        max_deadline_misses=int(_num("safety.max_deadline_misses", s.get("max_deadline_misses", 3),
-                                     integer=True, lo=1)),
-        torque_on_exit=_str("safety.torque_on_exit", s.get("torque_on_exit", "hold"), ("hold", "off")),
-        settle_tolerance_deg=float(_num("safety.settle_tolerance_deg", s.get("settle_tolerance_deg", 1.0),
-                                        positive=True)),
-        max_goal_resends=int(_num("safety.max_goal_resends", s.get("max_goal_resends", 3), integer=True, lo=0, hi=20)),
+        watchdog_ms=v("watchdog_ms", positive=True),
+        decision_deadline_ms=v("decision_deadline_ms", positive=True),
+        max_deadline_misses=v("max_deadline_misses", integer=True, lo=1),
+        torque_on_exit=v.string("torque_on_exit", ("hold", "off")),
+        settle_tolerance_deg=v("settle_tolerance_deg", positive=True),
+        max_goal_resends=v("max_goal_resends", integer=True, lo=0, hi=20),
     )
 
     r = _table(data, "runtime")
+    v = _Section(r, RuntimeSpec, "runtime")
     target = r.get("target")
     if target is not None:
-        from ..problem import check_pose
-
-        target = tuple(float(v) for v in check_pose("runtime.target", target, cfg.n_axes))
+        target = tuple(float(x) for x in pose("runtime.target", target, cfg.n_axes))
     max_steps = r.get("max_steps")
     if max_steps is not None:
-        max_steps = int(_num("runtime.max_steps", max_steps, integer=True, lo=0))
+        max_steps = v("max_steps", integer=True, lo=0)
     runtime = RuntimeSpec(
-        wait=_str("runtime.wait", r.get("wait", "settle"), ("settle", "period")),
-        period_ms=float(_num("runtime.period_ms", r.get("period_ms", 100.0), positive=True)),
-        settle_timeout_ms=float(_num("runtime.settle_timeout_ms", r.get("settle_timeout_ms", 1000.0), positive=True)),
-        poll_ms=float(_num("runtime.poll_ms", r.get("poll_ms", 5.0), positive=True)),
+        wait=v.string("wait", ("settle", "period")),
+        period_ms=v("period_ms", positive=True),
+        settle_timeout_ms=v("settle_timeout_ms", positive=True),
+        poll_ms=v("poll_ms", positive=True),
         target=target,
-        seed=int(_num("runtime.seed", r.get("seed", 0), integer=True, lo=0)),
+        seed=v("seed", integer=True, lo=0),
         max_steps=max_steps,
     )
     if safety.watchdog_ms <= runtime.poll_ms:

@@ -211,7 +211,7 @@ class Runtime:
         if target is None:
             target = hand.runtime.target if hand.runtime.target is not None else self.cfg.task.target
         if target is None:
-            raise ConfigError("runtime.target", None, "is required (or --target, or task.target in the planner config)")
+            raise ConfigError("runtime.target", None, "is required (or the target argument, or task.target in the planner config)")
         self.target = check_pose("target", target, self.cfg.n_axes)
         self.threshold = self.cfg.task.threshold
         self.max_steps = hand.runtime.max_steps if hand.runtime.max_steps is not None else self.cfg.task.max_steps

@@ -10,13 +10,13 @@ paper-2d`` prints a complete example.
 from __future__ import annotations
 
 import math
-import tomllib
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..problem import (
     ActionSet,
     Config,
@@ -27,21 +27,33 @@ from ..problem import (
     PlantSpec,
     Task,
 )
+from ..validation import defaults, document, keys, numbers, parse_toml, required, section
 
 __all__ = ["load_config", "loads_config", "config_from_dict", "config_to_dict", "dump_config"]
 
-_SCHEMA: dict[str, tuple[str, ...]] = {
-    "actions": ("sigma", "step", "names", "motors"),
-    "effects": ("mu", "axes", "jacobian", "reference"),
-    "motors": ("lower", "upper", "initial", "margin"),
-    "grasp": ("support", "floor", "margin_effect", "margin_min", "margin_scale", "margin_key"),
-    "weights": ("pose", "magnitude", "limit", "stability", "switching"),
-    "task": ("initial_pose", "threshold", "max_steps", "Q", "target"),
-    "planner": ("horizon", "search"),
-    "plant": ("kind", "effect_error", "noise_sd", "options"),
+#: The sections of a config file, in file order, and the dataclass each one holds.  ``[planner]``
+#: holds the Config's own fields (all but the sections and the top-level ``name``).
+SECTIONS: dict[str, type] = {
+    "actions": ActionSet,
+    "effects": EffectTable,
+    "motors": MotorRange,
+    "grasp": GraspFloor,
+    "weights": CostWeights,
+    "task": Task,
+    "planner": Config,
+    "plant": PlantSpec,
 }
 _TOP = ("name",)
-_REQUIRED = {"actions": ("sigma",), "effects": ("mu",)}
+#: Defaults that depend on the problem's size (or on another section), filled in by config_from_dict.
+_SIZED = {"motors": ("initial",), "effects": ("reference",), "task": ("initial_pose", "threshold")}
+PLANNER_KEYS = tuple(k for k in keys(Config) if k not in SECTIONS and k not in _TOP)
+_SCHEMA: dict[str, tuple[str, ...]] = {
+    name: PLANNER_KEYS if cls is Config else keys(cls) for name, cls in SECTIONS.items()
+}
+_REQUIRED = {
+    name: tuple(k for k in required(cls) if k not in _SIZED.get(name, ()))
+    for name, cls in SECTIONS.items() if cls is not Config
+}
 
 
 def load_config(path: str | Path) -> Config:
@@ -68,52 +80,31 @@ def read_text(path: str | Path, field: str = "config") -> str:
 
 def loads_config(text: str, source: str = "<string>") -> Config:
     """Parse and validate a config from TOML text."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("config", source, f"is not valid TOML ({exc})") from None
-    return config_from_dict(data)
-
-
-def _section(data: dict, name: str) -> dict:
-    sec = data.get(name, {})
-    if not isinstance(sec, dict):
-        raise ConfigError(name, sec, "must be a table ([" + name + "])")
-    for key in sec:
-        if key not in _SCHEMA[name]:
-            raise ConfigError(f"{name}.{key}", sec[key], f"unknown key (known: {', '.join(_SCHEMA[name])})")
-    for key in _REQUIRED.get(name, ()):
-        if key not in sec:
-            raise ConfigError(f"{name}.{key}", None, "is required")
-    return sec
+    return config_from_dict(parse_toml(text, source))
 
 
 def config_from_dict(data: dict[str, Any]) -> Config:
-    """Build a validated :class:`Config` from a parsed TOML document."""
-    if not isinstance(data, dict):
-        raise ConfigError("config", data, "must be a table")
-    for key in data:
-        if key not in _SCHEMA and key not in _TOP:
-            raise ConfigError(key, data[key], f"unknown section (known: {', '.join(_SCHEMA)})")
-    s = {name: _section(data, name) for name in _SCHEMA}
-    name = data.get("name", "custom")
+    """Build a validated :class:`Config` from a parsed TOML document.
+
+    A missing key takes its dataclass field's default; the size-dependent ones
+    are :meth:`MotorRange.default_initial` (and ``effects.reference`` is
+    ``motors.initial``), :meth:`Task.default_initial_pose` and
+    :meth:`Task.default_threshold`.
+    """
+    document(data, tuple(SECTIONS), _TOP)
+    s = {name: section(data, name, _SCHEMA[name], required=_REQUIRED.get(name, ())) for name in SECTIONS}
+    name = data.get("name", defaults(Config)["name"])
     if not isinstance(name, str):
         raise ConfigError("name", name, "must be a string")
 
-    a = s["actions"]
-    actions = ActionSet(a["sigma"], step=a.get("step", 3.0), names=a.get("names"), motors=a.get("motors"))
-    e = s["effects"]
-    m = s["motors"]
+    actions = ActionSet(**s["actions"])
     M = actions.n_motors
-    reference = e.get("reference", m.get("initial", [45.0] * M) if "jacobian" in e else None)
-    effects = EffectTable(e["mu"], axes=e.get("axes"), jacobian=e.get("jacobian"), reference=reference)
-    motors = MotorRange(
-        lower=m.get("lower", 0.0),
-        upper=m.get("upper", 90.0),
-        initial=m.get("initial", [45.0] * M),
-        margin=m.get("margin", 3.0),
-    )
-    g = s["grasp"]
+    e, m = s["effects"], s["motors"]
+    initial = m.get("initial", MotorRange.default_initial(M))
+    reference = e.get("reference", initial if "jacobian" in e else None)
+    effects = EffectTable(**{**e, "reference": reference})
+    motors = MotorRange(**{**m, "initial": initial})
+    g = dict(s["grasp"])
     support_raw = g.get("support", [])
     if isinstance(support_raw, str) or not isinstance(support_raw, list):
         raise ConfigError("grasp.support", support_raw, "must be a list of motor names or indices")
@@ -125,30 +116,15 @@ def config_from_dict(data: dict[str, Any]) -> Config:
             support.append(actions.motors.index(item))
         else:
             support.append(item)
-    floor = g.get("floor", [])
-    _numbers(floor, "grasp.floor")
-    grasp = GraspFloor(
-        support=tuple(support),
-        floor=np.array(floor, dtype=float),
-        margin_effect=g.get("margin_effect"),
-        margin_min=g.get("margin_min"),
-        margin_scale=g.get("margin_scale"),
-        margin_key=g.get("margin_key", "margin"),
-    )
-    w = s["weights"]
-    weights = CostWeights(**{k: w[k] for k in w})
+    g["support"] = tuple(support)
+    if "floor" in g:
+        g["floor"] = np.array(numbers("grasp.floor", g["floor"]), dtype=float)
+    grasp = GraspFloor(**g)
+    weights = CostWeights(**s["weights"])
     t = s["task"]
     D = effects.n_axes
-    task = Task(
-        initial_pose=t.get("initial_pose", [0.0] * D),
-        threshold=t.get("threshold", 1.0 if D == 1 else 1.5),
-        max_steps=t.get("max_steps", 50),
-        Q=t.get("Q"),
-        target=t.get("target"),
-    )
-    pl = s["planner"]
-    pt = s["plant"]
-    plant = PlantSpec(**{k: pt[k] for k in pt})
+    task = Task(**{"initial_pose": Task.default_initial_pose(D), "threshold": Task.default_threshold(D), **t})
+    plant = PlantSpec(**s["plant"])
     return Config(
         actions=actions,
         effects=effects,
@@ -156,70 +132,49 @@ def config_from_dict(data: dict[str, Any]) -> Config:
         weights=weights,
         task=task,
         grasp=grasp,
-        horizon=pl.get("horizon", 3),
-        search=pl.get("search", "auto"),
         plant=plant,
         name=name,
+        **s["planner"],
     )
 
 
-def _numbers(value: object, field: str) -> None:
-    if not isinstance(value, list) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-    ):
-        raise ConfigError(field, value, "must be a list of numbers")
+#: How a field is written when it is not simply its plain value; None leaves it out of the file.
+_WRITE = {
+    ("grasp", "support"): lambda cfg, v: [cfg.actions.motors[j] for j in v],
+    ("grasp", "margin_effect"): lambda cfg, v: v[:, 0].tolist() if v.shape[1] == 1 else v.tolist(),
+    ("grasp", "margin_key"): lambda cfg, v: v if cfg.grasp.predictive else None,
+}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    if isinstance(value, dict):
+        return dict(value) or None
+    return value
 
 
 def config_to_dict(cfg: Config) -> dict[str, Any]:
-    """The config as plain TOML-ready data (the inverse of :func:`config_from_dict`)."""
+    """The config as plain TOML-ready data (the inverse of :func:`config_from_dict`).
+
+    Every field of every section, in field order with matrices last; unset
+    optional fields (None, an empty table) are left out.
+    """
     out: dict[str, Any] = {"name": cfg.name}
-    out["actions"] = {
-        "step": cfg.actions.step,
-        "motors": list(cfg.actions.motors),
-        "names": list(cfg.actions.names),
-        "sigma": cfg.actions.sigma.tolist(),
-    }
-    out["effects"] = {"axes": list(cfg.effects.axes), "mu": cfg.effects.mu.tolist()}
-    if cfg.effects.jacobian is not None:
-        out["effects"]["jacobian"] = cfg.effects.jacobian.tolist()
-        out["effects"]["reference"] = cfg.effects.reference.tolist()
-    out["motors"] = {
-        "lower": cfg.motors.lower,
-        "upper": cfg.motors.upper,
-        "initial": cfg.motors.initial.tolist(),
-        "margin": cfg.motors.margin,
-    }
-    out["grasp"] = {
-        "support": [cfg.actions.motors[j] for j in cfg.grasp.support],
-        "floor": cfg.grasp.floor.tolist(),
-    }
-    if cfg.grasp.predictive:
-        eff = cfg.grasp.margin_effect
-        out["grasp"]["margin_effect"] = eff[:, 0].tolist() if eff.shape[1] == 1 else eff.tolist()
-        out["grasp"]["margin_min"] = cfg.grasp.margin_min.tolist()
-        out["grasp"]["margin_scale"] = cfg.grasp.margin_scale.tolist()
-        out["grasp"]["margin_key"] = cfg.grasp.margin_key
-    w = cfg.weights
-    out["weights"] = {
-        "pose": w.pose,
-        "magnitude": w.magnitude,
-        "limit": w.limit,
-        "stability": w.stability,
-        "switching": w.switching,
-    }
-    task: dict[str, Any] = {
-        "initial_pose": cfg.task.initial_pose.tolist(),
-        "threshold": cfg.task.threshold,
-        "max_steps": cfg.task.max_steps,
-        "Q": cfg.task.Q.tolist(),
-    }
-    if cfg.task.target is not None:
-        task["target"] = cfg.task.target.tolist()
-    out["task"] = task
-    out["planner"] = {"horizon": cfg.horizon, "search": cfg.search}
-    out["plant"] = {"kind": cfg.plant.kind, "effect_error": cfg.plant.effect_error, "noise_sd": cfg.plant.noise_sd}
-    if cfg.plant.options:
-        out["plant"]["options"] = dict(cfg.plant.options)
+    for name, cls in SECTIONS.items():
+        obj = cfg if cls is Config else getattr(cfg, name)
+        flat, matrices = {}, {}
+        for key in _SCHEMA[name]:
+            value = getattr(obj, key)
+            write = _WRITE.get((name, key))
+            value = _plain(value if write is None or value is None else write(cfg, value))
+            if value is None:
+                continue
+            is_matrix = isinstance(value, list) and value and isinstance(value[0], list)
+            (matrices if is_matrix else flat)[key] = value
+        out[name] = {**flat, **matrices}
     return out
 
 
@@ -277,4 +232,4 @@ def _toml(value: Any) -> str:
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
+    raise InputError("value", value, "cannot be written as TOML")

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..costs import TERM_NAMES
-from ..errors import ConfigError, PostgraspError
+from ..errors import ConfigError, InputError, PostgraspError
 
 __all__ = ["EpisodeLogger", "RunLog", "read_log", "log_episode", "summary_text", "export_csv", "TOPICS", "LogError"]
 
@@ -166,7 +166,7 @@ def _mcap():
     try:
         from mcap.writer import CompressionType, Writer
     except ModuleNotFoundError as exc:
-        raise ConfigError("--log", "mcap",
+        raise InputError("log", "mcap",
                           f"needs the mcap extra: pip install 'postgrasp[mcap]' ({exc.name})") from None
     return Writer, CompressionType
 
@@ -229,7 +229,7 @@ class EpisodeLogger:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fh = open(self.path, "wb")
         except OSError as exc:
-            raise ConfigError("--log", str(path), f"cannot be written ({exc.strerror})") from None
+            raise InputError("log", str(path), f"cannot be written ({exc.strerror})") from None
         self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
         self._w.start(profile="", library=f"postgrasp {__version__}")
         self._ch: dict[str, int] = {}
@@ -551,7 +551,7 @@ def export_csv(log: RunLog, folder) -> list[Path]:
     """Write ``steps.csv`` (one row per observation, with its decision and timing) and ``faults.csv``."""
     out = Path(folder)
     if out.exists() and not out.is_dir():
-        raise ConfigError("--csv", str(folder), "exists and is not a folder")
+        raise InputError("csv", str(folder), "exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     axes, motors, names = log.meta["axes"], log.meta["motors"], log.meta["actions"]
     obs, plans = log.by_k(log.observations), log.by_k(log.plans)

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 from ..errors import ConfigError
 from ..problem import Config
-from .base import Observation, Plant, SeedLike, make_rng
+from ..validation import register_choices
+from .base import INFO_KEYS, Observation, Plant, SeedLike, StatefulPlant, make_rng
 from .table import TablePlant
 
-__all__ = ["Observation", "Plant", "TablePlant", "make_rng", "make_plant"]
+__all__ = ["INFO_KEYS", "Observation", "Plant", "PLANT_KINDS", "StatefulPlant", "TablePlant", "make_rng", "make_plant"]
+
+#: The values of ``plant.kind``, one per branch of :func:`make_plant`.
+PLANT_KINDS = register_choices("plant.kind", ("table", "mujoco"))
 
 
 def make_plant(cfg: Config, seed: SeedLike = None) -> Plant:

@@ -1,4 +1,12 @@
-"""The plant protocol: ``reset``, ``observe``, ``apply``."""
+"""The plant protocol: ``reset``, ``observe``, ``apply``; what a plant may report and offer beyond it.
+
+A plant declares its extras instead of being probed for them:
+
+* ``info_keys`` (class attribute, a frozenset): the keys its observations put in
+  :attr:`Observation.info`, each one of :data:`INFO_KEYS`;
+* :class:`StatefulPlant`: a plant that can snapshot and restore its whole state
+  (``save_state`` / ``restore_state``), e.g. for calibration from many start states.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +15,31 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Observation", "Plant", "SeedLike", "make_rng"]
+__all__ = ["INFO_KEYS", "Observation", "Plant", "StatefulPlant", "SeedLike", "make_rng"]
 
 SeedLike = int | np.random.SeedSequence | np.random.Generator | None
+
+#: Every key a plant may put in ``Observation.info``, with its meaning.  The library reads
+#: ``margin`` (or the key ``grasp.margin_key`` names) and ``settle_timeout``; the rest is for
+#: reports, logs and tests.  A new key is declared here and in the plant's ``info_keys``.
+INFO_KEYS: dict[str, str] = {
+    "step": "int, actions executed since reset",
+    "margin": "float, grasp margin: fraction by which the payload could grow before the grasp slips; -1 without a grasp",
+    "normal_force": "(F,) floats, normal force of each finger on the object, N (a per-finger margin)",
+    "in_contact": "(F,) bools, finger touches the object",
+    "fingers_in_contact": "int, number of fingers touching the object",
+    "palm_contact": "bool, the object touches the palm",
+    "angles": "(3,) floats, true object angles (tilt, rotation, twist), degrees",
+    "angles_observed": "(3,) floats, the angles with observation noise, degrees",
+    "axes3": "(3,) str, names of the three angles",
+    "tension": "(M,) floats, actuator (tendon) forces, N",
+    "displacement_mm": "(3,) floats, object displacement since the grasp, mm",
+    "displacement": "float, its norm, mm",
+    "friction_use": "(F,) floats, tangential / (friction x normal) force of each finger",
+    "settle_time": "float, simulated seconds the last action took to settle",
+    "settle_timeout": "bool, the last action did not settle in time (calibration drops its sample)",
+    "sim_time": "float, simulated time, s",
+}
 
 
 @dataclass(frozen=True)
@@ -23,7 +53,8 @@ class Observation:
     motors : ndarray, shape (M,)
         Motor references m_k, degrees.
     info : dict
-        Plant-specific extras (tendon tensions, contact forces, flags, ...).
+        Plant-specific extras (tendon tensions, contact forces, flags, ...):
+        keys of :data:`INFO_KEYS`, those the plant declares in ``info_keys``.
     """
 
     pose: np.ndarray
@@ -50,6 +81,19 @@ class Plant(Protocol):
 
     def apply(self, action: int) -> Observation:
         """Execute one action (index into the action set); return the new observation."""
+        ...
+
+
+@runtime_checkable
+class StatefulPlant(Plant, Protocol):
+    """A plant whose whole state can be saved and restored exactly."""
+
+    def save_state(self) -> Any:
+        """A snapshot of the plant's state."""
+        ...
+
+    def restore_state(self, state: Any) -> None:
+        """Return exactly to a snapshot taken by :meth:`save_state`."""
         ...
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
 from ..errors import ConfigError, PlantError
@@ -30,6 +32,8 @@ class TablePlant:
     initial_pose : array_like, shape (D,), optional
         Overrides ``cfg.task.initial_pose``.
     """
+
+    info_keys: ClassVar[frozenset[str]] = frozenset({"step"})
 
     def __init__(self, cfg: Config, seed: SeedLike = None, effects=None, initial_pose=None):
         self.cfg = cfg

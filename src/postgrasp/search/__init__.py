@@ -7,12 +7,11 @@ lexicographically smallest sequence of action indices.
 
 from .base import TIE_RTOL, Model, SearchMethod, SearchResult, tie_tolerance
 from .exhaustive import Exhaustive
+from .registry import SEARCH_METHODS, make
 
-__all__ = ["TIE_RTOL", "Model", "SearchMethod", "SearchResult", "tie_tolerance", "Exhaustive", "make_search"]
+__all__ = ["TIE_RTOL", "Model", "SearchMethod", "SearchResult", "tie_tolerance", "Exhaustive", "SEARCH_METHODS", "make_search"]
 
 
 def make_search(model: Model, method: str) -> SearchMethod:
     """Build the search method ``method`` for ``model``."""
-    from .registry import make
-
     return make(model, method)

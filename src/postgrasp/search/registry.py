@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import ConfigError
+from ..validation import choice, register_choices
 from .base import Model, SearchMethod
 from .bnb import BranchAndBound
 from .dp import DynamicProgramming
@@ -13,6 +13,9 @@ METHODS: dict[str, type[SearchMethod]] = {
     "branch_and_bound": BranchAndBound,
     "dp": DynamicProgramming,
 }
+
+#: The values of ``planner.search``: ``"auto"`` and every method of :data:`METHODS`.
+SEARCH_METHODS = register_choices("planner.search", ("auto", *METHODS))
 
 #: Up to this many sequences, the precomputed exhaustive search is the fastest (benchmarks/bench_planner.py).
 AUTO_EXHAUSTIVE_MAX = 20_000
@@ -32,8 +35,4 @@ def make(model: Model, method: str) -> SearchMethod:
         return choose(model)(model)
     if method == "exhaustive" and not model.constant_table:
         return LevelExhaustive(model)
-    try:
-        cls = METHODS[method]
-    except KeyError:
-        raise ConfigError("planner.search", method, f"must be one of auto, {', '.join(METHODS)}") from None
-    return cls(model)
+    return METHODS[choice("planner.search", method)](model)

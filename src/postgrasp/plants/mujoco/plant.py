@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -69,6 +70,11 @@ class MujocoPlant:
         Standard deviation of the observation noise on each angle, degrees.
     seed : int, SeedSequence, Generator or None
     """
+
+    info_keys: ClassVar[frozenset[str]] = frozenset({
+        "step", "angles", "angles_observed", "axes3", "tension", "normal_force", "in_contact", "fingers_in_contact",
+        "palm_contact", "displacement_mm", "displacement", "margin", "friction_use", "settle_time", "settle_timeout",
+        "sim_time"})
 
     def __init__(
         self,
