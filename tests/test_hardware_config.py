@@ -106,3 +106,36 @@ def test_planner_from_a_file_and_inline(tmp_path, base):
     path.write_text(toml_dumps(data))
     with pytest.raises(ConfigError, match="planner.file: config"):
         load_hand_config(path)
+
+
+def test_missing_keys_take_the_spec_defaults():
+    """Every default of a hand config is its spec dataclass's field default (written once)."""
+    from postgrasp.hardware.config import MotorsSpec, PoseSourceSpec, RuntimeSpec, SafetySpec
+
+    hand = hand_config_from_dict({"planner": {"preset": "paper-2d"}, "motors": {"backend": "plant"},
+                                  "pose_source": {"kind": "plant"}})
+    assert hand.motors == MotorsSpec(backend="plant")
+    assert hand.pose_source == PoseSourceSpec(kind="plant")
+    assert hand.safety == SafetySpec() and hand.runtime == RuntimeSpec() and hand.name == "hand"
+    names = hand.planner.actions.motors
+    servos = [{"name": n, "id": i + 1, "zero_ticks": 100} for i, n in enumerate(names)]
+    hand = hand_config_from_dict({"planner": {"preset": "paper-2d"}, "motors": {"backend": "plant", "servo": servos},
+                                  "pose_source": {"kind": "plant"}})
+    assert hand.servos[0] == ServoSpec(names[0], 1, zero_ticks=100.0)
+
+
+def test_known_keys_are_the_spec_fields(base):
+    from dataclasses import fields
+
+    from postgrasp.hardware.config import SafetySpec
+
+    bad = copy.deepcopy(base)
+    bad["safety"]["watchdog"] = 1
+    with pytest.raises(ConfigError) as e:
+        hand_config_from_dict(bad)
+    assert e.value.field == "safety.watchdog"
+    assert e.value.reason == f"unknown key (known: {', '.join(f.name for f in fields(SafetySpec))})"
+    bad = copy.deepcopy(base)
+    bad["motors"]["servos"] = []  # the field is servos, the key is servo
+    with pytest.raises(ConfigError, match="unknown key .*latency_timer_ms, servo\\)"):
+        hand_config_from_dict(bad)

@@ -60,3 +60,33 @@ def test_validation_names_the_field(make, field):
 
 def test_opposites_absent():
     assert pg.ActionSet([[1.0], [2.0]]).opposites() is None
+
+
+def test_one_number_validator_names_field_and_value():
+    from postgrasp.validation import number
+
+    assert number("x", 3) == 3.0 and isinstance(number("x", 3), float)
+    assert number("n", np.int64(4), integer=True) == 4
+    for value, rule, reason in [
+        (True, {}, "must be a number"), ("1", {}, "must be a number"), (float("nan"), {}, "must be finite"),
+        (0.0, {"positive": True}, "must be > 0"), (-1, {"nonneg": True}, "must be >= 0"),
+        (1.5, {"integer": True}, "must be an integer"), (0, {"integer": True, "lo": 1}, "must be >= 1"),
+        (21, {"integer": True, "hi": 20}, "must be <= 20"),
+    ]:
+        with pytest.raises(pg.ConfigError) as err:
+            number("a.b", value, **rule)
+        assert (err.value.field, err.value.reason) == ("a.b", reason)
+        assert str(err.value) == f"a.b = {value!r}: {reason}"
+
+
+def test_input_error_is_a_config_error_for_a_bad_call_argument():
+    with pytest.raises(pg.InputError) as err:
+        pg.paper_config("3d")
+    assert isinstance(err.value, pg.ConfigError) and err.value.field == "task"
+
+
+def test_size_dependent_defaults():
+    assert pg.MotorRange.default_initial(3).tolist() == [45.0] * 3
+    assert pg.MotorRange().initial.tolist() == pg.MotorRange.default_initial(5).tolist()
+    assert [pg.Task.default_threshold(d) for d in (1, 2, 3)] == [1.0, 1.5, 1.5]
+    assert pg.Task.default_threshold(1) == pg.Task(initial_pose=[0.0]).threshold

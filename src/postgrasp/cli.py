@@ -326,7 +326,7 @@ COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "config": cmd_
 #: reported with the flag (library errors never name flags).
 FLAGS = {"store": "--out", "executor": "--executor", "workers": "--workers", "log": "--log", "csv": "--csv"}
 #: Phrases of library messages that refer to a call parameter, and the flag to say instead.
-PHRASES = {"fresh=True": "--fresh", "the target argument": "--target"}
+PHRASES = {"another folder, or fresh=True": "another --out, or --fresh", "the target argument": "--target"}
 
 
 def as_flags(exc: PostgraspError) -> str:

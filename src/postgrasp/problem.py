@@ -291,11 +291,12 @@ class GraspFloor:
         K = eff.shape[1]
         if self.margin_min is None:
             raise ConfigError("grasp.margin_min", None, "is required with grasp.margin_effect")
-        gmin = np.array(self.margin_min, dtype=float).reshape(-1)
-        if gmin.shape != (K,) or not np.all(np.isfinite(gmin)):
+        gmin = np.array(self.margin_min, dtype=float).reshape(-1) if _is_numeric(self.margin_min) else None
+        if gmin is None or gmin.shape != (K,) or not np.all(np.isfinite(gmin)):
             raise ConfigError("grasp.margin_min", _tolist(self.margin_min), f"must be {K} finite numbers")
-        scale = np.ones(K) if self.margin_scale is None else np.array(self.margin_scale, dtype=float).reshape(-1)
-        if scale.shape != (K,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+        scale = np.ones(K) if self.margin_scale is None else (
+            np.array(self.margin_scale, dtype=float).reshape(-1) if _is_numeric(self.margin_scale) else None)
+        if scale is None or scale.shape != (K,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             raise ConfigError("grasp.margin_scale", _tolist(self.margin_scale), f"must be {K} numbers > 0")
         for arr in (eff, gmin, scale):
             arr.setflags(write=False)

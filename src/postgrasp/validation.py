@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -97,7 +98,7 @@ def names(name: str, value: object, count: int, default_prefix: str) -> tuple[st
     """``count`` distinct strings; None gives ``{default_prefix}0 ..``."""
     if value is None:
         return tuple(f"{default_prefix}{i}" for i in range(count))
-    if isinstance(value, str) or not all(isinstance(v, str) for v in value):  # type: ignore[union-attr]
+    if isinstance(value, str) or not isinstance(value, Iterable) or not all(isinstance(v, str) for v in value):
         raise ConfigError(name, value, "must be a list of strings")
     out = tuple(value)  # type: ignore[arg-type]
     if len(out) != count:
