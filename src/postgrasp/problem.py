@@ -13,6 +13,10 @@ them from the fields), and :func:`postgrasp.presets.paper_config` adds only
 what is specific to the paper's hand.  Defaults that depend on the problem's
 size are class methods: :meth:`MotorRange.default_initial`,
 :meth:`Task.default_threshold`.
+
+One file for all the nouns (over 400 lines): they are one cohesive thing, the
+problem a Config describes, validated together (Config checks their shapes
+against each other).
 """
 
 from __future__ import annotations

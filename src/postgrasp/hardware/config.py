@@ -11,6 +11,9 @@ complete example.
 Transmission of servo ``i``: ``ticks = zero_ticks + direction * degrees / deg_per_tick``
 (rounded), so ``zero_ticks`` is the position of reference 0°.  Degrees are the
 planner's motor references; ticks exist only inside the motor back-end.
+
+One file (over 400 lines) because it is one thing: the hand config's specs and
+their loader, each key's default read from its spec's field.
 """
 
 from __future__ import annotations
