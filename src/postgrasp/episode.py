@@ -1,15 +1,22 @@
-"""The closed loop: the only place where a planner and a plant meet."""
+"""Episodes: the record of one closed-loop run, and the simulated loops that produce them.
+
+The loop itself is :class:`postgrasp.loop.Loop`; :func:`run_episodes` and
+:func:`run_episode` run it on simulated plants.  An :class:`Episode` is
+assembled from the loop's :class:`~postgrasp.loop.Step` records
+(:meth:`Episode.from_steps`), by the simulation, the hardware runtime and the
+log reader alike.
+"""
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 
 from .costs import TERM_NAMES
-from .errors import InputError, PlantError
+from .errors import InputError
+from .loop import EffectLearner, Loop, PlannerPolicy, PlantActuator, StopRules
 from .planner import Plan, Planner
 from .plants.base import Plant, SeedLike
 from .problem import check_pose
@@ -41,7 +48,7 @@ class Episode:
     success : bool
         The stop was ``‖s_d − s_K‖ < threshold``.
     reason : str
-        ``"success"`` or ``"max_steps"``.
+        One of :data:`postgrasp.loop.STOP_REASONS` (``"success"`` or ``"max_steps"`` in simulation).
     threshold : float
     sigma : ndarray, shape (A, M)
         The action set's σ (for energies and switches).
@@ -69,21 +76,43 @@ class Episode:
         """‖s_d − s_k‖₂ for k = 0..K, shape (K+1,)."""
         return np.linalg.norm(self.target - self.poses, axis=1)
 
+    @classmethod
+    def from_steps(cls, steps: Sequence, target, reason: str, threshold: float, sigma, terms: bool = True) -> "Episode":
+        """The episode of ``steps`` s_0..s_K: the decisions of all but the last step (whose outcome
+        was not observed, or which ended the episode).
 
-@dataclass
-class _Run:
-    target: np.ndarray
-    poses: list = field(default_factory=list)
-    motors: list = field(default_factory=list)
-    actions: list = field(default_factory=list)
-    costs: list = field(default_factory=list)
-    terms: list = field(default_factory=list)
-    latencies: list = field(default_factory=list)
-    reason: str | None = None
-
-    @property
-    def previous(self) -> int | None:
-        return self.actions[-1] if self.actions else None
+        Parameters
+        ----------
+        steps : sequence of :class:`~postgrasp.loop.Step`
+        target : ndarray, shape (D,)
+        reason : str
+        threshold : float
+        sigma : ndarray, shape (A, M)
+        terms : bool
+            Assemble the per-term costs (else ``terms`` has shape (0, n_terms)); a
+            decision without them (a scripted action) has a row of NaN.
+        """
+        n = max(0, len(steps) - 1)
+        decided = steps[:n]
+        nt = len(TERM_NAMES)
+        if terms:
+            nan = (np.nan,) * nt
+            rows = np.array([nan if s.terms is None else s.terms for s in decided]).reshape(-1, nt)
+        else:
+            rows = np.array([]).reshape(-1, nt)
+        return cls(
+            target=target,
+            poses=np.array([s.pose for s in steps]).reshape(-1, target.shape[0]),
+            motors=np.array([s.refs for s in steps]).reshape(-1, sigma.shape[1]),
+            actions=np.array([s.action for s in decided], dtype=int),
+            costs=np.array([s.cost for s in decided], dtype=float),
+            terms=rows,
+            latencies=np.array([s.latency for s in decided], dtype=float),
+            success=reason == "success",
+            reason=str(reason),
+            threshold=threshold,
+            sigma=sigma,
+        )
 
 
 def run_episodes(
@@ -121,94 +150,21 @@ def run_episodes(
         ``update(action, change)`` and a ``mu`` table, e.g.
         :class:`postgrasp.calibration.OnlineEffectTable`.  After each step the
         observed pose change is fed to it, and the planner is rebuilt whenever
-        its table changes.
+        its table changes (:class:`postgrasp.loop.EffectLearner`).
     """
     if online is not None and len(plants) != 1:
         raise InputError("plants", len(plants), "online updating runs one episode at a time")
     cfg = planner.cfg
-    runs = [_Run(check_pose("target", t, cfg.n_axes)) for t in targets]
-    seeds = [None] * len(runs) if seeds is None else list(seeds)
-    thr = cfg.task.threshold if threshold is None else float(threshold)
-    kmax = cfg.task.max_steps if max_steps is None else int(max_steps)
-    predictive = cfg.grasp.predictive
-    margins: list = [None] * len(runs)  # the observed grasp margins, with a predictive margin model
-
-    def observe_margin(b: int, obs) -> None:
-        if predictive:
-            info = obs.info if isinstance(obs.info, dict) else {}
-            key = cfg.grasp.margin_key
-            if key not in info:
-                raise PlantError(
-                    "the config has a predictive grasp margin ([grasp] margin_effect) but the plant "
-                    f"reports no margin (Observation.info[{key!r}])"
-                )
-            margins[b] = np.atleast_1d(np.asarray(info[key], dtype=float))
-
-    for b, (run, plant, seed) in enumerate(zip(runs, plants, seeds)):
-        obs = plant.reset(seed=seed)
-        observe_margin(b, obs)
-        run.poses.append(np.asarray(obs.pose, dtype=float))
-        run.motors.append(np.asarray(obs.motors, dtype=float))
-    for k in range(kmax + 1):
-        active = []
-        for b, run in enumerate(runs):
-            if run.reason is not None:
-                continue
-            if np.linalg.norm(run.target - run.poses[-1]) < thr:
-                run.reason = "success"
-            elif k == kmax:
-                run.reason = "max_steps"
-            else:
-                active.append(b)
-        if not active:
-            break
-        t0 = time.perf_counter()
-        if len(active) == 1:
-            r = runs[active[0]]
-            plans = [planner.plan(r.poses[-1], r.motors[-1], r.target, r.previous, margins[active[0]])]
-        else:
-            plans = planner.plan_batch(
-                [runs[b].poses[-1] for b in active],
-                [runs[b].motors[-1] for b in active],
-                [runs[b].target for b in active],
-                [runs[b].previous for b in active],
-                [margins[b] for b in active] if predictive else None,
-            )
-        dt = (time.perf_counter() - t0) / len(active)
-        for b, plan in zip(active, plans):
-            run = runs[b]
-            obs = plants[b].apply(plan.first)
-            observe_margin(b, obs)
-            if online is not None:
-                online.update(plan.first, np.asarray(obs.pose, dtype=float) - run.poses[-1])
-                mu = online.mu
-                if not np.array_equal(mu, planner.cfg.effects.mu):
-                    planner = planner.with_effects(mu)
-            run.actions.append(plan.first)
-            run.costs.append(plan.cost)
-            if record_terms:
-                run.terms.append([plan.terms[n] for n in TERM_NAMES])
-            run.latencies.append(dt)
-            run.poses.append(np.asarray(obs.pose, dtype=float))
-            run.motors.append(np.asarray(obs.motors, dtype=float))
-            if on_step is not None:
-                on_step(b, k, plan, obs)
-    return [
-        Episode(
-            target=run.target,
-            poses=np.array(run.poses),
-            motors=np.array(run.motors),
-            actions=np.array(run.actions, dtype=int),
-            costs=np.array(run.costs),
-            terms=np.array(run.terms).reshape(-1, len(TERM_NAMES)),
-            latencies=np.array(run.latencies),
-            success=run.reason == "success",
-            reason=str(run.reason),
-            threshold=thr,
-            sigma=cfg.actions.sigma,
-        )
-        for run in runs
-    ]
+    targets = [check_pose("target", t, cfg.n_axes) for t in targets]
+    seeds = [None] * len(targets) if seeds is None else list(seeds)
+    rules = StopRules.of(cfg, threshold, max_steps)
+    plant_side = PlantActuator(plants, on_step)
+    loop = Loop(PlannerPolicy(planner), plant_side, rules,
+                learner=None if online is None else EffectLearner(online), record_terms=record_terms)
+    loop.begin(targets, plant_side.start(seeds))
+    tracks = loop.run()
+    return [Episode.from_steps(tr.steps, tr.target, tr.reason, rules.threshold, cfg.actions.sigma, record_terms)
+            for tr in tracks]
 
 
 def run_episode(

@@ -19,6 +19,7 @@ __all__ = [
     "InfeasibleError",
     "SearchError",
     "PlantError",
+    "LogError",
 ]
 
 
@@ -65,6 +66,10 @@ class SearchError(PostgraspError, ValueError):
 
 class PlantError(PostgraspError):
     """A plant could not carry out a request (lost grasp, bad action, ...)."""
+
+
+class LogError(PostgraspError):
+    """A log file cannot be read (not a postgrasp log, or no observation in it)."""
 
 
 def _short(value: object, limit: int = 80) -> str:

@@ -1,0 +1,534 @@
+"""The closed loop: observe → stop rules → decide → act → record.
+
+:class:`Loop` is the only place where a policy meets a plant.  Every closed
+loop of postgrasp is this one stepper with a different plant side:
+
+- :func:`postgrasp.episode.run_episodes` (and ``run_episode``): simulated
+  plants, B episodes in lock step with one batched decision per step
+  (:class:`PlantActuator`);
+- :class:`postgrasp.hardware.runtime.Runtime`: the servo bus and a pose
+  stream, with the deadline, watchdogs, clamping and signals (the runtime is
+  the :class:`Actuator`);
+- log replay: :func:`postgrasp.io.mcap.log_steps` reads a log back into the
+  same :class:`Step` records the loop writes.
+
+Each step k of each active episode:
+
+1. the stop rules (:class:`StopRules`) look at the observed step k: success
+   when ``‖s_d − s_k‖ < threshold``, ``max_steps`` when k reaches the limit;
+2. the policy decides, for every active episode at once (:class:`PlannerPolicy`
+   plans with :meth:`~postgrasp.planner.Planner.plan_batch`;
+   :class:`ScriptedPolicy` executes chosen actions, e.g. calibration probes);
+3. the actuator may refuse the decision (:meth:`Actuator.admit`: a plan past
+   its deadline; the state is then observed again and the step decided again),
+   else carries it out (:meth:`Actuator.execute`) and observes step k+1;
+4. an optional learner sees the executed step and its outcome
+   (:class:`EffectLearner`: online updating of the effect table; the policy's
+   table may change between decisions);
+5. the completed step is recorded (:meth:`Actuator.record`: log, callbacks).
+
+An actuator or a policy ends an episode with another reason by raising
+:class:`Stop`; every reason is in :data:`STOP_REASONS`.  Episodes are
+assembled from the steps by :meth:`postgrasp.episode.Episode.from_steps`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol, Sequence
+
+import numpy as np
+
+from .costs import TERM_NAMES
+from .errors import InfeasibleError, PlantError
+from .planner import Plan, Planner
+from .plants.base import Observation
+
+__all__ = [
+    "STOP_REASONS",
+    "TIMING_KEYS",
+    "STATUS_KEY",
+    "Step",
+    "Track",
+    "Stop",
+    "StopRules",
+    "Policy",
+    "PlannerPolicy",
+    "ScriptedPolicy",
+    "Learner",
+    "EffectLearner",
+    "Actuator",
+    "PlantActuator",
+    "Loop",
+]
+
+#: Every reason an episode can stop for, and what it means.
+STOP_REASONS = {
+    "success": "the pose error fell below the threshold",
+    "max_steps": "the step limit was reached without success",
+    "watchdog_pose": "no valid pose arrived within the watchdog time",
+    "watchdog_servo": "no servo status arrived within the watchdog time",
+    "servo_error": "a servo reported a hardware error",
+    "comm_error": "the servo bus failed at start-up",
+    "start_out_of_range": "a motor started outside the motor range",
+    "deadline": "the planner missed its decision deadline too often",
+    "infeasible": "no action sequence keeps the motors inside their range",
+    "interrupted": "SIGINT (Ctrl-C)",
+    "terminated": "SIGTERM",
+    "error": "a back-end refused a request (e.g. a simulated plant)",
+}
+
+#: The per-step timings a hardware step records, in ms (see :class:`Step`).
+TIMING_KEYS = ("read", "pose_wait", "plan", "command", "sleep", "log", "step", "overhead")
+
+#: ``Observation.info`` key under which a hardware observation carries its
+#: :class:`~postgrasp.hardware.motors.MotorStatus` (it becomes :attr:`Step.status`).
+STATUS_KEY = "servo_status"
+
+
+@dataclass(slots=True, eq=False)
+class Step:
+    """Decision step k of one episode: what was observed, decided, commanded and how long it took.
+
+    The one record of a step: episodes are assembled from it
+    (:meth:`~postgrasp.episode.Episode.from_steps`), the MCAP log writes it
+    (:meth:`~postgrasp.io.mcap.EpisodeLogger.step`) and reads it back
+    (:func:`~postgrasp.io.mcap.log_steps`).
+
+    Attributes
+    ----------
+    k : int
+    pose : ndarray, shape (D,)
+        Observed pose s_k, degrees.
+    refs : ndarray, shape (M,)
+        Motor references m_k held while observing, degrees.
+    error : float
+        ‖s_d − s_k‖₂.
+    stamp : float
+        Unix seconds of the observation.
+    status : MotorStatus or None
+        The servo reading of a hardware step.
+    margin : ndarray or None
+        Observed grasp margins (a predictive margin model).
+    plan : Plan or None
+        The decision, when a planner made it.
+    action : int or None
+        The action decided (executed unless the runtime refused or dry-ran it).
+    cost : float
+        Planned cost J (NaN without a plan).
+    terms : tuple of float or None
+        Weighted cost per term, in :data:`postgrasp.costs.TERM_NAMES` order.
+    latency : float
+        Decision wall time, s (a lock-step batch's time divided by its size).
+    command : ndarray or None
+        m_{k+1} as commanded (None when nothing was commanded).
+    ticks : list of int or None
+        Goal ticks written (hardware).
+    clamped, executed : bool
+        The command was clamped; it was carried out (False in a dry run).
+    timings : dict of str to float
+        Hardware steps, in ms (:data:`TIMING_KEYS`): ``read`` (servo reads),
+        ``pose_wait`` (waiting for a fresh pose), ``plan``, ``command``,
+        ``sleep`` (idle polling while settling), ``log`` (recording the previous
+        step), ``step`` (the whole step, from the end of the previous step's
+        record to the end of this one, so the loop's time is accounted for
+        exactly once) and ``overhead`` = step − plan − sleep − pose_wait.
+    faults : list of (kind, message)
+    """
+
+    k: int
+    pose: np.ndarray
+    refs: np.ndarray
+    error: float
+    stamp: float = 0.0
+    status: Any = None
+    margin: np.ndarray | None = None
+    plan: Plan | None = None
+    action: int | None = None
+    cost: float = math.nan
+    terms: tuple | None = None
+    latency: float = math.nan
+    command: np.ndarray | None = None
+    ticks: list | None = None
+    clamped: bool = False
+    executed: bool = False
+    timings: dict = field(default_factory=dict)
+    faults: list = field(default_factory=list)
+
+
+@dataclass(slots=True, eq=False)
+class Track:
+    """One episode in progress: its target, its steps so far and how it ended.
+
+    ``steps[-1]`` is the step being decided; every earlier step is complete
+    and recorded.  ``previous`` is the last executed action (the switching
+    term's a_{k−1}); ``reason`` is None while the episode runs.
+    """
+
+    target: np.ndarray
+    steps: list
+    previous: int | None = None
+    reason: str | None = None
+    message: str = ""
+    recorded: int = 0
+
+    @property
+    def current(self) -> Step:
+        return self.steps[-1]
+
+
+class Stop(Exception):
+    """Raised by an actuator or a policy to end the episode with one of :data:`STOP_REASONS`."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+
+
+@dataclass(frozen=True)
+class StopRules:
+    """The paper's stop rules, written once.
+
+    Parameters
+    ----------
+    threshold : float or None
+        Success when ‖s_d − s_k‖ < threshold (None: never, e.g. a probing run).
+    max_steps : int
+        Stop after this many actions.
+    infeasible : bool
+        End the episode with ``"infeasible"`` when the policy finds no feasible
+        action (the runtime) instead of raising :class:`~postgrasp.errors.InfeasibleError`.
+    """
+
+    threshold: float | None
+    max_steps: int
+    infeasible: bool = False
+
+    @classmethod
+    def of(cls, cfg, threshold: float | None = None, max_steps: int | None = None, **kw) -> "StopRules":
+        """The rules of a config's task, with optional overrides."""
+        return cls(cfg.task.threshold if threshold is None else float(threshold),
+                   cfg.task.max_steps if max_steps is None else int(max_steps), **kw)
+
+    def check(self, step: Step) -> tuple[str, str] | None:
+        """``(reason, message)`` when the episode stops at the observed ``step``, else None."""
+        err = step.error
+        if self.threshold is not None and err < self.threshold:
+            return "success", f"pose error {err:.3f}° < threshold {self.threshold:g}° after {step.k} steps"
+        if step.k >= self.max_steps:
+            return "max_steps", f"{step.k} steps without reaching the threshold (error {err:.3f}°)"
+        return None
+
+
+# ----------------------------------------------------------------------------- policies
+
+
+class Policy(Protocol):
+    """Decides the action of each active episode, all at once.
+
+    ``margin_key``: the ``Observation.info`` key of the grasp margins the
+    policy needs (None: none).  ``use_effects(mu)``: a new effect table
+    (online adaptation); a policy that does not plan ignores it.
+    """
+
+    margin_key: str | None
+
+    def decide(self, tracks: Sequence[Track]) -> Sequence[tuple[int, Plan | None]]:
+        """``(action, plan or None)`` for each track, from its current step."""
+        ...
+
+    def use_effects(self, mu) -> None:
+        ...
+
+
+class PlannerPolicy:
+    """Receding-horizon decisions: one plan per track, batched when there are several.
+
+    Parameters
+    ----------
+    planner : Planner
+    margins : bool
+        Read the observed grasp margins when the config predicts them (the
+        hardware runtime has no margin sensor: False).
+    """
+
+    def __init__(self, planner: Planner, margins: bool = True):
+        self.planner = planner
+        g = planner.cfg.grasp
+        self.margin_key = g.margin_key if (margins and g.predictive) else None
+
+    def decide(self, tracks):
+        if len(tracks) == 1:
+            tr = tracks[0]
+            s = tr.steps[-1]
+            plan = self.planner.plan(s.pose, s.refs, tr.target, tr.previous, s.margin)
+            return [(plan.first, plan)]
+        steps = [tr.steps[-1] for tr in tracks]
+        plans = self.planner.plan_batch(
+            [s.pose for s in steps],
+            [s.refs for s in steps],
+            [tr.target for tr in tracks],
+            [tr.previous for tr in tracks],
+            [s.margin for s in steps] if self.margin_key is not None else None,
+        )
+        return [(p.first, p) for p in plans]
+
+    def use_effects(self, mu) -> None:
+        """Plan with the constant effect table ``mu`` from now on (rebuilds the planner if it changed)."""
+        if not np.array_equal(mu, self.planner.cfg.effects.mu):
+            self.planner = self.planner.with_effects(mu)
+
+
+class ScriptedPolicy:
+    """Execute chosen actions instead of planned ones (calibration probes, fixed sequences).
+
+    Parameters
+    ----------
+    actions : sequence of int, or callable
+        Action k of every episode, or ``choose(track) -> int``.  A sequence
+        that runs out stops the episode (``max_steps``).
+    """
+
+    margin_key = None
+
+    def __init__(self, actions: Sequence[int] | Callable[[Track], int]):
+        self._choose = actions if callable(actions) else None
+        self.actions = None if callable(actions) else [int(a) for a in actions]
+
+    def decide(self, tracks):
+        if self._choose is not None:
+            return [(int(self._choose(tr)), None) for tr in tracks]
+        out = []
+        for tr in tracks:
+            k = tr.steps[-1].k
+            if k >= len(self.actions):
+                raise Stop("max_steps", f"the {len(self.actions)} scripted actions are done")
+            out.append((self.actions[k], None))
+        return out
+
+    def use_effects(self, mu) -> None:
+        """A script does not plan: nothing to update."""
+
+
+# ----------------------------------------------------------------------------- learning
+
+
+class Learner(Protocol):
+    """Sees every executed step with its outcome, after the outcome is observed."""
+
+    def learn(self, step: Step, outcome: Step, policy: Policy) -> None:
+        """Update the model from ``step`` (executed) and ``outcome`` (the next step's observation)."""
+        ...
+
+
+class EffectLearner:
+    """Online updating of the effect table in the loop.
+
+    Feeds each executed action's observed pose change to ``table`` (anything
+    with ``update(action, change)`` and a ``mu`` (A, D) table, e.g.
+    :class:`~postgrasp.calibration.OnlineEffectTable`) and hands the policy
+    the current table before the next decision.
+    """
+
+    def __init__(self, table):
+        self.table = table
+
+    def learn(self, step: Step, outcome: Step, policy: Policy) -> None:
+        self.table.update(step.action, outcome.pose - step.pose)
+        policy.use_effects(self.table.mu)
+
+
+# ----------------------------------------------------------------------------- plant side
+
+
+class Actuator(Protocol):
+    """The plant side of the loop, per episode index b."""
+
+    def observe(self, b: int) -> Observation:
+        """Observe again, after a refused decision."""
+        ...
+
+    def admit(self, b: int, step: Step) -> bool:
+        """May ``step``'s decision be carried out?  False: observe again and decide again."""
+        ...
+
+    def execute(self, b: int, step: Step) -> Observation:
+        """Carry out ``step.action`` (set ``step.command``, ``step.executed``); return the next observation."""
+        ...
+
+    def record(self, b: int, step: Step) -> None:
+        """``step`` is complete (or ends the episode, or was refused): log it."""
+        ...
+
+
+class PlantActuator:
+    """Simulated plants as the loop's plant side (one per episode).
+
+    ``on_step(b, k, plan, observation)`` is called after each executed action.
+    """
+
+    def __init__(self, plants: Sequence, on_step: Callable[[int, int, Plan | None, Observation], None] | None = None):
+        self.plants = list(plants)
+        self.on_step = on_step
+        self._outcome: list[Observation | None] = [None] * len(self.plants)
+
+    def start(self, seeds: Sequence) -> list[Observation]:
+        """``plant.reset(seed=...)`` of every plant: the first observations."""
+        return [p.reset(seed=s) for p, s in zip(self.plants, seeds)]
+
+    def observe(self, b: int) -> Observation:
+        return self.plants[b].observe()
+
+    def admit(self, b: int, step: Step) -> bool:
+        return True
+
+    def execute(self, b: int, step: Step) -> Observation:
+        obs = self.plants[b].apply(step.action)
+        step.command = obs.motors
+        step.executed = True
+        self._outcome[b] = obs
+        return obs
+
+    def record(self, b: int, step: Step) -> None:
+        if self.on_step is not None and step.executed:
+            self.on_step(b, step.k, step.plan, self._outcome[b])
+
+
+# ----------------------------------------------------------------------------- the stepper
+
+
+class Loop:
+    """The stepper: B episodes in lock step, one (batched) decision per step.
+
+    Parameters
+    ----------
+    policy : Policy
+    actuator : Actuator
+    rules : StopRules
+    learner : Learner, optional
+        Called after every executed step (online adaptation).
+    record_terms : bool
+        Record each planned decision's per-term cost (a breakdown per decision).
+
+    Use ``begin(targets, observations)``, then ``step()`` until it returns
+    False (or ``run()``); ``end(b, reason, message)`` stops episode b from
+    outside.  ``tracks[b]`` holds episode b.
+    """
+
+    def __init__(self, policy: Policy, actuator: Actuator, rules: StopRules, *, learner: Learner | None = None,
+                 record_terms: bool = True):
+        self.policy = policy
+        self.actuator = actuator
+        self.rules = rules
+        self.learner = learner
+        self.record_terms = record_terms
+        self.tracks: list[Track] = []
+
+    def begin(self, targets: Sequence[np.ndarray], observations: Sequence[Observation]) -> list[Track]:
+        """Start one episode per (validated) target from its first observation."""
+        self.tracks = []
+        for target, obs in zip(targets, observations):
+            tr = Track(target, [])
+            tr.steps.append(self._observed(tr, 0, obs))
+            self.tracks.append(tr)
+        return self.tracks
+
+    @property
+    def running(self) -> bool:
+        return any(tr.reason is None for tr in self.tracks)
+
+    def run(self) -> list[Track]:
+        """Step until every episode has stopped."""
+        while self.step():
+            pass
+        return self.tracks
+
+    def end(self, b: int, reason: str, message: str) -> None:
+        """Stop episode b with ``reason``; its last step is recorded if it was not yet."""
+        tr = self.tracks[b]
+        if tr.reason is not None:
+            return
+        tr.reason, tr.message = reason, message
+        if tr.recorded < len(tr.steps):
+            tr.recorded = len(tr.steps)
+            self.actuator.record(b, tr.steps[-1])
+
+    def step(self) -> bool:
+        """One decision step of every active episode; False when none was active."""
+        tracks, rules, act = self.tracks, self.rules, self.actuator
+        active = []
+        for b, tr in enumerate(tracks):
+            if tr.reason is None:
+                stop = rules.check(tr.steps[-1])
+                if stop is None:
+                    active.append(b)
+                else:
+                    self.end(b, *stop)
+        if not active:
+            return False
+        t0 = time.perf_counter()
+        try:
+            decisions = self.policy.decide([tracks[b] for b in active])
+        except Stop as stop:
+            for b in active:
+                self.end(b, stop.reason, stop.message)
+            return True
+        except InfeasibleError as exc:
+            if not rules.infeasible:
+                raise
+            for b in active:
+                self.end(b, "infeasible", str(exc))
+            return True
+        dt = (time.perf_counter() - t0) / len(active)
+        for b, (action, plan) in zip(active, decisions):
+            tr = tracks[b]
+            step = tr.steps[-1]
+            step.action, step.plan, step.latency = action, plan, dt
+            try:
+                if not act.admit(b, step):  # recorded, then replaced by a fresh observation
+                    self._terms(step)
+                    tr.recorded = len(tr.steps)
+                    act.record(b, step)
+                    tr.steps[-1] = self._observed(tr, step.k, act.observe(b))
+                    tr.recorded = len(tr.steps) - 1
+                    continue
+                obs = act.execute(b, step)
+                if step.executed:
+                    tr.previous = action
+                nxt = self._observed(tr, step.k + 1, obs)
+                tr.steps.append(nxt)
+                if self.learner is not None and step.executed:
+                    self.learner.learn(step, nxt, self.policy)
+                self._terms(step)
+                tr.recorded = len(tr.steps) - 1
+                act.record(b, step)
+            except Stop as stop:
+                self.end(b, stop.reason, stop.message)
+        return True
+
+    def _terms(self, step: Step) -> None:
+        plan = step.plan
+        if plan is not None:
+            step.cost = plan.cost
+            if self.record_terms:
+                t = plan.terms
+                step.terms = tuple(t[n] for n in TERM_NAMES)
+
+    def _observed(self, tr: Track, k: int, obs: Observation) -> Step:
+        pose = np.asarray(obs.pose, dtype=float)
+        info = obs.info if isinstance(obs.info, dict) else {}
+        margin = None
+        key = self.policy.margin_key
+        if key is not None:
+            if key not in info:
+                raise PlantError(
+                    "the config has a predictive grasp margin ([grasp] margin_effect) but the plant "
+                    f"reports no margin (Observation.info[{key!r}])"
+                )
+            margin = np.atleast_1d(np.asarray(info[key], dtype=float))
+        return Step(k, pose, np.asarray(obs.motors, dtype=float), float(np.linalg.norm(tr.target - pose)),
+                    time.time(), info.get(STATUS_KEY), margin)
+
