@@ -40,62 +40,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..costs import TERM_NAMES
 from ..episode import Episode
-from ..errors import InfeasibleError, PostgraspError
-from ..planner import Plan, Planner
+from ..errors import ConfigError, PostgraspError
+from ..loop import STATUS_KEY, STOP_REASONS, Loop, PlannerPolicy, Step, Stop, StopRules
+from ..planner import Planner
+from ..plants.base import Observation
 from . import MotorCommError
 from .config import HandConfig
 from .motors import MotorStatus, describe_error_bits
 
 __all__ = ["Runtime", "RunResult", "StepRecord", "STOP_REASONS", "EXIT_CODES", "make_io"]
 
-#: Every stop reason and what it means.
-STOP_REASONS = {
-    "success": "the pose error fell below the threshold",
-    "max_steps": "the step limit was reached without success",
-    "watchdog_pose": "no valid pose arrived within the watchdog time",
-    "watchdog_servo": "no servo status arrived within the watchdog time",
-    "servo_error": "a servo reported a hardware error",
-    "comm_error": "the servo bus failed at start-up",
-    "start_out_of_range": "a motor started outside the motor range",
-    "deadline": "the planner missed its decision deadline too often",
-    "infeasible": "no action sequence keeps the motors inside their range",
-    "interrupted": "SIGINT (Ctrl-C)",
-    "terminated": "SIGTERM",
-    "error": "a back-end refused a request (e.g. a simulated plant)",
-}
 #: Exit code of ``postgrasp run`` per stop reason (2 is reserved for bad input).
 EXIT_CODES = {"success": 0, "max_steps": 1, "interrupted": 130, "terminated": 143}
 SAFETY_EXIT = 3
 
-
-@dataclass
-class StepRecord:
-    """What happened at decision step k (also what goes to the log).
-
-    ``refs`` is m_k (the references held while observing), ``command`` is
-    m_{k+1} (None when nothing was commanded).  ``timings`` are in ms:
-    ``read`` (servo reads), ``pose_wait`` (waiting for a fresh pose), ``plan``,
-    ``command``, ``sleep`` (idle polling while settling), ``log`` (writing the
-    previous step's record), ``step`` (the whole step, from the end of the
-    previous step's record to the end of this one, so the loop's time is
-    accounted for exactly once) and ``overhead`` = step − plan − sleep − pose_wait.
-    """
-
-    k: int
-    stamp: float
-    pose: np.ndarray
-    error: float
-    refs: np.ndarray
-    status: MotorStatus | None
-    plan: Plan | None = None
-    command: np.ndarray | None = None
-    ticks: list[int] | None = None
-    clamped: bool = False
-    executed: bool = False
-    timings: dict[str, float] = field(default_factory=dict)
-    faults: list[tuple[str, str]] = field(default_factory=list)
+#: What happened at decision step k (also what goes to the log): the loop's
+#: :class:`~postgrasp.loop.Step` (``refs`` is m_k, ``command`` m_{k+1},
+#: ``timings`` in ms as :data:`~postgrasp.loop.TIMING_KEYS`).
+StepRecord = Step
 
 
 @dataclass
@@ -108,7 +71,7 @@ class RunResult:
         One of :data:`STOP_REASONS`.
     message : str
         Why, in one line, with the numbers.
-    records : list of StepRecord
+    records : list of Step
     held : ndarray or None
         The references the servos were left holding.
     episode : Episode
@@ -119,7 +82,7 @@ class RunResult:
 
     reason: str
     message: str
-    records: list[StepRecord]
+    records: list[Step]
     held: np.ndarray | None
     episode: Episode
     torque_on: bool | None
@@ -136,13 +99,6 @@ class RunResult:
     @property
     def exit_code(self) -> int:
         return EXIT_CODES.get(self.reason, SAFETY_EXIT)
-
-
-class _Stop(Exception):
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
-        self.message = message
 
 
 def make_io(hand: HandConfig):
@@ -174,7 +130,13 @@ def make_io(hand: HandConfig):
 
 
 class Runtime:
-    """The safe real-time loop.
+    """The safe real-time loop: the hardware side of :class:`postgrasp.loop.Loop`.
+
+    The runtime keeps what is hardware (the bus, the pose stream, timing, the
+    decision deadline, watchdogs, clamping, signals and the torque policy) and
+    is the loop's :class:`~postgrasp.loop.Actuator`; observing, the stop
+    rules, deciding and recording are the shared stepper's.  Use :meth:`run`,
+    or :meth:`start`, :meth:`step` until it returns False, then :meth:`shutdown`.
 
     Parameters
     ----------
@@ -185,18 +147,25 @@ class Runtime:
         s_d; default ``hand.runtime.target``, then the planner config's ``task.target``.
     logger : EpisodeLogger, optional
         Receives every observation, decision and fault, flushed per step
-        (:class:`postgrasp.io.mcaplog.EpisodeLogger`).
+        (:class:`postgrasp.io.mcap.EpisodeLogger`).
     dry_run : bool
         Plan and log, never enable torque nor write a goal.
     signals : bool
         Install SIGINT/SIGTERM handlers while running (main thread only).
+    planner : Planner, optional
+        Default ``Planner(hand.planner)``.
     on_step : callable, optional
-        Called with each :class:`StepRecord` once it is complete (after logging).
+        Called with each :class:`~postgrasp.loop.Step` once it is complete (after logging).
+    policy : Policy, optional
+        What decides (default: the planner, :class:`~postgrasp.loop.PlannerPolicy`); a
+        :class:`~postgrasp.loop.ScriptedPolicy` executes chosen actions (probing)
+        through the same clamping, deadline and watchdogs.
+    learner : Learner, optional
+        Sees every executed step and its outcome (online adaptation).
     """
 
     def __init__(self, hand: HandConfig, backend, source, target=None, logger=None, dry_run: bool = False,
-                 signals: bool = True, planner: Planner | None = None, on_step=None):
-        from ..errors import ConfigError
+                 signals: bool = True, planner: Planner | None = None, on_step=None, policy=None, learner=None):
         from ..problem import check_pose
 
         self.hand = hand
@@ -221,7 +190,28 @@ class Runtime:
         self.lo, self.hi = self.cfg.motors.lower, self.cfg.motors.upper
         self._stop_request: tuple[str, str] | None = None
         self.faults: list[tuple[int, str, str]] = []
-        self._k = 0
+        self.loop = Loop(PlannerPolicy(self.planner, margins=False) if policy is None else policy, self,
+                         StopRules(self.threshold, self.max_steps, infeasible=True), learner=learner)
+        self.refs: np.ndarray | None = None  # the last safe references (what the servos hold)
+        self._early: tuple[str, str] | None = None  # a stop before the first observation
+        self._opened = self._enabled = self._released = False
+        self._misses = 0
+        self._acc: dict[str, float] = {}
+        self._t_step = time.perf_counter()
+        self._last_rejection = None
+        self.held: np.ndarray | None = None
+        self.torque_on: bool | None = None
+
+    @property
+    def _k(self) -> int:
+        tracks = self.loop.tracks
+        return tracks[0].steps[-1].k if tracks else 0
+
+    @property
+    def reason(self) -> str | None:
+        """The stop reason (None while running)."""
+        tracks = self.loop.tracks
+        return tracks[0].reason if tracks else (self._early[0] if self._early else None)
 
     # ------------------------------------------------------------------ control
 
@@ -232,9 +222,9 @@ class Runtime:
 
     def _check_stop(self) -> None:
         if self._stop_request is not None:
-            raise _Stop(*self._stop_request)
+            raise Stop(*self._stop_request)
 
-    def _fault(self, kind: str, message: str, rec: StepRecord | None = None) -> None:
+    def _fault(self, kind: str, message: str, rec: Step | None = None) -> None:
         self.faults.append((self._k, kind, message))
         if rec is not None:
             rec.faults.append((kind, message))
@@ -266,7 +256,7 @@ class Runtime:
                 acc["read"] = acc.get("read", 0.0) + (time.perf_counter() - t0) * 1000
                 silent = (time.monotonic() - self._last_status) * 1000
                 if time.monotonic() >= deadline:
-                    raise _Stop("watchdog_servo", f"no servo status for {silent:.0f} ms "
+                    raise Stop("watchdog_servo", f"no servo status for {silent:.0f} ms "
                                                   f"(watchdog {self.hand.safety.watchdog_ms:g} ms): {exc}") from None
                 self._fault("servo_comm", str(exc))
                 time.sleep(poll)
@@ -285,7 +275,7 @@ class Runtime:
                 servos = self.hand.servos
                 if servos:
                     ident = f" (id {servos[i].id})"
-                raise _Stop("servo_error", f"servo {name!r}{ident} reports hardware error 0x{servo_bits:02x} "
+                raise Stop("servo_error", f"servo {name!r}{ident} reports hardware error 0x{servo_bits:02x} "
                                            f"({describe_error_bits(servo_bits)}); torque is off on that servo, "
                                            f"power-cycle or reboot it after removing the cause")
 
@@ -320,7 +310,7 @@ class Runtime:
             silent = (time.monotonic() - self._last_pose) * 1000
             if silent >= sf.watchdog_ms:
                 why = f"; last rejection: {self._last_rejection}" if self._last_rejection is not None else ""
-                raise _Stop("watchdog_pose", f"no valid pose for {silent:.0f} ms "
+                raise Stop("watchdog_pose", f"no valid pose for {silent:.0f} ms "
                                              f"(watchdog {sf.watchdog_ms:g} ms){why}")
             if time.monotonic() - self._last_status > wd / 2:
                 t1 = time.perf_counter()
@@ -335,7 +325,7 @@ class Runtime:
         cmd = np.clip(cmd, self.lo, self.hi)
         return cmd, bool(np.any(np.abs(cmd - wanted) > 1e-9))
 
-    def _settle(self, ticks: list[int] | None, cmd: np.ndarray, acc: dict, rec: StepRecord) -> MotorStatus:
+    def _settle(self, ticks: list[int] | None, cmd: np.ndarray, acc: dict, rec: Step) -> MotorStatus:
         rt, sf = self.hand.runtime, self.hand.safety
         poll = rt.poll_ms / 1000.0
         t_start = time.monotonic()
@@ -377,10 +367,71 @@ class Runtime:
                 return self.backend.command(cmd)
             except MotorCommError as exc:
                 if time.monotonic() - self._last_status >= wd:
-                    raise _Stop("watchdog_servo", f"cannot command the servos: {exc}") from None
+                    raise Stop("watchdog_servo", f"cannot command the servos: {exc}") from None
                 self._fault("servo_comm", str(exc))
 
-    # ------------------------------------------------------------------ the loop
+    # ------------------------------------------------------------------ the loop's plant side
+
+    def observe(self, b: int = 0) -> Observation:
+        """A fresh observation (after a refused decision): servo status, then the first valid pose."""
+        st = self._status(self._acc)
+        return Observation(self._pose(-1.0, self._acc), self.refs.copy(), {STATUS_KEY: st})
+
+    def admit(self, b: int, step: Step) -> bool:
+        """The decision deadline: a late plan is not executed (re-observe and plan again)."""
+        sf = self.hand.safety
+        ms = step.latency * 1000
+        self._acc["plan"] = ms
+        if ms > sf.decision_deadline_ms:
+            self._misses += 1
+            self._fault("deadline_miss", f"plan took {ms:.1f} ms > deadline "
+                                         f"{sf.decision_deadline_ms:g} ms; not executed", step)
+            if self._misses >= sf.max_deadline_misses:
+                raise Stop("deadline", f"{self._misses} consecutive plans missed the "
+                                       f"{sf.decision_deadline_ms:g} ms deadline")
+            return False
+        self._misses = 0
+        return True
+
+    def execute(self, b: int, step: Step) -> Observation:
+        """Command m_k + δσ_a (clamped), wait for the motion, then for the next valid pose."""
+        a, A = step.action, self.incr.shape[0]
+        if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or not 0 <= a < A:
+            raise ConfigError("action", a, f"must be an action index in 0..{A - 1}")
+        acc, refs = self._acc, self.refs
+        wanted = refs + self.incr[a]
+        cmd, clamped = self.clamp(refs, wanted)
+        step.command, step.clamped = cmd, clamped
+        if clamped:
+            self._fault("clamped", f"command {np.round(wanted, 3).tolist()} clamped to "
+                                   f"{np.round(cmd, 3).tolist()}", step)
+        t0 = time.perf_counter()
+        if self.dry_run:
+            ticks = None
+        else:
+            ticks = self._write(cmd)
+            step.executed = True
+        step.ticks = ticks
+        acc["command"] = (time.perf_counter() - t0) * 1000
+        if not self.dry_run:
+            self.refs = cmd
+            st = self._settle(ticks, cmd, acc, step)
+        else:
+            t0 = time.perf_counter()
+            self._sleep(self.hand.runtime.period_ms / 1000.0)
+            acc["sleep"] = (time.perf_counter() - t0) * 1000
+            st = self._status(acc)
+            self.refs = np.clip(np.round(np.asarray(st.positions, dtype=float), 6), self.lo, self.hi)
+        pose = self._pose(time.monotonic(), acc)
+        return Observation(pose, self.refs.copy(), {STATUS_KEY: st})
+
+    def record(self, b: int, step: Step) -> None:
+        """Complete the step's timings and log it; writing it is part of the next step's time."""
+        t_next = time.perf_counter()
+        self._acc = {"log": self._log_obs(step, self._acc, self._t_step, t_next)}
+        self._t_step = t_next
+
+    # ------------------------------------------------------------------ start / step / shutdown
 
     def run(self) -> RunResult:
         """Run one episode; never raises for a hardware problem (it becomes the stop reason)."""
@@ -396,186 +447,131 @@ class Runtime:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old_handlers[sig] = signal.signal(sig, handler)
         try:
-            try:  # first, so a port conflict is found before the bus is touched (ConfigError: exit 2)
-                self.source.open()
-            except PostgraspError as exc:
-                if self.logger is not None:
-                    self.logger.finish("error", str(exc))
-                raise
-            return self._run()
+            try:
+                if self.start():
+                    while self.step():
+                        pass
+            finally:
+                self._release()
+            return self.shutdown()
         finally:
             for sig, h in old_handlers.items():
                 signal.signal(sig, h)
 
-    def _run(self) -> RunResult:
-        hand, cfg = self.hand, self.cfg
-        records: list[StepRecord] = []
-        poses: list[np.ndarray] = []
-        motors: list[np.ndarray] = []
-        actions: list[int] = []
-        costs: list[float] = []
-        terms: list[list[float]] = []
-        lat: list[float] = []
-        refs: np.ndarray | None = None
-        enabled = False
-        opened = False
-        previous: int | None = None
-        misses = 0
-        self._last_rejection = None
-        reason, message = "max_steps", ""
+    def start(self) -> bool:
+        """Open the pose source and the bus, check the servos, enable torque, observe s_0.
+
+        Returns False when the run stopped already (the reason is :attr:`reason`).
+
+        Raises
+        ------
+        PostgraspError
+            The pose source cannot be opened (e.g. its port is taken): checked first,
+            before the bus is touched.
+        """
         try:
-            now = time.monotonic()
-            self._last_status = self._last_pose = now
+            self.source.open()
+        except PostgraspError as exc:
+            if self.logger is not None:
+                self.logger.finish("error", str(exc))
+            raise
+        try:
+            self._last_status = self._last_pose = time.monotonic()
             try:
                 self._check_stop()
-                opened = True  # from here on the port is released on every exit (torque untouched until enabled)
+                self._opened = True  # from here on the port is released on every exit (torque untouched until enabled)
                 st = self.backend.open(configure=not self.dry_run)
             except MotorCommError as exc:
-                raise _Stop("comm_error", str(exc)) from None
+                raise Stop("comm_error", str(exc)) from None
             self._last_status = st.stamp
             self._check_errors(st)
             present = np.asarray(st.positions, dtype=float)
-            tol = hand.safety.settle_tolerance_deg
+            tol = self.hand.safety.settle_tolerance_deg
             bad = np.flatnonzero((present < self.lo - tol) | (present > self.hi + tol))
             if bad.size:
                 j = int(bad[0])
-                raise _Stop("start_out_of_range", f"motor {self.backend.names[j]!r} is at {present[j]:.2f}°, outside "
-                                                  f"the motor range [{self.lo:g}, {self.hi:g}]°; move it inside first")
-            refs = np.clip(np.round(present, 6), self.lo, self.hi)
+                raise Stop("start_out_of_range", f"motor {self.backend.names[j]!r} is at {present[j]:.2f}°, outside "
+                                                 f"the motor range [{self.lo:g}, {self.hi:g}]°; move it inside first")
+            self.refs = np.clip(np.round(present, 6), self.lo, self.hi)
             self._last_pose = time.monotonic()
             if not self.dry_run:
-                self.backend.enable(refs)
-                enabled = True
-            acc: dict[str, float] = {}
-            t_step = time.perf_counter()
-            pose = self._pose(-1.0, acc)
-            k = 0
-            while True:
-                self._k = k
-                self._check_stop()
-                err = float(np.linalg.norm(self.target - pose))
-                rec = StepRecord(k, time.time(), pose, err, refs.copy(), st)
-                records.append(rec)
-                poses.append(pose)
-                motors.append(refs.copy())
-                if err < self.threshold:
-                    reason = "success"
-                    message = f"pose error {err:.3f}° < threshold {self.threshold:g}° after {k} steps"
-                    self._log_obs(rec, acc, t_step)
-                    break
-                if k >= self.max_steps:
-                    reason, message = "max_steps", f"{k} steps without reaching the threshold (error {err:.3f}°)"
-                    self._log_obs(rec, acc, t_step)
-                    break
-                t0 = time.perf_counter()
-                try:
-                    plan = self.planner.plan(pose, refs, self.target, previous)
-                except InfeasibleError as exc:
-                    raise _Stop("infeasible", str(exc)) from None
-                dt_plan = time.perf_counter() - t0
-                acc["plan"] = dt_plan * 1000
-                rec.plan = plan
-                if dt_plan * 1000 > hand.safety.decision_deadline_ms:
-                    misses += 1
-                    self._fault("deadline_miss", f"plan took {dt_plan * 1000:.1f} ms > deadline "
-                                                 f"{hand.safety.decision_deadline_ms:g} ms; not executed", rec)
-                    if misses >= hand.safety.max_deadline_misses:
-                        self._log_obs(rec, acc, t_step)
-                        raise _Stop("deadline", f"{misses} consecutive plans missed the "
-                                                f"{hand.safety.decision_deadline_ms:g} ms deadline")
-                    # Re-observe and plan again: the state may have changed while planning.
-                    t_next = time.perf_counter()
-                    acc = {"log": self._log_obs(rec, acc, t_step, t_next)}
-                    t_step = t_next
-                    records.pop(), poses.pop(), motors.pop()
-                    st = self._status(acc)
-                    pose = self._pose(-1.0, acc)
-                    continue
-                misses = 0
-                wanted = refs + self.incr[plan.first]
-                cmd, clamped = self.clamp(refs, wanted)
-                rec.command, rec.clamped = cmd, clamped
-                if clamped:
-                    self._fault("clamped", f"command {np.round(wanted, 3).tolist()} clamped to "
-                                           f"{np.round(cmd, 3).tolist()}", rec)
-                t0 = time.perf_counter()
-                if self.dry_run:
-                    ticks = None
-                else:
-                    ticks = self._write(cmd)
-                    rec.executed = True
-                rec.ticks = ticks
-                acc["command"] = (time.perf_counter() - t0) * 1000
-                if not self.dry_run:
-                    refs = cmd
-                    previous = plan.first
-                    st = self._settle(ticks, cmd, acc, rec)
-                else:
-                    t0 = time.perf_counter()
-                    self._sleep(hand.runtime.period_ms / 1000.0)
-                    acc["sleep"] = (time.perf_counter() - t0) * 1000
-                    st = self._status(acc)
-                    refs = np.clip(np.round(np.asarray(st.positions, dtype=float), 6), self.lo, self.hi)
-                actions.append(plan.first)
-                costs.append(plan.cost)
-                terms.append([plan.terms[n] for n in TERM_NAMES])
-                lat.append(dt_plan)
-                settled = time.monotonic()
-                pose = self._pose(settled, acc)
-                t_next = time.perf_counter()  # writing this record is part of the next step's time
-                acc = {"log": self._log_obs(rec, acc, t_step, t_next)}
-                t_step = t_next
-                k += 1
-        except _Stop as stop:
-            reason, message = stop.reason, stop.message
-            if records and not records[-1].timings:
-                self._log_obs(records[-1], {}, time.perf_counter())
+                self.backend.enable(self.refs)
+                self._enabled = True
+            self._acc, self._t_step = {}, time.perf_counter()
+            pose = self._pose(-1.0, self._acc)
+            self.loop.begin([self.target], [Observation(pose, self.refs.copy(), {STATUS_KEY: st})])
+            return True
+        except Stop as stop:
+            self._stopped(stop.reason, stop.message)
+        except PostgraspError as exc:
+            self._error(exc)
+        return False
+
+    def step(self) -> bool:
+        """One decision step through the shared loop; False once the episode has stopped."""
+        if self.reason is not None or not self.loop.tracks:
+            return False
+        try:
+            self._check_stop()
+            self.loop.step()
+        except Stop as stop:
+            self._stopped(stop.reason, stop.message)
         except PostgraspError as exc:  # a plant or back-end refusing a request: stop, hold, say why
-            reason, message = "error", f"{exc.__class__.__name__}: {exc}"
-            self._fault("error", message)
-            if records and not records[-1].timings:
-                self._log_obs(records[-1], {}, time.perf_counter())
-        finally:
-            held = None
-            torque = None
-            if opened:
-                torque = None if (self.dry_run or not enabled) else hand.safety.torque_on_exit == "hold"
-                if enabled and refs is not None and reason not in ("watchdog_servo", "servo_error"):
-                    try:  # hold the last safe references (they are the goals already; make sure)
-                        self.backend.command(refs)
-                    except MotorCommError:
-                        pass
-                held = refs if enabled else None
-                self.backend.close(torque)
-            try:
-                self.source.close()
-            except Exception:
-                pass
-        if reason not in ("success", "max_steps"):
-            held_txt = f"; holding {np.round(held, 3).tolist()}°" if held is not None else ""
-            message = message + held_txt
-        n = max(0, len(poses) - 1)  # a step cut short (stop while settling) has no observed outcome
-        ep = Episode(
-            target=self.target,
-            poses=np.array(poses).reshape(-1, cfg.n_axes),
-            motors=np.array(motors).reshape(-1, cfg.actions.n_motors),
-            actions=np.array(actions[:n], dtype=int),
-            costs=np.array(costs[:n]),
-            terms=np.array(terms[:n]).reshape(-1, len(TERM_NAMES)),
-            latencies=np.array(lat[:n]),
-            success=reason == "success",
-            reason=reason,
-            threshold=self.threshold,
-            sigma=cfg.actions.sigma,
-        )
-        result = RunResult(reason, message, records, held, ep, torque, list(self.faults))
+            self._error(exc)
+        return self.reason is None
+
+    def shutdown(self) -> RunResult:
+        """Hold the last safe references, leave torque as configured, release the bus and the
+        pose source, finish the log; the run's :class:`RunResult`."""
+        if self.reason is None:
+            self._stopped(*(self._stop_request or ("interrupted", "shut down before the episode ended")))
+        self._release()
+        tracks = self.loop.tracks
+        reason, message = (tracks[0].reason, tracks[0].message) if tracks else self._early
+        held = self.held
+        if reason not in ("success", "max_steps") and held is not None:
+            message += f"; holding {np.round(held, 3).tolist()}°"
+        steps = tracks[0].steps if tracks else []
+        ep = Episode.from_steps(steps, self.target, reason, self.threshold, self.cfg.actions.sigma)
+        result = RunResult(reason, message, steps, held, ep, self.torque_on, list(self.faults))
         if self.logger is not None:
-            self.logger.finish(reason, message, episode=ep if len(poses) else None, extra={
+            self.logger.finish(reason, message, episode=ep if steps else None, extra={
                 "held": None if held is None else [float(v) for v in held],
-                "torque_on_exit": torque, "dry_run": self.dry_run})
+                "torque_on_exit": self.torque_on, "dry_run": self.dry_run})
         return result
 
-    def _log_obs(self, rec: StepRecord, acc: dict, t_step: float, t_end: float | None = None) -> float:
+    def _stopped(self, reason: str, message: str) -> None:
+        if self.loop.tracks:
+            self.loop.end(0, reason, message)
+        elif self._early is None:
+            self._early = (reason, message)
+
+    def _error(self, exc: PostgraspError) -> None:
+        message = f"{exc.__class__.__name__}: {exc}"
+        self._fault("error", message)
+        self._stopped("error", message)
+
+    def _release(self) -> None:
+        """Hold the last safe references (unless the servos cannot take them) and close everything, once."""
+        if self._released:
+            return
+        self._released = True
+        if self._opened:
+            torque = None if (self.dry_run or not self._enabled) else self.hand.safety.torque_on_exit == "hold"
+            if self._enabled and self.refs is not None and self.reason not in ("watchdog_servo", "servo_error"):
+                try:  # hold the last safe references (they are the goals already; make sure)
+                    self.backend.command(self.refs)
+                except MotorCommError:
+                    pass
+            self.held = self.refs if self._enabled else None
+            self.torque_on = torque
+            self.backend.close(torque)
+        try:
+            self.source.close()
+        except Exception:
+            pass
+
+    def _log_obs(self, rec: Step, acc: dict, t_step: float, t_end: float | None = None) -> float:
         """Complete the record's timings, log it; return the ms the logging took."""
         t = dict(acc)
         t["step"] = ((time.perf_counter() if t_end is None else t_end) - t_step) * 1000
