@@ -1,18 +1,24 @@
-"""The real-time loop: observe → plan → command → wait → repeat, with its safety rules.
+"""The real-time loop on a hand: the hardware side of the one closed loop, with its safety rules.
 
 One :class:`Runtime` drives any :class:`~.motors.MotorBackend` and any
 :class:`~.pose.PoseSource`: Dynamixel servos and a UDP tracker, or the
-simulated plant behind both.  The planner never touches the motors; this loop
-is the only place where they meet.
+simulated plant behind both.  The stepper is :class:`postgrasp.loop.Loop`
+(observe, stop rules, decide, act, record, as in simulation); the runtime is
+its plant side and keeps only what is hardware: the bus and the pose stream
+under their watchdogs (:class:`~.link.Link`), timing, the decision deadline,
+clamping, signals and the torque policy.  It runs as :meth:`Runtime.start`,
+:meth:`Runtime.step` until it returns False, :meth:`Runtime.shutdown`
+(:meth:`Runtime.run` does all three).
 
 Each step k:
 
 1. observe: the latest valid pose received after the previous motion settled,
    and a servo status (positions, goals, currents, hardware errors);
 2. stop with success when ``‖s_d − s_k‖ < threshold``, with ``max_steps`` when
-   k reaches the step limit (the paper's stop rules);
-3. plan from (s_k, m_k); a plan that took longer than the decision deadline is
-   not executed (``max_deadline_misses`` in a row stop the loop);
+   k reaches the step limit (the shared :class:`~postgrasp.loop.StopRules`);
+3. plan from (s_k, m_k) (or take the policy's action: a scripted probe); a
+   plan that took longer than the decision deadline is not executed
+   (``max_deadline_misses`` in a row stop the loop);
 4. command m_{k+1} = m_k + δσ_a, clamped to one action's increment per motor
    and to the motor range (the backend clamps the ticks again to each servo's
    range, and the servos hold the same range as position limits);
@@ -47,7 +53,7 @@ from ..planner import Planner
 from ..plants.base import Observation
 from . import MotorCommError
 from .config import HandConfig
-from .motors import MotorStatus, describe_error_bits
+from .link import Link, make_io
 
 __all__ = ["Runtime", "RunResult", "StepRecord", "STOP_REASONS", "EXIT_CODES", "make_io"]
 
@@ -99,34 +105,6 @@ class RunResult:
     @property
     def exit_code(self) -> int:
         return EXIT_CODES.get(self.reason, SAFETY_EXIT)
-
-
-def make_io(hand: HandConfig):
-    """The motor backend and pose source a hand config names (nothing is opened yet).
-
-    Returns ``(backend, source, follower)``; ``follower`` is the
-    :class:`~.motors.ReferenceFollower` of a simulated plant, else None.
-    """
-    from ..plants import make_plant
-    from .motors import PlantMotorBackend, ReferenceFollower
-    from .pose import PlantPoseSource, PoseValidator, UdpPoseSource
-
-    cfg = hand.planner
-    ps = hand.pose_source
-    validator = PoseValidator(cfg.n_axes, ps.max_age_ms / 1000.0, ps.max_jump_deg, max_abs_deg=ps.max_abs_deg)
-    follower = None
-    if hand.motors.backend == "plant":
-        follower = ReferenceFollower(make_plant(cfg, seed=hand.runtime.seed), cfg, seed=hand.runtime.seed)
-        backend = PlantMotorBackend(follower, cfg.actions.motors)
-    else:
-        from .dynamixel import DynamixelBackend
-
-        backend = DynamixelBackend(hand.motors)
-    if ps.kind == "plant":
-        source = PlantPoseSource(follower, validator)
-    else:
-        source = UdpPoseSource(ps.host, ps.port, validator)
-    return backend, source, follower
 
 
 class Runtime:
@@ -190,6 +168,7 @@ class Runtime:
         self.lo, self.hi = self.cfg.motors.lower, self.cfg.motors.upper
         self._stop_request: tuple[str, str] | None = None
         self.faults: list[tuple[int, str, str]] = []
+        self.link = Link(hand, backend, source, self._fault, self._check_stop)
         self.loop = Loop(PlannerPolicy(self.planner, margins=False) if policy is None else policy, self,
                          StopRules(self.threshold, self.max_steps, infeasible=True), learner=learner)
         self.refs: np.ndarray | None = None  # the last safe references (what the servos hold)
@@ -198,7 +177,6 @@ class Runtime:
         self._misses = 0
         self._acc: dict[str, float] = {}
         self._t_step = time.perf_counter()
-        self._last_rejection = None
         self.held: np.ndarray | None = None
         self.torque_on: bool | None = None
 
@@ -231,92 +209,6 @@ class Runtime:
         if self.logger is not None:
             self.logger.fault(self._k, kind, message)
 
-    def _sleep(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while True:
-            self._check_stop()
-            left = end - time.monotonic()
-            if left <= 0:
-                return
-            time.sleep(min(left, 0.01))
-
-    # ------------------------------------------------------------------ observation
-
-    def _status(self, acc: dict) -> MotorStatus:
-        """A servo status, retried until the servo watchdog expires."""
-        wd = self.hand.safety.watchdog_ms / 1000.0
-        poll = self.hand.runtime.poll_ms / 1000.0
-        while True:
-            self._check_stop()
-            deadline = self._last_status + wd
-            t0 = time.perf_counter()
-            try:
-                st = self.backend.read(deadline=deadline)
-            except MotorCommError as exc:
-                acc["read"] = acc.get("read", 0.0) + (time.perf_counter() - t0) * 1000
-                silent = (time.monotonic() - self._last_status) * 1000
-                if time.monotonic() >= deadline:
-                    raise Stop("watchdog_servo", f"no servo status for {silent:.0f} ms "
-                                                  f"(watchdog {self.hand.safety.watchdog_ms:g} ms): {exc}") from None
-                self._fault("servo_comm", str(exc))
-                time.sleep(poll)
-                continue
-            acc["read"] = acc.get("read", 0.0) + (time.perf_counter() - t0) * 1000
-            if st.retries:
-                self._fault("servo_retry", f"status needed {st.retries} repeated transaction(s)")
-            self._last_status = st.stamp
-            self._check_errors(st)
-            return st
-
-    def _check_errors(self, st: MotorStatus) -> None:
-        for name, servo_bits, i in zip(self.backend.names, st.errors, range(len(st.errors))):
-            if servo_bits:
-                ident = ""
-                servos = self.hand.servos
-                if servos:
-                    ident = f" (id {servos[i].id})"
-                raise Stop("servo_error", f"servo {name!r}{ident} reports hardware error 0x{servo_bits:02x} "
-                                           f"({describe_error_bits(servo_bits)}); torque is off on that servo, "
-                                           f"power-cycle or reboot it after removing the cause")
-
-    def _pose(self, after: float, acc: dict) -> np.ndarray:
-        """The first valid pose received after ``after`` (monotonic).
-
-        The pose watchdog runs from the last valid reading the source *received*
-        (used or not), so a long settle with a healthy stream is not a fault.  While
-        waiting, the servos are still read every half watchdog period (their
-        watchdog and error bits stay live).
-        """
-        sf = self.hand.safety
-        wd = sf.watchdog_ms / 1000.0
-        t0 = time.perf_counter()
-        while True:
-            self._check_stop()
-            latest = self.source.latest()
-            if latest is not None:
-                self._last_pose = max(self._last_pose, latest.received)
-            deadline = min(self._last_pose + wd, time.monotonic() + 0.05)
-            r = self.source.wait(after, deadline)
-            for rej in self.source.rejections():
-                self._last_rejection = rej
-                self._fault(f"pose_{rej.reason}", rej.detail)
-            if r is not None:
-                self._last_pose = max(self._last_pose, r.received)
-                acc["pose_wait"] = acc.get("pose_wait", 0.0) + (time.perf_counter() - t0) * 1000
-                return r.pose
-            latest = self.source.latest()
-            if latest is not None:
-                self._last_pose = max(self._last_pose, latest.received)
-            silent = (time.monotonic() - self._last_pose) * 1000
-            if silent >= sf.watchdog_ms:
-                why = f"; last rejection: {self._last_rejection}" if self._last_rejection is not None else ""
-                raise Stop("watchdog_pose", f"no valid pose for {silent:.0f} ms "
-                                             f"(watchdog {sf.watchdog_ms:g} ms){why}")
-            if time.monotonic() - self._last_status > wd / 2:
-                t1 = time.perf_counter()
-                self._status(acc)
-                t0 += time.perf_counter() - t1  # servo reads are not pose waiting
-
     # ------------------------------------------------------------------ command
 
     def clamp(self, refs: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -325,57 +217,12 @@ class Runtime:
         cmd = np.clip(cmd, self.lo, self.hi)
         return cmd, bool(np.any(np.abs(cmd - wanted) > 1e-9))
 
-    def _settle(self, ticks: list[int] | None, cmd: np.ndarray, acc: dict, rec: Step) -> MotorStatus:
-        rt, sf = self.hand.runtime, self.hand.safety
-        poll = rt.poll_ms / 1000.0
-        t_start = time.monotonic()
-        limit = (rt.settle_timeout_ms if rt.wait == "settle" else rt.period_ms) / 1000.0
-        resends = 0
-        while True:
-            st = self._status(acc)
-            if ticks and st.goal_ticks and list(st.goal_ticks) != list(ticks):
-                if resends >= sf.max_goal_resends:
-                    self._fault("goal_lost", f"goals {list(st.goal_ticks)} still differ from {ticks} after "
-                                             f"{resends} resends", rec)
-                else:
-                    resends += 1
-                    self._fault("goal_resent", f"servo goals {list(st.goal_ticks)} != commanded {ticks}; resent", rec)
-                    t0 = time.perf_counter()
-                    self._write(cmd)
-                    acc["command"] = acc.get("command", 0.0) + (time.perf_counter() - t0) * 1000
-                    continue
-            elapsed = time.monotonic() - t_start
-            if rt.wait == "settle":
-                if np.max(np.abs(st.positions - cmd)) <= sf.settle_tolerance_deg:
-                    return st
-                if elapsed >= limit:
-                    self._fault("settle_timeout", f"not settled after {elapsed * 1000:.0f} ms: present "
-                                                  f"{np.round(st.positions, 2).tolist()}, "
-                                                  f"goal {np.round(cmd, 2).tolist()}", rec)
-                    return st
-            elif elapsed >= limit:
-                return st
-            t0 = time.perf_counter()
-            self._sleep(min(poll, max(0.0, limit - elapsed)) if rt.wait == "period" else poll)
-            acc["sleep"] = acc.get("sleep", 0.0) + (time.perf_counter() - t0) * 1000
-
-    def _write(self, cmd: np.ndarray) -> list[int] | None:
-        wd = self.hand.safety.watchdog_ms / 1000.0
-        while True:
-            self._check_stop()
-            try:
-                return self.backend.command(cmd)
-            except MotorCommError as exc:
-                if time.monotonic() - self._last_status >= wd:
-                    raise Stop("watchdog_servo", f"cannot command the servos: {exc}") from None
-                self._fault("servo_comm", str(exc))
-
     # ------------------------------------------------------------------ the loop's plant side
 
     def observe(self, b: int = 0) -> Observation:
         """A fresh observation (after a refused decision): servo status, then the first valid pose."""
-        st = self._status(self._acc)
-        return Observation(self._pose(-1.0, self._acc), self.refs.copy(), {STATUS_KEY: st})
+        st = self.link.status(self._acc)
+        return Observation(self.link.pose(-1.0, self._acc), self.refs.copy(), {STATUS_KEY: st})
 
     def admit(self, b: int, step: Step) -> bool:
         """The decision deadline: a late plan is not executed (re-observe and plan again)."""
@@ -409,20 +256,20 @@ class Runtime:
         if self.dry_run:
             ticks = None
         else:
-            ticks = self._write(cmd)
+            ticks = self.link.write(cmd)
             step.executed = True
         step.ticks = ticks
         acc["command"] = (time.perf_counter() - t0) * 1000
         if not self.dry_run:
             self.refs = cmd
-            st = self._settle(ticks, cmd, acc, step)
+            st = self.link.settle(ticks, cmd, acc, step)
         else:
             t0 = time.perf_counter()
-            self._sleep(self.hand.runtime.period_ms / 1000.0)
+            self.link.sleep(self.hand.runtime.period_ms / 1000.0)
             acc["sleep"] = (time.perf_counter() - t0) * 1000
-            st = self._status(acc)
+            st = self.link.status(acc)
             self.refs = np.clip(np.round(np.asarray(st.positions, dtype=float), 6), self.lo, self.hi)
-        pose = self._pose(time.monotonic(), acc)
+        pose = self.link.pose(time.monotonic(), acc)
         return Observation(pose, self.refs.copy(), {STATUS_KEY: st})
 
     def record(self, b: int, step: Step) -> None:
@@ -476,15 +323,15 @@ class Runtime:
                 self.logger.finish("error", str(exc))
             raise
         try:
-            self._last_status = self._last_pose = time.monotonic()
+            self.link.last_status = self.link.last_pose = time.monotonic()
             try:
                 self._check_stop()
                 self._opened = True  # from here on the port is released on every exit (torque untouched until enabled)
                 st = self.backend.open(configure=not self.dry_run)
             except MotorCommError as exc:
                 raise Stop("comm_error", str(exc)) from None
-            self._last_status = st.stamp
-            self._check_errors(st)
+            self.link.last_status = st.stamp
+            self.link.check_errors(st)
             present = np.asarray(st.positions, dtype=float)
             tol = self.hand.safety.settle_tolerance_deg
             bad = np.flatnonzero((present < self.lo - tol) | (present > self.hi + tol))
@@ -493,12 +340,12 @@ class Runtime:
                 raise Stop("start_out_of_range", f"motor {self.backend.names[j]!r} is at {present[j]:.2f}°, outside "
                                                  f"the motor range [{self.lo:g}, {self.hi:g}]°; move it inside first")
             self.refs = np.clip(np.round(present, 6), self.lo, self.hi)
-            self._last_pose = time.monotonic()
+            self.link.last_pose = time.monotonic()
             if not self.dry_run:
                 self.backend.enable(self.refs)
                 self._enabled = True
             self._acc, self._t_step = {}, time.perf_counter()
-            pose = self._pose(-1.0, self._acc)
+            pose = self.link.pose(-1.0, self._acc)
             self.loop.begin([self.target], [Observation(pose, self.refs.copy(), {STATUS_KEY: st})])
             return True
         except Stop as stop:

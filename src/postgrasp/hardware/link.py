@@ -1,0 +1,204 @@
+"""The servo bus and the pose stream as the real-time loop uses them, under their watchdogs.
+
+:class:`Link` reads servo statuses (retried until the servo watchdog expires,
+error bits checked), waits for the first valid pose after a given time (under
+the pose watchdog, reading the servos meanwhile), writes goals (retried) and
+waits for a motion to settle (resending lost goals).  Its faults go to the
+runtime's ``fault`` callback and every wait honours its ``check_stop``.
+:func:`make_io` builds the backend and the pose source a hand config names.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+
+from ..loop import Step, Stop
+from . import MotorCommError
+from .config import HandConfig
+from .motors import MotorStatus, describe_error_bits
+
+__all__ = ["Link", "make_io"]
+
+
+def make_io(hand: HandConfig):
+    """The motor backend and pose source a hand config names (nothing is opened yet).
+
+    Returns ``(backend, source, follower)``; ``follower`` is the
+    :class:`~.motors.ReferenceFollower` of a simulated plant, else None.
+    """
+    from ..plants import make_plant
+    from .motors import PlantMotorBackend, ReferenceFollower
+    from .pose import PlantPoseSource, PoseValidator, UdpPoseSource
+
+    cfg = hand.planner
+    ps = hand.pose_source
+    validator = PoseValidator(cfg.n_axes, ps.max_age_ms / 1000.0, ps.max_jump_deg, max_abs_deg=ps.max_abs_deg)
+    follower = None
+    if hand.motors.backend == "plant":
+        follower = ReferenceFollower(make_plant(cfg, seed=hand.runtime.seed), cfg, seed=hand.runtime.seed)
+        backend = PlantMotorBackend(follower, cfg.actions.motors)
+    else:
+        from .dynamixel import DynamixelBackend
+
+        backend = DynamixelBackend(hand.motors)
+    if ps.kind == "plant":
+        source = PlantPoseSource(follower, validator)
+    else:
+        source = UdpPoseSource(ps.host, ps.port, validator)
+    return backend, source, follower
+
+
+class Link:
+    """A motor backend and a pose source with the hand's watchdogs, retries and resends.
+
+    Parameters
+    ----------
+    hand : HandConfig
+    backend : MotorBackend
+    source : PoseSource
+    fault : callable
+        ``fault(kind, message, step=None)``: a fault to count and log.
+    check_stop : callable
+        Raises :class:`~postgrasp.loop.Stop` when a stop was requested (called in every wait).
+    """
+
+    def __init__(self, hand: HandConfig, backend, source, fault: Callable, check_stop: Callable[[], None]):
+        self.hand = hand
+        self.backend = backend
+        self.source = source
+        self.fault = fault
+        self.check_stop = check_stop
+        self.last_status = self.last_pose = time.monotonic()  # the watchdogs run from these
+        self.last_rejection = None
+
+    def sleep(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            self.check_stop()
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            time.sleep(min(left, 0.01))
+
+    def status(self, acc: dict) -> MotorStatus:
+        """A servo status, retried until the servo watchdog expires."""
+        wd = self.hand.safety.watchdog_ms / 1000.0
+        poll = self.hand.runtime.poll_ms / 1000.0
+        while True:
+            self.check_stop()
+            deadline = self.last_status + wd
+            t0 = time.perf_counter()
+            try:
+                st = self.backend.read(deadline=deadline)
+            except MotorCommError as exc:
+                acc["read"] = acc.get("read", 0.0) + (time.perf_counter() - t0) * 1000
+                silent = (time.monotonic() - self.last_status) * 1000
+                if time.monotonic() >= deadline:
+                    raise Stop("watchdog_servo", f"no servo status for {silent:.0f} ms "
+                                                  f"(watchdog {self.hand.safety.watchdog_ms:g} ms): {exc}") from None
+                self.fault("servo_comm", str(exc))
+                time.sleep(poll)
+                continue
+            acc["read"] = acc.get("read", 0.0) + (time.perf_counter() - t0) * 1000
+            if st.retries:
+                self.fault("servo_retry", f"status needed {st.retries} repeated transaction(s)")
+            self.last_status = st.stamp
+            self.check_errors(st)
+            return st
+
+    def check_errors(self, st: MotorStatus) -> None:
+        for name, servo_bits, i in zip(self.backend.names, st.errors, range(len(st.errors))):
+            if servo_bits:
+                ident = ""
+                servos = self.hand.servos
+                if servos:
+                    ident = f" (id {servos[i].id})"
+                raise Stop("servo_error", f"servo {name!r}{ident} reports hardware error 0x{servo_bits:02x} "
+                                           f"({describe_error_bits(servo_bits)}); torque is off on that servo, "
+                                           f"power-cycle or reboot it after removing the cause")
+
+    def pose(self, after: float, acc: dict) -> np.ndarray:
+        """The first valid pose received after ``after`` (monotonic).
+
+        The pose watchdog runs from the last valid reading the source *received*
+        (used or not), so a long settle with a healthy stream is not a fault.  While
+        waiting, the servos are still read every half watchdog period (their
+        watchdog and error bits stay live).
+        """
+        sf = self.hand.safety
+        wd = sf.watchdog_ms / 1000.0
+        t0 = time.perf_counter()
+        while True:
+            self.check_stop()
+            latest = self.source.latest()
+            if latest is not None:
+                self.last_pose = max(self.last_pose, latest.received)
+            deadline = min(self.last_pose + wd, time.monotonic() + 0.05)
+            r = self.source.wait(after, deadline)
+            for rej in self.source.rejections():
+                self.last_rejection = rej
+                self.fault(f"pose_{rej.reason}", rej.detail)
+            if r is not None:
+                self.last_pose = max(self.last_pose, r.received)
+                acc["pose_wait"] = acc.get("pose_wait", 0.0) + (time.perf_counter() - t0) * 1000
+                return r.pose
+            latest = self.source.latest()
+            if latest is not None:
+                self.last_pose = max(self.last_pose, latest.received)
+            silent = (time.monotonic() - self.last_pose) * 1000
+            if silent >= sf.watchdog_ms:
+                why = f"; last rejection: {self.last_rejection}" if self.last_rejection is not None else ""
+                raise Stop("watchdog_pose", f"no valid pose for {silent:.0f} ms "
+                                             f"(watchdog {sf.watchdog_ms:g} ms){why}")
+            if time.monotonic() - self.last_status > wd / 2:
+                t1 = time.perf_counter()
+                self.status(acc)
+                t0 += time.perf_counter() - t1  # servo reads are not pose waiting
+
+    def settle(self, ticks: list[int] | None, cmd: np.ndarray, acc: dict, rec: Step) -> MotorStatus:
+        rt, sf = self.hand.runtime, self.hand.safety
+        poll = rt.poll_ms / 1000.0
+        t_start = time.monotonic()
+        limit = (rt.settle_timeout_ms if rt.wait == "settle" else rt.period_ms) / 1000.0
+        resends = 0
+        while True:
+            st = self.status(acc)
+            if ticks and st.goal_ticks and list(st.goal_ticks) != list(ticks):
+                if resends >= sf.max_goal_resends:
+                    self.fault("goal_lost", f"goals {list(st.goal_ticks)} still differ from {ticks} after "
+                                             f"{resends} resends", rec)
+                else:
+                    resends += 1
+                    self.fault("goal_resent", f"servo goals {list(st.goal_ticks)} != commanded {ticks}; resent", rec)
+                    t0 = time.perf_counter()
+                    self.write(cmd)
+                    acc["command"] = acc.get("command", 0.0) + (time.perf_counter() - t0) * 1000
+                    continue
+            elapsed = time.monotonic() - t_start
+            if rt.wait == "settle":
+                if np.max(np.abs(st.positions - cmd)) <= sf.settle_tolerance_deg:
+                    return st
+                if elapsed >= limit:
+                    self.fault("settle_timeout", f"not settled after {elapsed * 1000:.0f} ms: present "
+                                                  f"{np.round(st.positions, 2).tolist()}, "
+                                                  f"goal {np.round(cmd, 2).tolist()}", rec)
+                    return st
+            elif elapsed >= limit:
+                return st
+            t0 = time.perf_counter()
+            self.sleep(min(poll, max(0.0, limit - elapsed)) if rt.wait == "period" else poll)
+            acc["sleep"] = acc.get("sleep", 0.0) + (time.perf_counter() - t0) * 1000
+
+    def write(self, cmd: np.ndarray) -> list[int] | None:
+        wd = self.hand.safety.watchdog_ms / 1000.0
+        while True:
+            self.check_stop()
+            try:
+                return self.backend.command(cmd)
+            except MotorCommError as exc:
+                if time.monotonic() - self.last_status >= wd:
+                    raise Stop("watchdog_servo", f"cannot command the servos: {exc}") from None
+                self.fault("servo_comm", str(exc))
