@@ -49,7 +49,7 @@ from servo_emulator import (  # noqa: E402
 
 from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
 from postgrasp.hardware.runtime import Runtime, make_io  # noqa: E402
-from postgrasp.io.mcaplog import EpisodeLogger  # noqa: E402
+from postgrasp.io.mcap import EpisodeLogger  # noqa: E402
 from postgrasp.plants import TablePlant  # noqa: E402
 from postgrasp.presets import TWO_DIM_TARGETS  # noqa: E402
 

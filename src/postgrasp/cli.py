@@ -260,7 +260,7 @@ def cmd_simulate(args) -> int:
     print(f"{0:3d}  " + "  ".join(f"{v:9.3f}" for v in s0) + f"  {float(np.linalg.norm(target - s0)):6.3f}")
     logger = None
     if logp is not None:
-        from .io.mcaplog import EpisodeLogger
+        from .io.mcap import EpisodeLogger
 
         logger = EpisodeLogger(logp, cfg, target, source="simulate", seed=args.seed, horizon=planner.horizon)
 

@@ -114,7 +114,7 @@ def cmd_run(args) -> int:
 
     rt = Runtime(hand, backend, source, target=target, dry_run=args.dry_run, on_step=None if args.quiet else show)
     if logp is not None:
-        from ..io.mcaplog import EpisodeLogger
+        from ..io.mcap import EpisodeLogger
 
         rt.logger = EpisodeLogger(logp, hand.planner, rt.target, source="run", hand=hand.raw, fsync=args.fsync,
                                   dry_run=bool(args.dry_run), config_file=str(args.config), max_steps=rt.max_steps)
@@ -200,7 +200,7 @@ def cmd_hand(args) -> int:
 
 def cmd_log(args) -> int:
     from ..cliutil import check_output_path, write_atomic
-    from ..io.mcaplog import export_csv, log_episode, read_log, summary_text
+    from ..io.mcap import export_csv, log_episode, read_log, summary_text
 
     action = getattr(args, "log_action", None)
     if action is None:

@@ -1,0 +1,240 @@
+"""Writing an episode log: :class:`EpisodeLogger`, flushed step by step.
+
+Pip extra ``mcap``; the ``mcap`` package is imported only here and in
+:mod:`.reader`.  Messages are written unchunked and the file is flushed after
+every step, so a process killed at any moment leaves a log readable up to its
+last completed step (:func:`~.reader.read_log` reads such a log; it only
+lacks the summary section).
+
+The runtime records each :class:`~postgrasp.loop.Step` with :meth:`EpisodeLogger.step`;
+wire ``simulate`` to it with :meth:`EpisodeLogger.on_step`::
+
+    with EpisodeLogger("run.mcap", cfg, target, source="simulate", seed=seed) as log:
+        ep = run_episode(planner, plant, target, seed=seed, on_step=log.on_step)
+        log.finish_episode(ep)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ...costs import TERM_NAMES
+from ...errors import InputError
+from .schema import TOPICS, num_list, plain
+
+__all__ = ["EpisodeLogger"]
+
+
+def _mcap():
+    try:
+        from mcap.writer import CompressionType, Writer
+    except ModuleNotFoundError as exc:
+        raise InputError("log", "mcap",
+                         f"needs the mcap extra: pip install 'postgrasp[mcap]' ({exc.name})") from None
+    return Writer, CompressionType
+
+
+class EpisodeLogger:
+    """Write one episode to an MCAP file, flushed step by step.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file (created or replaced).
+    cfg : Config
+        The planner config (stored, so the log alone rebuilds the episode and its figure).
+    target : array_like
+        s_d.
+    source : str
+        ``"run"`` or ``"simulate"``.
+    hand : dict, optional
+        The hand config as parsed TOML.
+    fsync : bool
+        Also ``os.fsync`` after each step (survives power loss, not only a killed process).
+    **meta
+        More fields for ``/postgrasp/meta`` (``seed``, ``dry_run``, ...).
+    """
+
+    def __init__(self, path, cfg, target, source: str = "simulate", hand: dict | None = None, fsync: bool = False,
+                 max_steps: int | None = None, **meta):
+        from ... import __version__
+        from ..config import config_to_dict
+
+        Writer, CompressionType = _mcap()
+        self.path = Path(path)
+        self.cfg = cfg
+        self.target = np.asarray(target, dtype=float)
+        self.fsync = fsync
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "wb")
+        except OSError as exc:
+            raise InputError("log", str(path), f"cannot be written ({exc.strerror})") from None
+        self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
+        self._w.start(profile="", library=f"postgrasp {__version__}")
+        self._ch: dict[str, int] = {}
+        for topic, schema in TOPICS.items():
+            sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        self._seq = 0
+        self._t_last = time.perf_counter()
+        self._logged_obs = -1
+        self.closed = False
+        doc = {
+            "version": __version__,
+            "source": source,
+            "name": cfg.name,
+            "config": config_to_dict(cfg),
+            "hand": hand,
+            "target": num_list(self.target),
+            "threshold": cfg.task.threshold,
+            "max_steps": cfg.task.max_steps if max_steps is None else max_steps,
+            "axes": list(cfg.effects.axes),
+            "motors": list(cfg.actions.motors),
+            "actions": list(cfg.actions.names),
+            "dry_run": False,
+            "started": time.time(),
+        }
+        doc.update(meta)
+        self.write("/postgrasp/meta", plain(doc))
+        self.flush()
+
+    # ------------------------------------------------------------------ low level
+
+    def write(self, topic: str, payload: dict, stamp: float | None = None) -> None:
+        """Append one message (not yet flushed)."""
+        t = int((time.time() if stamp is None else stamp) * 1e9)
+        self._seq += 1
+        self._w.add_message(self._ch[topic], log_time=t, publish_time=t, sequence=self._seq,
+                            data=json.dumps(payload, allow_nan=False).encode())
+
+    def flush(self) -> None:
+        """Push everything written so far to the OS (and to disk with ``fsync``)."""
+        if hasattr(self._w, "flush"):  # mcap >= 1.2; unchunked records are already in the stream otherwise
+            self._w.flush()
+        self._fh.flush()
+        if self.fsync:
+            os.fsync(self._fh.fileno())
+
+    # ------------------------------------------------------------------ records
+
+    def observation(self, k: int, pose, refs, present=None, currents=None, servo_errors=None, stamp=None) -> None:
+        pose = np.asarray(pose, dtype=float)
+        self.write("/postgrasp/observation", {
+            "k": int(k), "stamp": time.time() if stamp is None else float(stamp), "pose": num_list(pose),
+            "target": num_list(self.target), "error": float(np.linalg.norm(self.target - pose)), "refs": num_list(refs),
+            "present": num_list(present), "currents": num_list(currents),
+            "servo_errors": None if servo_errors is None else [int(e) for e in servo_errors],
+        }, stamp)
+        self._logged_obs = max(self._logged_obs, int(k))
+
+    def plan(self, k: int, plan, terms=None) -> None:
+        """A decision; ``terms`` (in :data:`~postgrasp.costs.TERM_NAMES` order) default to the plan's."""
+        values = [plan.terms[n] for n in TERM_NAMES] if terms is None else terms
+        self.write("/postgrasp/plan", {
+            "k": int(k), "actions": [int(a) for a in plan.actions], "first": int(plan.first),
+            "first_name": self.cfg.actions.names[plan.first], "cost": float(plan.cost),
+            "terms": {n: float(v) for n, v in zip(TERM_NAMES, values)},
+            "predicted_poses": [num_list(p) for p in plan.poses], "method": plan.method, "nodes": int(plan.nodes),
+        })
+
+    def command(self, k: int, refs, ticks=None, clamped=False, executed=True, dry_run=False) -> None:
+        self.write("/postgrasp/command", {
+            "k": int(k), "refs": num_list(refs), "ticks": None if ticks is None else [int(t) for t in ticks],
+            "clamped": bool(clamped), "executed": bool(executed), "dry_run": bool(dry_run),
+        })
+
+    def timing(self, k: int, timings: dict) -> None:
+        self.write("/postgrasp/timing", {"k": int(k), **{n: float(v) for n, v in timings.items()}})
+
+    def fault(self, k: int, kind: str, message: str) -> None:
+        self.write("/postgrasp/fault", {"k": int(k), "kind": kind, "message": message})
+        self.log_line(3, f"step {k}: {kind}: {message}")
+
+    def log_line(self, level: int, message: str) -> None:
+        """A ``foxglove.Log`` message on ``/postgrasp/log`` (2 info, 3 warning, 4 error)."""
+        now = time.time()
+        sec = int(now)
+        self.write("/postgrasp/log", {"timestamp": {"sec": sec, "nsec": min(int((now - sec) * 1e9), 999999999)},
+                                      "level": int(level), "message": message, "name": "postgrasp", "file": "",
+                                      "line": 0}, now)
+
+    def step(self, rec, cfg=None) -> None:
+        """Everything of one :class:`~postgrasp.loop.Step` (observation, plan, command, timing), then flush.
+
+        The runtime's record hook; ``cfg`` is accepted for compatibility and unused.
+        """
+        st = rec.status
+        self.observation(rec.k, rec.pose, rec.refs,
+                         present=None if st is None else st.positions,
+                         currents=None if st is None else st.currents,
+                         servo_errors=None if st is None else st.errors, stamp=rec.stamp)
+        if rec.plan is not None:
+            self.plan(rec.k, rec.plan, rec.terms)
+        if rec.command is not None:
+            self.command(rec.k, rec.command, rec.ticks, rec.clamped, rec.executed, dry_run=not rec.executed)
+        if rec.timings:
+            self.timing(rec.k, rec.timings)
+        self.flush()
+
+    def on_step(self, k: int, plan, obs) -> None:
+        """A ``run_episode(on_step=...)`` callback: logs observation k (from the plan), the decision and
+        observation k+1, then flushes."""
+        now = time.perf_counter()
+        if self._logged_obs < k:
+            self.observation(k, plan.poses[0], plan.motors[0])
+        self.plan(k, plan)
+        self.command(k, obs.motors)
+        self.timing(k, {"step": (now - self._t_last) * 1000})
+        self._t_last = now
+        self.observation(k + 1, obs.pose, obs.motors)
+        self.flush()
+
+    def finish(self, reason: str, message: str = "", episode=None, extra: dict | None = None) -> None:
+        """Write ``/postgrasp/stop`` (with the metrics of ``episode``) and close the file."""
+        if self.closed:
+            return
+        metrics = None
+        steps = 0
+        if episode is not None:
+            from ...metrics import episode_metrics
+
+            if self._logged_obs < 0 and episode.poses.shape[0]:
+                self.observation(0, episode.poses[0], episode.motors[0])
+            metrics = episode_metrics(episode).as_dict()
+            steps = episode.steps
+        doc = {"reason": reason, "message": message, "steps": int(steps), "metrics": metrics,
+               "held": None, "torque_on_exit": None, "dry_run": False}
+        doc.update(extra or {})
+        self.write("/postgrasp/stop", plain(doc))
+        self.log_line(2 if reason in ("success", "max_steps") else 4, f"stop: {reason}: {message}")
+        self.close()
+
+    def finish_episode(self, episode) -> None:
+        """:meth:`finish` for a simulated episode."""
+        m = f"{episode.reason} after {episode.steps} steps, final error {float(episode.errors[-1]):.3f}°"
+        self.finish(episode.reason, m, episode)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._w.finish()
+        finally:
+            self._fh.close()
+
+    def __enter__(self) -> "EpisodeLogger":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if not self.closed:
+            if exc_type is not None:
+                self.finish("error", f"{exc_type.__name__}: {exc}")
+            else:
+                self.close()
