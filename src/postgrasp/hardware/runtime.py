@@ -140,10 +140,15 @@ class Runtime:
         through the same clamping, deadline and watchdogs.
     learner : Learner, optional
         Sees every executed step and its outcome (online adaptation).
+    rules : StopRules, optional
+        Default: the task's threshold and ``runtime.max_steps``, infeasible plans stop
+        the run; ``StopRules(None, n, infeasible=True)`` for a probing run without a
+        success rule.
     """
 
     def __init__(self, hand: HandConfig, backend, source, target=None, logger=None, dry_run: bool = False,
-                 signals: bool = True, planner: Planner | None = None, on_step=None, policy=None, learner=None):
+                 signals: bool = True, planner: Planner | None = None, on_step=None, policy=None, learner=None,
+                 rules: StopRules | None = None):
         from ..problem import check_pose
 
         self.hand = hand
@@ -170,7 +175,7 @@ class Runtime:
         self.faults: list[tuple[int, str, str]] = []
         self.link = Link(hand, backend, source, self._fault, self._check_stop)
         self.loop = Loop(PlannerPolicy(self.planner, margins=False) if policy is None else policy, self,
-                         StopRules(self.threshold, self.max_steps, infeasible=True), learner=learner)
+                         rules or StopRules(self.threshold, self.max_steps, infeasible=True), learner=learner)
         self.refs: np.ndarray | None = None  # the last safe references (what the servos hold)
         self._early: tuple[str, str] | None = None  # a stop before the first observation
         self._opened = self._enabled = self._released = False
