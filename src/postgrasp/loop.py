@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
@@ -128,14 +128,15 @@ class Step:
         Goal ticks written (hardware).
     clamped, executed : bool
         The command was clamped; it was carried out (False in a dry run).
-    timings : dict of str to float
-        Hardware steps, in ms (:data:`TIMING_KEYS`): ``read`` (servo reads),
+    timings : dict of str to float, or None
+        None in simulation; hardware steps, in ms (:data:`TIMING_KEYS`): ``read`` (servo reads),
         ``pose_wait`` (waiting for a fresh pose), ``plan``, ``command``,
         ``sleep`` (idle polling while settling), ``log`` (recording the previous
         step), ``step`` (the whole step, from the end of the previous step's
         record to the end of this one, so the loop's time is accounted for
         exactly once) and ``overhead`` = step − plan − sleep − pose_wait.
-    faults : list of (kind, message)
+    faults : sequence of (kind, message)
+        The faults of this step (an empty tuple until the first).
     """
 
     k: int
@@ -154,8 +155,8 @@ class Step:
     ticks: list | None = None
     clamped: bool = False
     executed: bool = False
-    timings: dict = field(default_factory=dict)
-    faults: list = field(default_factory=list)
+    timings: dict | None = None
+    faults: Sequence = ()
 
 
 @dataclass(slots=True, eq=False)
@@ -483,39 +484,35 @@ class Loop:
                 self.end(b, "infeasible", str(exc))
             return True
         dt = (time.perf_counter() - t0) / len(active)
+        admit, execute, record, observed = act.admit, act.execute, act.record, self._observed
+        learner, terms = self.learner, self.record_terms
         for b, (action, plan) in zip(active, decisions):
             tr = tracks[b]
-            step = tr.steps[-1]
+            steps = tr.steps
+            step = steps[-1]
             step.action, step.plan, step.latency = action, plan, dt
             try:
-                if not act.admit(b, step):  # recorded, then replaced by a fresh observation
-                    self._terms(step)
-                    tr.recorded = len(tr.steps)
-                    act.record(b, step)
-                    tr.steps[-1] = self._observed(tr, step.k, act.observe(b))
-                    tr.recorded = len(tr.steps) - 1
+                if not admit(b, step):  # recorded, then replaced by a fresh observation
+                    _decided(step, terms)
+                    tr.recorded = len(steps)
+                    record(b, step)
+                    steps[-1] = observed(tr, step.k, act.observe(b))
+                    tr.recorded = len(steps) - 1
                     continue
-                obs = act.execute(b, step)
+                obs = execute(b, step)
                 if step.executed:
                     tr.previous = action
-                nxt = self._observed(tr, step.k + 1, obs)
-                tr.steps.append(nxt)
-                if self.learner is not None and step.executed:
-                    self.learner.learn(step, nxt, self.policy)
-                self._terms(step)
-                tr.recorded = len(tr.steps) - 1
-                act.record(b, step)
+                nxt = observed(tr, step.k + 1, obs)
+                steps.append(nxt)
+                if learner is not None and step.executed:
+                    learner.learn(step, nxt, self.policy)
+                if plan is not None:
+                    _decided(step, terms)
+                tr.recorded = len(steps) - 1
+                record(b, step)
             except Stop as stop:
                 self.end(b, stop.reason, stop.message)
         return True
-
-    def _terms(self, step: Step) -> None:
-        plan = step.plan
-        if plan is not None:
-            step.cost = plan.cost
-            if self.record_terms:
-                t = plan.terms
-                step.terms = tuple(t[n] for n in TERM_NAMES)
 
     def _observed(self, tr: Track, k: int, obs: Observation) -> Step:
         pose = np.asarray(obs.pose, dtype=float)
@@ -529,6 +526,17 @@ class Loop:
                     f"reports no margin (Observation.info[{key!r}])"
                 )
             margin = np.atleast_1d(np.asarray(info[key], dtype=float))
-        return Step(k, pose, np.asarray(obs.motors, dtype=float), float(np.linalg.norm(tr.target - pose)),
-                    time.time(), info.get(STATUS_KEY), margin)
+        d = tr.target - pose
+        # ‖d‖₂ exactly as numpy.linalg.norm computes it for a real vector (sqrt of d·d), without its overhead
+        return Step(k, pose, np.asarray(obs.motors, dtype=float), math.sqrt(d.dot(d)), time.time(),
+                    info.get(STATUS_KEY), margin)
 
+
+def _decided(step: Step, terms: bool) -> None:
+    """Copy the plan's cost (and per-term cost) into the step."""
+    plan = step.plan
+    if plan is not None:
+        step.cost = plan.cost
+        if terms:
+            t = plan.terms
+            step.terms = tuple(t[n] for n in TERM_NAMES)

@@ -210,7 +210,7 @@ class Runtime:
     def _fault(self, kind: str, message: str, rec: Step | None = None) -> None:
         self.faults.append((self._k, kind, message))
         if rec is not None:
-            rec.faults.append((kind, message))
+            rec.faults = [*rec.faults, (kind, message)]
         if self.logger is not None:
             self.logger.fault(self._k, kind, message)
 

@@ -116,7 +116,7 @@ def log_steps(log: RunLog) -> list[Step]:
         o = obs[k]
         pose = np.array([np.nan if v is None else v for v in o["pose"]], dtype=float)
         s = Step(k, pose, np.array(o["refs"], dtype=float), float(o["error"]), float(o["stamp"]),
-                 faults=faults.get(k, []))
+                 faults=faults.get(k, ()))
         if k < n:
             p, c, t = plans[k], cmds[k], timings.get(k, {})
             s.action, s.cost = int(p["first"]), float(p["cost"])
