@@ -196,7 +196,7 @@ def test_the_learner_sees_each_executed_step_with_its_outcome():
 
 
 def test_the_effect_learner_is_run_episode_online_and_changes_the_table_between_decisions():
-    from postgrasp.calibration import OnlineEffectTable
+    from postgrasp.adapt import OnlineEffectTable
 
     cfg = pg.paper_config("2d").replace(plant=pg.PlantSpec(effect_error=0.0, noise_sd=0.02))
     true = cfg.effects.mu * 1.5

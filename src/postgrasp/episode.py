@@ -148,7 +148,7 @@ def run_episodes(
     online : optional
         Online updating of the effect table (one episode only): an object with
         ``update(action, change)`` and a ``mu`` table, e.g.
-        :class:`postgrasp.calibration.OnlineEffectTable`.  After each step the
+        :class:`postgrasp.adapt.OnlineEffectTable`.  After each step the
         observed pose change is fed to it, and the planner is rebuilt whenever
         its table changes (:class:`postgrasp.loop.EffectLearner`).
     """

@@ -330,7 +330,7 @@ class EffectLearner:
 
     Feeds each executed action's observed pose change to ``table`` (anything
     with ``update(action, change)`` and a ``mu`` (A, D) table, e.g.
-    :class:`~postgrasp.calibration.OnlineEffectTable`) and hands the policy
+    :class:`~postgrasp.adapt.OnlineEffectTable`) and hands the policy
     the current table before the next decision.
     """
 
