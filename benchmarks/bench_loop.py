@@ -41,10 +41,17 @@ def reproduce(tree: Path, out: Path, extra: list[str]) -> float:
     return time.perf_counter() - t0
 
 
-def runtime(tree: Path, out: Path, repeats: int) -> dict:
-    subprocess.run([sys.executable, str(tree / "benchmarks" / "bench_runtime.py"), "--repeats", str(repeats),
-                    "--json", str(out)], env=_env(tree), cwd=tree, check=True, stdout=subprocess.DEVNULL)
-    return json.loads(out.read_text())["results"]
+def runtime(tree: Path, out: Path, repeats: int, tries: int = 3) -> dict:
+    """bench_runtime.py's results; a run whose emulated episode failed (a bus timeout on a loaded
+    machine: the benchmark exits non-zero) is run again, up to ``tries`` times."""
+    for attempt in range(tries):
+        p = subprocess.run([sys.executable, str(tree / "benchmarks" / "bench_runtime.py"), "--repeats", str(repeats),
+                            "--json", str(out)], env=_env(tree), cwd=tree, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.PIPE, text=True)
+        if p.returncode == 0:
+            return json.loads(out.read_text())["results"]
+        print(f"# {tree.name}: bench_runtime.py failed ({p.stderr.strip().splitlines()[-1]}); again", flush=True)
+    raise SystemExit(f"bench_runtime.py of {tree} failed {tries} times")
 
 
 def main() -> None:
