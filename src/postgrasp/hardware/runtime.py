@@ -176,7 +176,7 @@ class Runtime:
         self.link = Link(hand, backend, source, self._fault, self._check_stop)
         self.loop = Loop(PlannerPolicy(self.planner, margins=False) if policy is None else policy, self,
                          rules or StopRules(self.threshold, self.max_steps, infeasible=True), learner=learner)
-        self.refs: np.ndarray | None = None  # the last safe references (what the servos hold)
+        self.refs: np.ndarray | None = None  # the last safe references (what the servos hold); never changed in place
         self._early: tuple[str, str] | None = None  # a stop before the first observation
         self._opened = self._enabled = self._released = False
         self._misses = 0
@@ -227,7 +227,7 @@ class Runtime:
     def observe(self, b: int = 0) -> Observation:
         """A fresh observation (after a refused decision): servo status, then the first valid pose."""
         st = self.link.status(self._acc)
-        return Observation(self.link.pose(-1.0, self._acc), self.refs.copy(), {STATUS_KEY: st})
+        return Observation(self.link.pose(-1.0, self._acc), self.refs, {STATUS_KEY: st})
 
     def admit(self, b: int, step: Step) -> bool:
         """The decision deadline: a late plan is not executed (re-observe and plan again)."""
@@ -275,7 +275,7 @@ class Runtime:
             st = self.link.status(acc)
             self.refs = np.clip(np.round(np.asarray(st.positions, dtype=float), 6), self.lo, self.hi)
         pose = self.link.pose(time.monotonic(), acc)
-        return Observation(pose, self.refs.copy(), {STATUS_KEY: st})
+        return Observation(pose, self.refs, {STATUS_KEY: st})
 
     def record(self, b: int, step: Step) -> None:
         """Complete the step's timings and log it; writing it is part of the next step's time."""
@@ -351,7 +351,7 @@ class Runtime:
                 self._enabled = True
             self._acc, self._t_step = {}, time.perf_counter()
             pose = self.link.pose(-1.0, self._acc)
-            self.loop.begin([self.target], [Observation(pose, self.refs.copy(), {STATUS_KEY: st})])
+            self.loop.begin([self.target], [Observation(pose, self.refs, {STATUS_KEY: st})])
             return True
         except Stop as stop:
             self._stopped(stop.reason, stop.message)
@@ -361,7 +361,8 @@ class Runtime:
 
     def step(self) -> bool:
         """One decision step through the shared loop; False once the episode has stopped."""
-        if self.reason is not None or not self.loop.tracks:
+        tracks = self.loop.tracks
+        if not tracks or tracks[0].reason is not None:
             return False
         try:
             self._check_stop()
@@ -370,7 +371,7 @@ class Runtime:
             self._stopped(stop.reason, stop.message)
         except PostgraspError as exc:  # a plant or back-end refusing a request: stop, hold, say why
             self._error(exc)
-        return self.reason is None
+        return tracks[0].reason is None
 
     def shutdown(self) -> RunResult:
         """Hold the last safe references, leave torque as configured, release the bus and the
