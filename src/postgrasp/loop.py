@@ -83,8 +83,9 @@ STOP_REASONS = {
 #: The per-step timings a hardware step records, in ms (see :class:`Step`).
 TIMING_KEYS = ("read", "pose_wait", "plan", "command", "sleep", "log", "step", "overhead")
 
-#: ``Observation.info`` key under which a hardware observation carries its
-#: :class:`~postgrasp.hardware.motors.MotorStatus` (it becomes :attr:`Step.status`).
+#: ``Observation.info`` key (declared in :data:`postgrasp.plants.INFO_KEYS`) under which a
+#: hardware observation carries its :class:`~postgrasp.hardware.motors.MotorStatus`
+#: (it becomes :attr:`Step.status`).
 STATUS_KEY = "servo_status"
 
 

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..episode import Episode
-from ..errors import ConfigError, PostgraspError
+from ..errors import ConfigError, InputError, PostgraspError
 from ..loop import STATUS_KEY, STOP_REASONS, Loop, PlannerPolicy, Step, Stop, StopRules
 from ..planner import Planner
 from ..plants.base import Observation
@@ -249,7 +249,7 @@ class Runtime:
         """Command m_k + δσ_a (clamped), wait for the motion, then for the next valid pose."""
         a, A = step.action, self.incr.shape[0]
         if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or not 0 <= a < A:
-            raise ConfigError("action", a, f"must be an action index in 0..{A - 1}")
+            raise InputError("action", a, f"must be an action index in 0..{A - 1}")
         acc, refs = self._acc, self.refs
         wanted = refs + self.incr[a]
         cmd, clamped = self.clamp(refs, wanted)

@@ -39,6 +39,7 @@ INFO_KEYS: dict[str, str] = {
     "settle_time": "float, simulated seconds the last action took to settle",
     "settle_timeout": "bool, the last action did not settle in time (calibration drops its sample)",
     "sim_time": "float, simulated time, s",
+    "servo_status": "MotorStatus, the servo reading of a hardware observation (the runtime's; becomes Step.status)",
 }
 
 
