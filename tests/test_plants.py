@@ -2,6 +2,9 @@ import numpy as np
 import pytest
 
 import postgrasp as pg
+from postgrasp import PlantSpec, paper_config
+from postgrasp.errors import ConfigError
+from postgrasp.plants import make_plant
 
 
 def test_table_plant_follows_eq3():
@@ -46,3 +49,38 @@ def test_plant_refuses_bad_actions():
         p.apply(1)  # thumb to 90
     with pytest.raises(pg.PlantError, match="outside"):
         p.apply(1)
+
+
+def test_table_plant_true_table_and_drift_from_plant_options():
+    cfg = paper_config("2d")
+    truth = -cfg.effects.mu
+    opts = {"effects": truth.tolist(), "drift_effects": cfg.effects.mu.tolist(), "drift_step": 2}
+    plant = make_plant(cfg.replace(plant=PlantSpec(effect_error=0.0, noise_sd=0.0, options=opts)), seed=0)
+    plant.reset(seed=0)
+    changes = []
+    for _ in range(4):
+        before = plant.observe().pose
+        changes.append(plant.apply(2).pose - before)
+    np.testing.assert_allclose(changes[0], truth[2])
+    np.testing.assert_allclose(changes[1], truth[2])
+    np.testing.assert_allclose(changes[2], cfg.effects.mu[2])  # the truth drifted after 2 steps
+    plant.reset()
+    before = plant.observe().pose
+    np.testing.assert_allclose(plant.apply(2).pose - before, truth[2])  # a new episode starts before the drift
+
+
+@pytest.mark.parametrize(
+    "opts, field",
+    [
+        ({"effects": [[1.0, 2.0]]}, "plant.options.effects"),
+        ({"effects": "x"}, "plant.options.effects"),
+        ({"effekts": 1}, "plant.options.effekts"),
+        ({"drift_effects": [[0.0, 0.0]] * 11}, "plant.options.drift_step"),
+        ({"drift_effects": [[0.0, 0.0]] * 11, "drift_step": -1}, "plant.options.drift_step"),
+    ],
+)
+def test_table_plant_bad_options_name_the_field(opts, field):
+    cfg = paper_config("2d")
+    with pytest.raises(ConfigError) as err:
+        make_plant(cfg.replace(plant=PlantSpec(options=opts)))
+    assert err.value.field == field

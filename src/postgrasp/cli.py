@@ -312,7 +312,10 @@ def cmd_config(args) -> int:
         sys.stdout.write(dump_config(preset(args.name)))
         return 0
     if args.action == "check":
+        from .plants import check_plant_options
+
         cfg = load_config(args.file)
+        check_plant_options(cfg)
         print(f"{args.file}: ok ({cfg.actions.n_actions} actions, {cfg.actions.n_motors} motors, "
               f"{cfg.n_axes} pose axes, H = {cfg.horizon})")
         return 0

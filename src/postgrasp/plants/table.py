@@ -10,7 +10,18 @@ from ..errors import ConfigError, PlantError
 from ..problem import Config, check_pose
 from .base import Observation, SeedLike, make_rng
 
-__all__ = ["TablePlant"]
+__all__ = ["TablePlant", "check_table"]
+
+
+def check_table(name: str, value, shape: tuple[int, int]) -> np.ndarray:
+    """A finite float table of ``shape`` (A, D), or a ConfigError naming ``name``."""
+    try:
+        mu = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(name, value, f"must be a table of numbers, shape {shape}") from None
+    if mu.shape != shape or not np.all(np.isfinite(mu)):
+        raise ConfigError(name, np.asarray(value, dtype=object).tolist(), f"must be finite, shape {shape}")
+    return mu
 
 
 class TablePlant:
@@ -31,16 +42,38 @@ class TablePlant:
         planner's table).  A different table models a mismatched planner.
     initial_pose : array_like, shape (D,), optional
         Overrides ``cfg.task.initial_pose``.
+    drift_effects : array_like, shape (A, D), optional
+        A second true table that replaces ``effects`` from step ``drift_step``
+        of every episode on (a drift of the truth mid-episode).
+    drift_step : int, optional
+        Required with ``drift_effects``: the number of executed steps after
+        which the truth changes (0 = from the start).
+    field_prefix : str
+        Prefix of the field names in errors (``"plant.options."`` from a config).
+
+    From a config, :meth:`from_config` reads these from ``[plant.options]``
+    (``effects``, ``drift_effects``, ``drift_step``).
     """
+
+    #: The ``[plant.options]`` keys the table plant accepts.
+    OPTIONS: ClassVar[tuple[str, ...]] = ("effects", "drift_effects", "drift_step")
 
     info_keys: ClassVar[frozenset[str]] = frozenset({"step"})
 
-    def __init__(self, cfg: Config, seed: SeedLike = None, effects=None, initial_pose=None):
+    def __init__(self, cfg: Config, seed: SeedLike = None, effects=None, initial_pose=None,
+                 drift_effects=None, drift_step: int | None = None, *, field_prefix: str = ""):
         self.cfg = cfg
-        mu = cfg.effects.mu if effects is None else np.array(effects, dtype=float)
-        if mu.shape != cfg.effects.mu.shape or not np.all(np.isfinite(mu)):
-            raise ConfigError("effects", np.asarray(effects).tolist(), f"must be finite, shape {cfg.effects.mu.shape}")
-        self.mu = mu
+        shape = cfg.effects.mu.shape
+        self.mu = cfg.effects.mu if effects is None else check_table(field_prefix + "effects", effects, shape)
+        self.drift_mu = None if drift_effects is None else check_table(
+            field_prefix + "drift_effects", drift_effects, shape)
+        name = field_prefix + "drift_step"
+        if (drift_step is None) != (drift_effects is None):
+            raise ConfigError(name, drift_step, "drift_effects and drift_step go together")
+        if drift_step is not None and (isinstance(drift_step, bool) or not isinstance(drift_step, (int, np.integer))
+                                       or drift_step < 0):
+            raise ConfigError(name, drift_step, "must be an integer >= 0")
+        self.drift_step = None if drift_step is None else int(drift_step)
         # A state-dependent config model is the plant's truth too (unless a table is given).
         self.effects_model = cfg.effects if (effects is None and not cfg.effects.constant) else None
         self.incr = cfg.actions.increments
@@ -53,6 +86,17 @@ class TablePlant:
         self.pose = self.s0.copy()
         self.motors = cfg.motors.initial.copy()
         self.steps = 0
+
+    @classmethod
+    def from_config(cls, cfg: Config, seed: SeedLike = None) -> "TablePlant":
+        """The plant of a config, with its true table from ``[plant.options]`` when given."""
+        opts = dict(cfg.plant.options)
+        unknown = sorted(set(opts) - set(cls.OPTIONS))
+        if unknown:
+            raise ConfigError(f"plant.options.{unknown[0]}", opts[unknown[0]],
+                              f"unknown option of the table plant (known: {', '.join(cls.OPTIONS)})")
+        return cls(cfg, seed=seed, effects=opts.get("effects"), drift_effects=opts.get("drift_effects"),
+                   drift_step=opts.get("drift_step"), field_prefix="plant.options.")
 
     def reset(self, seed: SeedLike = None) -> Observation:
         if seed is not None:
@@ -78,7 +122,9 @@ class TablePlant:
         e = self.cfg.plant.effect_error
         rho = self.rng.uniform(-e, e)
         xi = self.rng.normal(0.0, self.cfg.plant.noise_sd, size=self.pose.shape[0])
-        if self.effects_model is None:
+        if self.drift_mu is not None and self.steps >= self.drift_step:
+            mean = self.drift_mu[action]
+        elif self.effects_model is None:
             mean = self.mu[action]
         else:
             mean = self.effects_model.delta(self.motors[None, :], np.array([action]))[0]
