@@ -4,10 +4,14 @@ Frame: the palm is fixed, palm up; world z is the palm normal (gravity −z),
 x runs along the row of fingers (index at −x, pinky at +x), y runs from the
 thumb (−y) to the fingers (+y).  The object is pinched above the palm between
 the tip of a strong, curled thumb (pressing the −y face on a slant: it tilts
-the object) and the tips of four upright finger "paddles" (pressing the +y
-face horizontally, each contact nearly straight above its MCP pivot: with
-almost no torsional friction the object can turn in the palm plane, and the
-index turns it).  docs/mujoco.md explains the design and what did not work.
+the object) and, opposite it at x = 0, the tip of the middle finger,
+curled like the thumb over the +y face (pulling it flexes the +y side down:
+thumb and middle are an antagonistic pair for the tilt).  Index, ring and
+pinky are leaning "paddles" pressing the +y face with a pre-stretched tendon
+(with almost no torsional friction the object turns in the palm plane about
+the thumb-middle pair, and the index turns it).  The first hand (v1: four
+upright paddles, one thumb) is examples/mujoco-hand-v1.toml.  docs/mujoco.md
+explains the design study and what did not work.
 
 Units: SI (metres, kilograms, newtons, seconds) for lengths, masses and
 stiffnesses, which are physical constants of the model; **degrees** for every
@@ -55,25 +59,27 @@ class HandParams:
     # --- palm (fixed, palm up); full sizes x, y, z in m
     palm_size: tuple[float, ...] = (0.11, 0.18, 0.02)
     # --- finger bases on the palm's top face: x and y of each base (m)
-    base_x: tuple[float, ...] = _f5(0.0, -0.033, -0.011, 0.011, 0.033)
-    base_y: tuple[float, ...] = _f5(-0.078, 0.038, 0.038, 0.038, 0.038)
+    base_x: tuple[float, ...] = _f5(0.0, -0.033, 0.0, 0.021, 0.038)
+    base_y: tuple[float, ...] = _f5(-0.078, 0.062, 0.078, 0.062, 0.062)
     # --- links: lengths (proximal, middle, distal) per finger (m), radius, mass of each link
     link_lengths: tuple[tuple[float, ...], ...] = (
         (0.040, 0.030, 0.018),
         (0.035, 0.025, 0.015),
-        (0.035, 0.025, 0.015),
+        (0.040, 0.030, 0.018),
         (0.035, 0.025, 0.015),
         (0.035, 0.025, 0.015),
     )
-    link_radius: tuple[float, ...] = _f5(0.011, 0.008, 0.008, 0.008, 0.008)
+    link_radius: tuple[float, ...] = _f5(0.011, 0.008, 0.011, 0.008, 0.008)
     link_mass: float = 0.012
     # --- flexion joints: spring stiffness (N·m/rad), rest angle (deg), damping, range (deg)
-    flex_stiffness: tuple[tuple[float, ...], ...] = ((0.02, 0.3, 0.3),) + ((0.05, 0.3, 0.3),) * 4
-    flex_rest: tuple[tuple[float, ...], ...] = ((-5.0, 35.0, 25.0),) + ((-8.0, 0.0, 0.0),) * 4
+    flex_stiffness: tuple[tuple[float, ...], ...] = ((0.02, 0.3, 0.3), (0.05, 0.3, 0.3), (0.02, 0.3, 0.3),
+                                                     (0.05, 0.3, 0.3), (0.05, 0.3, 0.3))
+    flex_rest: tuple[tuple[float, ...], ...] = ((-5.0, 35.0, 25.0), (-8.0, 0.0, 0.0), (-5.0, 35.0, 25.0),
+                                                (-8.0, 0.0, 0.0), (-8.0, 0.0, 0.0))
     flex_damping: float = 0.004
     flex_range: tuple[float, ...] = (-20.0, 100.0)
     # --- passive abduction joint at each finger base: stiffness (N·m/rad), damping, range (deg)
-    abduction_stiffness: tuple[float, ...] = _f5(0.05, 0.05, 0.05, 0.05, 0.05)
+    abduction_stiffness: tuple[float, ...] = _f5(0.3, 0.05, 0.3, 0.05, 0.05)
     abduction_damping: float = 0.004
     abduction_range: float = 20.0
     # --- transmission, eq. (1): spool radius r_i (m), coupling A_i (m, per joint), offset l0_i (m),
@@ -89,8 +95,8 @@ class HandParams:
     # optional tendon moment arm at the abduction joint (m; sign = direction; 0 = not routed there):
     # pulling the tendon then also turns the finger about its base's y axis
     abduction_coupling: tuple[float, ...] = _f5(0.0, 0.0, 0.0, 0.0, 0.0)
-    tendon_offset: tuple[float, ...] = _f5(-0.0078, 0.0, 0.0, 0.0, 0.0)
-    tendon_stiffness: tuple[float, ...] = _f5(1200.0, 1000.0, 1000.0, 1000.0, 1000.0)
+    tendon_offset: tuple[float, ...] = _f5(-0.0078, -0.005, -0.0078, -0.005, -0.005)
+    tendon_stiffness: tuple[float, ...] = _f5(1200.0, 1000.0, 1200.0, 1000.0, 1000.0)
     # --- object: "box" (full sizes x, y, z) or "cylinder" (diameter, -, height; axis z), mass (kg),
     #     initial centre (m)
     object_shape: str = "box"
@@ -117,6 +123,9 @@ class HandParams:
     settle_tol: float = 0.002
     settle_min: float = 0.04
     settle_max: float = 1.0
+    # --- whether links of different fingers collide with each other (the first hand's did; they never
+    #     touched in its workspace, but the opposed-middle hand's ring and middle would)
+    finger_collisions: bool = False
     # --- grasp loss: the object is dropped when it moves this far from its reference (m)
     drop_distance: float = 0.02
 
@@ -333,9 +342,16 @@ def build_mjcf(p: HandParams, initial_refs_deg=None, key_qpos=None) -> str:
     add("  </worldbody>")
     # fingers do not collide with each other or the palm (only with the object)
     add("  <contact>")
+    links = ("mcp", "pip", "dip")
     for i, finger in enumerate(FINGERS):
-        for j in ("mcp", "pip", "dip"):
+        for j in links:
             add(f'    <exclude body1="palm" body2="{finger}_{j}_link"/>')
+    if not p.finger_collisions:
+        for i, f1 in enumerate(FINGERS):
+            for f2 in FINGERS[i + 1:]:
+                for j1 in links:
+                    for j2 in links:
+                        add(f'    <exclude body1="{f1}_{j1}_link" body2="{f2}_{j2}_link"/>')
     add("  </contact>")
     add("  <tendon>")
     for i, finger in enumerate(FINGERS):

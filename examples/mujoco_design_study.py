@@ -1,0 +1,271 @@
+"""The design study of the MuJoCo hand (docs/mujoco.md, "The design study").
+
+Each candidate is a set of ``[plant.options]`` on top of the **old** hand (v1,
+examples/mujoco-hand-v1.toml).  For each candidate the script measures
+
+1. the raw strokes: each action of the paper's set repeated 15 times from the
+   grasp (references 45° → 0° or 90°), the pose at the end and the drift over
+   2 s at constant references there;
+2. the drift at constant references over 2 s at the grasp and the largest
+   payload held there (as ``postgrasp model check``);
+3. the closed loop: the table calibrated from the candidate (20 starts, the
+   per-action median, as ``postgrasp calibrate``), then the paper's targets
+   (Tables 2 and 3) and a coarse grid, ``--trials`` trials each (as
+   ``postgrasp reach``), written as a reach map PNG per candidate.
+
+    python examples/mujoco_design_study.py                      # every candidate, 1 trial
+    python examples/mujoco_design_study.py --only v2 --trials 5 # one candidate
+    python examples/mujoco_design_study.py --strokes-only       # only step 1 (fast)
+
+Outputs: docs/mujoco/design-<candidate>-{2d,tilt}.png and .json, and
+docs/mujoco/design-study.json (every number of the study).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+import postgrasp as pg  # noqa: E402
+from postgrasp.calibration import calibrate  # noqa: E402
+from postgrasp.errors import PlantError  # noqa: E402
+from postgrasp.io.config import load_config  # noqa: E402
+from postgrasp.plants.mujoco.model import HandParams  # noqa: E402
+from postgrasp.plants.mujoco.plant import MujocoPlant  # noqa: E402
+
+#: The paper's targets: Table 2 (single axis) and Table 3 (2-D).
+TILT_TARGETS = [[t] for t in (-20.0, -15.0, -10.0, -5.0, 5.0, 10.0, 15.0, 20.0)]
+TARGETS_2D = [[10.0, 5.0], [15.0, -8.0], [-10.0, 8.0], [-15.0, -10.0], [20.0, 0.0]]
+#: A coarse 2-D grid around them (tilt −20…20 by 5, rotation −10…10 by 5).
+GRID_2D = [[t, r] for t in range(-20, 21, 5) for r in range(-10, 11, 5) if (t, r) != (0, 0)]
+
+FINGER_PADDLE = [0.035, 0.025, 0.015]
+THUMB_LINKS = [0.04, 0.03, 0.018]
+
+#: The candidates, as options on top of the v1 hand (examples/mujoco-hand-v1.toml).
+CANDIDATES: dict[str, dict] = {
+    # the old default
+    "v1": {},
+    # the issue's probe: leaning paddles with a finger pre-stretch, a larger thumb spool
+    "lean-spool": {
+        "base_y": [-0.078, 0.062, 0.062, 0.062, 0.062],
+        "tendon_offset": [-0.00584, -0.005, -0.005, -0.005, -0.005],
+        "spool_radius": [0.0095, 0.005, 0.005, 0.005, 0.005],
+    },
+    # a second thumb-like digit: the middle finger curled over the +y face opposite the thumb (x = 0);
+    # index, ring, pinky leaning paddles
+    "opposed-middle": {
+        "base_x": [0.0, -0.033, 0.0, 0.021, 0.038],
+        "base_y": [-0.078, 0.062, 0.078, 0.062, 0.062],
+        "link_lengths": [THUMB_LINKS, FINGER_PADDLE, THUMB_LINKS, FINGER_PADDLE, FINGER_PADDLE],
+        "link_radius": [0.011, 0.008, 0.011, 0.008, 0.008],
+        "flex_stiffness": [[0.02, 0.3, 0.3], [0.05, 0.3, 0.3], [0.02, 0.3, 0.3], [0.05, 0.3, 0.3], [0.05, 0.3, 0.3]],
+        "flex_rest": [[-5.0, 35.0, 25.0], [-8.0, 0.0, 0.0], [-5.0, 35.0, 25.0], [-8.0, 0.0, 0.0], [-8.0, 0.0, 0.0]],
+        "tendon_offset": [-0.0078, -0.005, -0.0078, -0.005, -0.005],
+        "tendon_stiffness": [1200.0, 1000.0, 1200.0, 1000.0, 1000.0],
+        "finger_collisions": False,
+    },
+}
+CANDIDATES["balanced"] = {**CANDIDATES["opposed-middle"], "tendon_stiffness": [1200.0, 1000.0, 1200.0, 600.0, 600.0]}
+CANDIDATES["index-strong"] = {**CANDIDATES["opposed-middle"], "tendon_offset": [-0.0078, -0.008, -0.0078, -0.005, -0.005]}
+CANDIDATES["stiff-paddles"] = {**CANDIDATES["opposed-middle"], "tendon_offset": [-0.0078, -0.008, -0.0078, -0.006, -0.006],
+                               "tendon_stiffness": [1200.0, 1500.0, 1200.0, 1500.0, 1500.0]}
+CANDIDATES["pre3"] = {**CANDIDATES["opposed-middle"], "tendon_offset": [-0.0078, -0.003, -0.0078, -0.003, -0.003]}
+CANDIDATES["pre3-stiff"] = {**CANDIDATES["pre3"], "tendon_stiffness": [1200.0, 1500.0, 1200.0, 1500.0, 1500.0]}
+CANDIDATES["pre3-stiff-spring"] = {**CANDIDATES["pre3"], "flex_stiffness": [[0.02, 0.3, 0.3], [0.1, 0.3, 0.3], [0.02, 0.3, 0.3], [0.1, 0.3, 0.3], [0.1, 0.3, 0.3]]}
+CANDIDATES["two-left"] = {**CANDIDATES["opposed-middle"], "base_x": [0.0, -0.038, 0.0, -0.020, 0.028]}
+CANDIDATES["two-left-b"] = {**CANDIDATES["opposed-middle"], "base_x": [0.0, -0.038, 0.0, -0.020, 0.033],
+                            "tendon_offset": [-0.0078, -0.005, -0.0078, -0.005, -0.007]}
+CANDIDATES["inner-pinky"] = {**CANDIDATES["opposed-middle"], "base_x": [0.0, -0.033, 0.0, 0.019, 0.034]}
+CANDIDATES["stiff-abd"] = {**CANDIDATES["opposed-middle"], "abduction_stiffness": [0.05, 0.3, 0.05, 0.3, 0.3]}
+CANDIDATES["stiff-abd-pair"] = {**CANDIDATES["opposed-middle"], "abduction_stiffness": [0.3, 0.05, 0.3, 0.05, 0.05]}
+# the pair with 7.5 mm spools (more tilt per motor step)
+CANDIDATES["pair-spool"] = {**CANDIDATES["stiff-abd-pair"], "spool_radius": [0.0075, 0.005, 0.0075, 0.005, 0.005]}
+CANDIDATES["thumb-spool"] = {**CANDIDATES["stiff-abd-pair"], "spool_radius": [0.0075, 0.005, 0.005, 0.005, 0.005]}
+CANDIDATES["drop30"] = {**CANDIDATES["opposed-middle"], "drop_distance": 0.03}
+
+STROKES = {"thumb +": 1, "thumb −": 4, "index +": 2, "index −": 5, "middle +": 3, "middle −": 6,
+           "a7 (thumb +, index −)": 7, "a8 (thumb −, index +)": 8, "a9 (index +, middle −)": 9,
+           "a10 (index −, middle +)": 10}
+
+
+def configs(options: dict) -> tuple[pg.Config, pg.Config]:
+    """The 2-D and the tilt config (the paper's planner, Table 1 effects) on a candidate hand."""
+    v1 = load_config(ROOT / "examples" / "mujoco-hand-v1.toml").plant.options
+    opts = {**v1, **options}
+    out = []
+    for task in ("2d", "tilt"):
+        cfg = pg.paper_config(task)
+        out.append(cfg.replace(name=f"design-{task}", plant=pg.PlantSpec(kind="mujoco", effect_error=0.0, noise_sd=0.1, options=opts)))
+    return out[0], out[1]
+
+
+def strokes(cfg: pg.Config) -> dict:
+    """Each action 15 times from the grasp: end pose, object displacement, drift over 2 s there."""
+    plant = MujocoPlant.from_config(cfg.replace(plant=replace(cfg.plant, noise_sd=0.0)), seed=0)
+    out = {}
+    for name, a in STROKES.items():
+        plant.reset()
+        path, lost = [], None
+        for _ in range(15):
+            try:
+                o = plant.apply(a)
+            except PlantError as exc:
+                lost = str(exc)
+                break
+            path.append([round(float(v), 3) for v in o.info["angles"][:2]])
+        rec = {"path": path, "lost": lost}
+        if lost is None:
+            a0 = o.info["angles"]
+            rec["drift_2s"] = round(float(np.max(np.abs(plant.hold(2.0).info["angles"] - a0))), 5)
+            rec["displacement_mm"] = round(float(o.info["displacement"]), 2)
+        out[name] = rec
+    return out
+
+
+def grasp_check(cfg: pg.Config) -> dict:
+    """Forces at the grasp, drift over 2 s at constant references, largest payload held (as model check)."""
+    plant = MujocoPlant.from_config(cfg.replace(plant=replace(cfg.plant, noise_sd=0.0)), seed=0)
+    obs = plant.reset()
+    start = plant.save_state()
+    drift = float(np.max(np.abs(plant.hold(2.0).info["angles"])))
+    held = 1.0
+    for x in (1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0):
+        plant.restore_state(start)
+        plant.set_payload(x)
+        try:
+            plant.hold(0.5)
+            if plant.apply(0).info["palm_contact"]:
+                break
+        except PlantError:
+            break
+        held = x
+    plant.set_payload(1.0)
+    return {"normal_force": np.round(obs.info["normal_force"], 3).tolist(), "margin": round(float(obs.info["margin"]), 2),
+            "drift_2s": round(drift, 5), "payload_held": held}
+
+
+def closed_loop(cfg2: pg.Config, cfgt: pg.Config, trials: int, grid: bool) -> dict:
+    """Calibrate (20 starts), then the paper's targets (and the grid) in closed loop."""
+    from postgrasp.commands.mujoco import run_reach, summarize
+
+    t0 = time.perf_counter()
+    res = calibrate(MujocoPlant.from_config(cfg2, seed=0), cfg2, starts=20, walk=4, seed=0)
+    cal2 = res.to_config(cfg2)
+    calt = cfgt.replace(effects=pg.EffectTable(res.mu[:, :1], axes=("tilt",)))
+    out = {"mu": np.round(res.mu, 3).tolist(), "calibration_s": round(time.perf_counter() - t0, 1)}
+    for key, cfg, targets in (("2d", cal2, TARGETS_2D + (GRID_2D if grid else [])), ("tilt", calt, TILT_TARGETS)):
+        recs = run_reach(cfg, [np.array(t) for t in targets], trials, seed=1)
+        out[key] = {"records": recs, "summary": summarize(recs)}
+    return out
+
+
+def target_holds(path: Path, targets: list, seed: int = 1) -> list[dict]:
+    """Drive the hand of a calibrated config to each target (one episode), then hold there.
+
+    The drift over 2 s at constant references, and whether the object stays held at 3x its mass
+    (0.5 s at the heavier payload, then one zero action: in the fingers, off the palm).
+    """
+    cfg = load_config(path)
+    planner = pg.Planner(cfg)
+    plant = MujocoPlant.from_config(cfg, seed=0)
+    out = []
+    for tgt in targets:
+        rec = {"target": tgt}
+        try:
+            ep = pg.run_episode(planner, plant, tgt, seed=seed)
+        except PlantError as exc:
+            out.append({**rec, "lost": str(exc)})
+            continue
+        a0 = plant.angles()
+        state = plant.save_state()
+        drift = float(np.max(np.abs(plant.hold(2.0).info["angles"] - a0)))
+        plant.restore_state(state)
+        plant.set_payload(3.0)
+        try:
+            plant.hold(0.5)
+            held = not plant.apply(0).info["palm_contact"]
+        except PlantError:
+            held = False
+        plant.set_payload(1.0)
+        out.append({**rec, "success": bool(ep.success), "steps": ep.steps, "pose": np.round(a0, 2).tolist(),
+                    "motors": ep.motors[-1].tolist(), "drift_2s": round(drift, 5), "holds_3x": held})
+    return out
+
+
+def paper_score(doc: dict, key: str, targets: list) -> tuple[int, int]:
+    keys = {tuple(t) for t in targets}
+    recs = [r for r in doc[key]["records"] if tuple(r["target"]) in keys]
+    return sum(r["success"] for r in recs), len(recs)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="*", help="candidates to run (default all)")
+    ap.add_argument("--trials", type=int, default=1)
+    ap.add_argument("--no-grid", action="store_true", help="only the paper's targets")
+    ap.add_argument("--strokes-only", action="store_true")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "mujoco"))
+    ap.add_argument("--holds", action="store_true",
+                    help="only: drift and 3x payload at each paper target, with the committed calibrated tables")
+    args = ap.parse_args(argv)
+    from postgrasp.commands.mujoco import reach_png
+
+    outdir = Path(args.out)
+    names = args.only or list(CANDIDATES)
+    if args.holds:
+        rows = target_holds(ROOT / "examples" / "mujoco-tilt-calibrated.toml", TILT_TARGETS)
+        rows += target_holds(ROOT / "examples" / "mujoco-2d-calibrated.toml", TARGETS_2D)
+        print("| target | converged (steps) | pose (tilt, rotation, twist) | references | drift in 2 s | holds 3x mass |")
+        print("|---|---|---|---|---|---|")
+        for r in rows:
+            if "lost" in r:
+                print(f"| {r['target']} | grasp lost: {r['lost'][:70]} | | | | |")
+                continue
+            print(f"| {r['target']} | {'yes' if r['success'] else 'no'} ({r['steps']}) | {r['pose']} | "
+                  f"{[round(m) for m in r['motors']]} | {r['drift_2s']:.4f}° | {'yes' if r['holds_3x'] else 'no'} |")
+        (outdir / "target-holds.json").write_text(json.dumps(rows, indent=1) + "\n")
+        return 0
+    study_path = outdir / "design-study.json"
+    study = json.loads(study_path.read_text()) if study_path.exists() else {}
+    for name in names:
+        cfg2, cfgt = configs(CANDIDATES[name])
+        t0 = time.perf_counter()
+        rec = {"options": CANDIDATES[name], "strokes": strokes(cfg2), "grasp": grasp_check(cfg2)}
+        print(f"== {name}: grasp {rec['grasp']}")
+        for s, r in rec["strokes"].items():
+            end = r["path"][-1] if r["path"] else [0.0, 0.0]
+            extra = f"lost: {r['lost'][:60]}" if r["lost"] else f"drift {r['drift_2s']:.4f}°, moved {r['displacement_mm']} mm"
+            print(f"   {s:24s} -> tilt {end[0]:+7.2f}°, rotation {end[1]:+7.2f}°  ({extra})")
+        if not args.strokes_only:
+            cl = closed_loop(cfg2, cfgt, args.trials, grid=not args.no_grid)
+            rec["closed_loop"] = {"mu": cl["mu"], "calibration_s": cl["calibration_s"],
+                                  "2d": cl["2d"]["summary"], "tilt": cl["tilt"]["summary"]}
+            s2, n2 = paper_score(cl, "2d", TARGETS_2D)
+            st, nt = paper_score(cl, "tilt", TILT_TARGETS)
+            rec["paper_2d"], rec["paper_tilt"] = [s2, n2], [st, nt]
+            print(f"   paper targets converged: 2-D {s2}/{n2}, tilt {st}/{nt}")
+            for key, cfg in (("2d", cfg2), ("tilt", cfgt)):
+                doc = {"config": f"{name}", "plant": "mujoco", "horizon": cfg.horizon, "threshold": cfg.task.threshold,
+                       "noise_sd": 0.1, "axes": list(cfg.effects.axes), "trials": args.trials, "seed": 1,
+                       "records": cl[key]["records"], "summary": cl[key]["summary"]}
+                (outdir / f"design-{name}-{key}.json").write_text(json.dumps(doc, indent=1) + "\n")
+                (outdir / f"design-{name}-{key}.png").write_bytes(
+                    reach_png(doc, f"candidate {name}: {'2-D' if key == '2d' else 'tilt'}, calibrated table, H = 3"))
+        rec["seconds"] = round(time.perf_counter() - t0, 1)
+        study[name] = rec
+        study_path.write_text(json.dumps(study, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
