@@ -39,7 +39,6 @@ import postgrasp as pg  # noqa: E402
 from postgrasp.calibration import calibrate  # noqa: E402
 from postgrasp.errors import PlantError  # noqa: E402
 from postgrasp.io.config import load_config  # noqa: E402
-from postgrasp.plants.mujoco.model import HandParams  # noqa: E402
 from postgrasp.plants.mujoco.plant import MujocoPlant  # noqa: E402
 
 #: The paper's targets: Table 2 (single axis) and Table 3 (2-D).
@@ -156,7 +155,7 @@ def grasp_check(cfg: pg.Config) -> dict:
 
 def closed_loop(cfg2: pg.Config, cfgt: pg.Config, trials: int, grid: bool) -> dict:
     """Calibrate (20 starts), then the paper's targets (and the grid) in closed loop."""
-    from postgrasp.commands.mujoco import run_reach, summarize
+    from postgrasp.reach import run_reach, summarize
 
     t0 = time.perf_counter()
     res = calibrate(MujocoPlant.from_config(cfg2, seed=0), cfg2, starts=20, walk=4, seed=0)
@@ -218,7 +217,7 @@ def main(argv=None) -> int:
     ap.add_argument("--holds", action="store_true",
                     help="only: drift and 3x payload at each paper target, with the committed calibrated tables")
     args = ap.parse_args(argv)
-    from postgrasp.commands.mujoco import reach_png
+    from postgrasp.reach import reach_png
 
     outdir = Path(args.out)
     names = args.only or list(CANDIDATES)
