@@ -168,13 +168,13 @@ def test_track_sends_datagrams_stamped_at_capture_and_saves_the_zero(frames, tmp
     stamps = [m["stamp"] for m in msgs]
     assert t0 <= stamps[0] and stamps == sorted(stamps) and stamps[-1] <= time.time()
     assert msgs[0]["pose"] == [0.0, 0.0]
-    # a saved zero: tracking from frame 5 on still measures against frame 0's grasp
+    # a saved zero: tracking a later frame still measures against frame 0's grasp
     q = MarkerTracker.load_zero(zero)
     tr = MarkerTracker(Intrinsics.load(frames / "intrinsics.toml"), zero=q)
     truth = read_jsonl(frames / "truth.jsonl")
-    res = tr.estimate(cv2.imread(str(frames / truth[5]["frame"])))
-    assert res.ok and np.max(np.abs(res.pose - truth[5]["pose"])) < 0.3
-    assert np.max(np.abs(truth[5]["pose"])) > 1.0
+    k = next(i for i in range(5, len(truth)) if np.max(np.abs(truth[i]["pose"])) > 1.0)  # away from the zero
+    res = tr.estimate(cv2.imread(str(frames / truth[k]["frame"])))
+    assert res.ok and np.max(np.abs(res.pose - truth[k]["pose"])) < 0.3
 
 
 def test_camera_calibration_recovers_the_focal_length(board_views, tmp_path):
