@@ -1,26 +1,189 @@
-"""Online learning of the action-effect table from the steps observed in closed loop.
+"""Online learning of the action-effect table (the paper's future work).
 
-:class:`OnlineEffectTable` keeps, per action, a sliding window of observed pose
-changes; the closed loop (``run_episode(..., online=...)``) feeds it and
-rebuilds its planner whenever the table changes.  Offline identification from
-probes is :mod:`postgrasp.calibration`.
+A learner holds a model of the table μ (A, D). The closed loop tells it every
+executed step (the action, the motor references it started from, the observed
+pose change) and asks it, before the next decision, for the table to plan on
+(:meth:`EffectModel.table`). The planner then runs its exact search over that
+table, unchanged: learning never makes a decision inexact.
+
+Learners (``[online] method``, ``simulate --online METHOD``):
+
+``median``
+    :class:`OnlineEffectTable`: per action, the median of its last observed
+    changes. An action the planner never chooses is never corrected.
+``bayes``
+    :class:`JointGaussian`, planning on the posterior mean.
+``thompson``
+    :class:`JointGaussian`, planning on one posterior sample per decision
+    (Thompson sampling): it explores where the model is uncertain, in
+    proportion to that uncertainty.
+
+The joint model
+---------------
+vec(μ) is Gaussian with covariance ``P ⊗ I_D``: the D pose axes share one
+(A, A) covariance ``P`` over the actions and have their own means. The prior
+mean is the starting table μ₀; the prior covariance is a sum of three
+structures, each with its own scale (``[online]`` keys)::
+
+    P₀ = τ_T² μ₀μ₀ᵀ + τ_J² σσᵀ + τ_r² diag(σ_a ≠ 0)
+
+- ``transform_sd`` τ_T: a pose-plane transform, μ = μ₀Tᵀ with T's entries
+  ~ N(I, τ_T²): a mirrored or rotated camera, a scaled effect. One observed
+  action informs every action whose prior effect is not orthogonal to it.
+- ``jacobian_sd`` τ_J: a motor Jacobian, μ_a = J σ_a with J's entries
+  ~ N(0, τ_J²) (Δs ≈ J·δσ_a, δ absorbed in J): every executed step informs
+  every action that moves the same motors.
+- ``residual_sd`` τ_r: per-action residuals, for effects not linear in σ.
+
+The zero action keeps a zero effect. An observed change y of action a is
+``μ_a + ε``, ε ~ N(0, r I), ``r = noise_sd²``; the Kalman update is exact and
+costs O(A²·D). ``forget`` adds ``forget·P₀`` to ``P`` before each update (a
+slowly drifting truth); an observation whose normalised innovation
+‖y − m_a‖²/(D (P_aa + r)) exceeds ``surprise`` adds ``P₀`` back (a sudden
+change: trust the data again). ``explore`` scales the Thompson sample's
+deviation from the mean (1 = a full posterior sample). ``prior_cov`` replaces
+P₀ (e.g. the posterior of an earlier run, written by ``--save-model``).
+
+Seeding follows Gymnasium's contract: ``reset(seed=s)`` re-seeds and restarts
+from the prior, ``reset()`` restarts and continues the stream.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+from typing import Any
+
 import numpy as np
 
 from .errors import ConfigError
+from .validation import number
 
-__all__ = ["OnlineEffectTable"]
+__all__ = [
+    "EffectModel", "OnlineEffectTable", "JointGaussian", "OnlineSpec", "LEARNERS", "make_learner", "learner_seed",
+]
+
+#: Spawn-key word that separates a learner's random stream from the plant's stream of the same seed.
+_LEARNER_STREAM = 0x1EA5
+
+#: The values of ``[online] method``; "off" plans on the config's table.
+LEARNERS = ("off", "median", "bayes", "thompson")
 
 
-class OnlineEffectTable:
-    """An effect table updated from the steps observed in closed loop.
+@dataclass(frozen=True, eq=False)
+class OnlineSpec:
+    """How the effect table is learned online: the ``[online]`` section of a config.
+
+    Attributes
+    ----------
+    method : str
+        One of :data:`LEARNERS`.
+    transform_sd, jacobian_sd, residual_sd : float
+        Prior scales of the joint model (τ_T, τ_J, τ_r; see the module docstring).
+    noise_sd : float
+        Standard deviation of an observed pose change around its mean, degrees.
+    forget : float
+        Fraction of the prior covariance added before each update (drift), >= 0.
+    surprise : float
+        Normalised innovation above which the prior covariance is added back.
+    explore : float
+        Scale of the Thompson sample's deviation from the mean, >= 0.
+    window, min_samples : int
+        The median learner's window and the samples it needs before replacing a row.
+    prior_cov : ndarray, shape (A, A), optional
+        Replaces the structured prior covariance P₀; must be symmetric positive definite.
+    """
+
+    method: str = "off"
+    transform_sd: float = 1.0
+    jacobian_sd: float = 1.0
+    residual_sd: float = 0.5
+    noise_sd: float = 0.15
+    forget: float = 0.0
+    surprise: float = 12.0
+    explore: float = 0.3
+    window: int = 9
+    min_samples: int = 3
+    prior_cov: Any = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.method, str) or self.method not in LEARNERS:
+            raise ConfigError("online.method", self.method, f"must be one of {', '.join(LEARNERS)}")
+        for f in fields(self):
+            if f.name in ("method", "prior_cov"):
+                continue
+            integer = f.name in ("window", "min_samples")
+            lo = 1 if integer else None
+            positive = f.name in ("noise_sd", "surprise")
+            v = number(f"online.{f.name}", getattr(self, f.name), integer=integer, lo=lo, positive=positive,
+                       nonneg=not positive)
+            object.__setattr__(self, f.name, v)
+        if self.min_samples > self.window:
+            raise ConfigError("online.min_samples", self.min_samples, f"must be in 1..{self.window} (online.window)")
+        if self.prior_cov is not None:
+            object.__setattr__(self, "prior_cov", _spd("online.prior_cov", self.prior_cov))
+
+    @property
+    def enabled(self) -> bool:
+        return self.method != "off"
+
+
+def _spd(name: str, value) -> np.ndarray:
+    """A symmetric positive-definite matrix, or a ConfigError naming ``name``."""
+    try:
+        P = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(name, value, "must be a square matrix of numbers") from None
+    if P.ndim != 2 or P.shape[0] != P.shape[1] or not np.all(np.isfinite(P)):
+        raise ConfigError(name, np.asarray(value, dtype=object).tolist(), "must be a finite square matrix")
+    if not np.allclose(P, P.T, rtol=1e-9, atol=1e-12):
+        raise ConfigError(name, "...", "must be symmetric")
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        raise ConfigError(name, "...", "must be positive definite") from None
+    return P
+
+
+class EffectModel:
+    """The interface the closed loop uses: ``reset``, ``observe``, ``table``.
+
+    Subclasses also give the current estimate (:meth:`mean`, :meth:`sd`) and a
+    JSON-safe :meth:`state` for the log.
+    """
+
+    name = ""
+
+    def reset(self, seed=None) -> None:
+        """Start from the prior again (a new episode); ``seed`` re-seeds any sampling."""
+        raise NotImplementedError
+
+    def observe(self, action: int, motors, change) -> None:
+        """Record one executed step: ``action`` from references ``motors`` (M,) changed the pose by ``change`` (D,)."""
+        raise NotImplementedError
+
+    def table(self) -> np.ndarray:
+        """The table (A, D) to plan the next decision on."""
+        return self.mean()
+
+    def mean(self) -> np.ndarray:
+        """The current estimate of the table, shape (A, D)."""
+        raise NotImplementedError
+
+    def sd(self) -> np.ndarray:
+        """Its standard deviation per entry, shape (A, D) (NaN where the learner has none)."""
+        raise NotImplementedError
+
+    def state(self) -> dict:
+        """The model state for the log: mean and sd (lists of lists)."""
+        return {"method": self.name, "mean": self.mean().tolist(), "sd": np.nan_to_num(self.sd(), nan=-1.0).tolist()}
+
+
+class OnlineEffectTable(EffectModel):
+    """The effect table updated per action from the steps observed in closed loop.
 
     Each action keeps the last ``window`` observed pose changes; its row is
     their median once at least ``min_samples`` are in, and the prior row
-    before that.  Use ``table()`` to rebuild a planner's config.
+    before that.
 
     Parameters
     ----------
@@ -29,6 +192,8 @@ class OnlineEffectTable:
     window : int
     min_samples : int
     """
+
+    name = "median"
 
     def __init__(self, prior, window: int = 9, min_samples: int = 3):
         self.prior = np.array(prior, dtype=float)
@@ -39,7 +204,13 @@ class OnlineEffectTable:
         if not 1 <= min_samples <= window:
             raise ConfigError("min_samples", min_samples, f"must be in 1..{window}")
         self.window, self.min_samples = int(window), int(min_samples)
+        self.reset()
+
+    def reset(self, seed=None) -> None:
         self._buf: list[list[np.ndarray]] = [[] for _ in range(self.prior.shape[0])]
+
+    def observe(self, action: int, motors, change) -> None:
+        self.update(action, change)
 
     def update(self, action: int, change) -> None:
         """Record one observed pose change of ``action``."""
@@ -48,15 +219,137 @@ class OnlineEffectTable:
         if len(buf) > self.window:
             buf.pop(0)
 
-    @property
-    def mu(self) -> np.ndarray:
-        """The current table, shape (A, D)."""
+    def mean(self) -> np.ndarray:
         out = self.prior.copy()
         for a, buf in enumerate(self._buf):
             if len(buf) >= self.min_samples:
                 out[a] = np.median(np.array(buf), axis=0)
         return out
 
+    @property
+    def mu(self) -> np.ndarray:
+        """The current table, shape (A, D)."""
+        return self.mean()
+
+    def sd(self) -> np.ndarray:
+        return np.full(self.prior.shape, np.nan)
+
     def counts(self) -> np.ndarray:
         """Samples held per action."""
         return np.array([len(b) for b in self._buf])
+
+
+class JointGaussian(EffectModel):
+    """A Gaussian model of the whole table, learned from every step (see the module docstring).
+
+    Parameters
+    ----------
+    prior : array_like, shape (A, D)
+        The prior mean μ₀.
+    sigma : array_like, shape (A, M)
+        The action set's normalised increments σ.
+    spec : OnlineSpec, optional
+        Prior scales, noise, forgetting, surprise, exploration (default: :class:`OnlineSpec`).
+    thompson : bool
+        Plan on a posterior sample (True) or on the mean (False).
+    seed : int, SeedSequence, Generator or None
+    """
+
+    def __init__(self, prior, sigma, spec: OnlineSpec | None = None, *, thompson: bool = True, seed=None):
+        self.prior = np.array(prior, dtype=float)
+        sigma = np.asarray(sigma, dtype=float)
+        if self.prior.ndim != 2 or sigma.ndim != 2 or sigma.shape[0] != self.prior.shape[0]:
+            raise ConfigError("prior", list(self.prior.shape), f"must be an (A, D) table with A = {sigma.shape[0]}")
+        self.spec = spec = OnlineSpec() if spec is None else spec
+        self.name = "thompson" if thompson else "bayes"
+        self.thompson = bool(thompson)
+        moves = np.any(sigma != 0, axis=1) | np.any(self.prior != 0, axis=1)
+        if spec.prior_cov is not None:
+            if spec.prior_cov.shape != (sigma.shape[0],) * 2:
+                raise ConfigError("online.prior_cov", list(spec.prior_cov.shape),
+                                  f"must be ({sigma.shape[0]}, {sigma.shape[0]}), one row and column per action")
+            P0 = spec.prior_cov.copy()
+        else:
+            P0 = (spec.transform_sd**2 * (self.prior @ self.prior.T) + spec.jacobian_sd**2 * (sigma @ sigma.T)
+                  + spec.residual_sd**2 * np.diag(moves.astype(float)))
+        self.P0 = P0
+        self.noise_var = spec.noise_sd**2
+        self._seed = seed
+        self.reset(seed)
+
+    def reset(self, seed=None) -> None:
+        if seed is not None or not hasattr(self, "rng"):
+            self.rng = np.random.default_rng(seed if seed is not None else self._seed)
+        self.m = self.prior.copy()
+        self.P = self.P0.copy()
+        self.surprises = 0
+
+    def observe(self, action: int, motors, change) -> None:
+        a = int(action)
+        y = np.asarray(change, dtype=float).reshape(self.m.shape[1])
+        P = self.P
+        if self.spec.forget:
+            P = P + self.spec.forget * self.P0
+        innov = y - self.m[a]
+        S = P[a, a] + self.noise_var
+        if float(innov @ innov) / (S * y.shape[0]) > self.spec.surprise:
+            P = P + self.P0  # a very surprising step: trust the data again
+            S = P[a, a] + self.noise_var
+            self.surprises += 1
+        gain = P[:, a] / S
+        self.m = self.m + np.outer(gain, innov)
+        P = P - np.outer(gain, P[a])
+        self.P = 0.5 * (P + P.T)
+
+    def mean(self) -> np.ndarray:
+        return self.m.copy()
+
+    def sd(self) -> np.ndarray:
+        s = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        return np.repeat(s[:, None], self.m.shape[1], axis=1)
+
+    def table(self) -> np.ndarray:
+        if not self.thompson or self.spec.explore == 0.0:
+            return self.mean()
+        w, V = np.linalg.eigh(self.P)
+        L = V * np.sqrt(np.clip(w, 0.0, None))
+        return self.m + self.spec.explore * (L @ self.rng.standard_normal(self.m.shape))
+
+    def state(self) -> dict:
+        out = super().state()
+        out["cov"] = self.P.tolist()
+        out["surprises"] = self.surprises
+        return out
+
+
+def make_learner(cfg, method: str | None = None, seed=None) -> EffectModel | None:
+    """The learner of a config (``cfg.online``), or of ``method`` when given; None for ``"off"``.
+
+    The prior is the config's table ``cfg.effects.mu``.
+    """
+    spec: OnlineSpec = cfg.online
+    name = spec.method if method is None else method
+    if name not in LEARNERS:
+        raise ConfigError("online.method", name, f"must be one of {', '.join(LEARNERS)}")
+    if name == "off":
+        return None
+    if not cfg.effects.constant:
+        raise ConfigError("online.method", name, "online learning needs a constant effect table (no effects.jacobian)")
+    if name == "median":
+        return OnlineEffectTable(cfg.effects.mu, window=spec.window, min_samples=spec.min_samples)
+    return JointGaussian(cfg.effects.mu, cfg.actions.sigma, spec, thompson=name == "thompson", seed=seed)
+
+
+def learner_seed(seed):
+    """The learner's seed for an episode seeded with ``seed`` (a stream independent of the plant's).
+
+    An int or a SeedSequence ``s`` gives ``SeedSequence(s.entropy, spawn_key=s.spawn_key + (0x1EA5,))``
+    (``s`` itself is not changed); None gives None (the learner continues its stream); a Generator
+    gives a child of its seed sequence.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, np.random.Generator):
+        return seed.bit_generator.seed_seq.spawn(1)[0]
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    return np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + (_LEARNER_STREAM,))

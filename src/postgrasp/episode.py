@@ -14,6 +14,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .adapt import learner_seed, make_learner
 from .costs import TERM_NAMES
 from .errors import InputError
 from .loop import EffectLearner, Loop, PlannerPolicy, PlantActuator, StopRules
@@ -145,15 +146,34 @@ def run_episodes(
         Record the per-term cost of each decision (costs a breakdown per decision).
     on_step : callable, optional
         ``on_step(b, k, plan, observation)`` after each action of episode b.
-    online : optional
-        Online updating of the effect table (one episode only): an object with
-        ``update(action, change)`` and a ``mu`` table, e.g.
-        :class:`postgrasp.adapt.OnlineEffectTable`.  After each step the
-        observed pose change is fed to it, and the planner is rebuilt whenever
-        its table changes (:class:`postgrasp.loop.EffectLearner`).
+    online : EffectModel or str, optional
+        Online updating of the effect table (one episode only): a learner
+        (:class:`postgrasp.adapt.EffectModel`, e.g. ``JointGaussian``) or a
+        method name of :data:`postgrasp.adapt.LEARNERS` (built from the
+        planner's config by :func:`postgrasp.adapt.make_learner`).  It starts
+        from its prior, seeded from the episode's seed
+        (:func:`postgrasp.adapt.learner_seed`); after each step the observed
+        pose change is fed to it, and the next decision plans on its table
+        (:class:`postgrasp.loop.EffectLearner`).  Default: the config's
+        ``[online] method`` (``"off"``: no learning).  With several plants and
+        a method name, each episode gets its own learner and runs on its own.
     """
+    if online is None and planner.cfg.online.enabled:
+        online = planner.cfg.online.method
     if online is not None and len(plants) != 1:
-        raise InputError("plants", len(plants), "online updating runs one episode at a time")
+        if not isinstance(online, str):
+            raise InputError("plants", len(plants), "one learner object runs one episode at a time")
+        seeds = [None] * len(plants) if seeds is None else list(seeds)
+        return [
+            run_episodes(planner, [p], [t], [s], threshold=threshold, max_steps=max_steps, record_terms=record_terms,
+                         on_step=None if on_step is None else (lambda _, k, plan, obs, b=b: on_step(b, k, plan, obs)),
+                         online=online)[0]
+            for b, (p, t, s) in enumerate(zip(plants, targets, seeds))
+        ]
+    if isinstance(online, str):
+        online = make_learner(planner.cfg, online)
+    if online is not None:
+        online.reset(seed=learner_seed(None if seeds is None else list(seeds)[0]))
     cfg = planner.cfg
     targets = [check_pose("target", t, cfg.n_axes) for t in targets]
     seeds = [None] * len(targets) if seeds is None else list(seeds)

@@ -329,18 +329,22 @@ class Learner(Protocol):
 class EffectLearner:
     """Online updating of the effect table in the loop.
 
-    Feeds each executed action's observed pose change to ``table`` (anything
-    with ``update(action, change)`` and a ``mu`` (A, D) table, e.g.
-    :class:`~postgrasp.adapt.OnlineEffectTable`) and hands the policy
-    the current table before the next decision.
+    Feeds each executed step (action, the references it started from, the
+    observed pose change) to ``model`` (a :class:`~postgrasp.adapt.EffectModel`:
+    ``observe(action, motors, change)`` and ``table()``) and hands the policy
+    the table to plan the next decision on.  ``on_learn(step, model)``, when
+    given, is called after each update (e.g. to log the model state).
     """
 
-    def __init__(self, table):
-        self.table = table
+    def __init__(self, model, on_learn: Callable[[Step, Any], None] | None = None):
+        self.model = model
+        self.on_learn = on_learn
 
     def learn(self, step: Step, outcome: Step, policy: Policy) -> None:
-        self.table.update(step.action, outcome.pose - step.pose)
-        policy.use_effects(self.table.mu)
+        self.model.observe(step.action, step.refs, outcome.pose - step.pose)
+        policy.use_effects(self.model.table())
+        if self.on_learn is not None:
+            self.on_learn(step, self.model)
 
 
 # ----------------------------------------------------------------------------- plant side

@@ -26,6 +26,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from .adapt import OnlineSpec
 from .errors import ConfigError
 from .validation import array as _array
 from .validation import choice as _choice
@@ -457,6 +458,7 @@ class Config:
     horizon: int = 3
     search: str = "auto"
     plant: PlantSpec = field(default_factory=PlantSpec)
+    online: OnlineSpec = field(default_factory=OnlineSpec)
     name: str = "custom"
 
     def __post_init__(self) -> None:
@@ -496,6 +498,9 @@ class Config:
                 _tolist(self.grasp.margin_effect),
                 f"must have {A} rows, one per action (got {self.grasp.margin_effect.shape[0]})",
             )
+        if self.online.prior_cov is not None and self.online.prior_cov.shape[0] != A:
+            raise ConfigError("online.prior_cov", list(self.online.prior_cov.shape),
+                              f"must be ({A}, {A}), one row and column per action")
 
     @property
     def n_axes(self) -> int:

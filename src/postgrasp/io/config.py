@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..adapt import OnlineSpec
 from ..errors import ConfigError, InputError
 from ..problem import (
     ActionSet,
@@ -42,6 +43,7 @@ SECTIONS: dict[str, type] = {
     "task": Task,
     "planner": Config,
     "plant": PlantSpec,
+    "online": OnlineSpec,
 }
 _TOP = ("name",)
 #: Defaults that depend on the problem's size (or on another section), filled in by config_from_dict.
@@ -125,6 +127,7 @@ def config_from_dict(data: dict[str, Any]) -> Config:
     D = effects.n_axes
     task = Task(**{"initial_pose": Task.default_initial_pose(D), "threshold": Task.default_threshold(D), **t})
     plant = PlantSpec(**s["plant"])
+    online = OnlineSpec(**s["online"])
     return Config(
         actions=actions,
         effects=effects,
@@ -133,6 +136,7 @@ def config_from_dict(data: dict[str, Any]) -> Config:
         task=task,
         grasp=grasp,
         plant=plant,
+        online=online,
         name=name,
         **s["planner"],
     )
@@ -187,6 +191,7 @@ _COMMENTS = {
     "task": "Start pose, stop threshold (degrees), step limit and pose-error weight Q.",
     "planner": "Prediction horizon H and search method (auto, exhaustive, branch_and_bound, dp).",
     "plant": "Simulated plant of eq. (3): kind, max proportional effect error, pose noise s.d. (degrees).",
+    "online": "Online learning of the effect table: method off, median, bayes or thompson; the joint model's prior scales, noise, forgetting, surprise and exploration (docs/method.md).",
 }
 
 
