@@ -50,7 +50,7 @@ from the prior, ``reset()`` restarts and continues the stream.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -90,7 +90,8 @@ class OnlineSpec:
     window, min_samples : int
         The median learner's window and the samples it needs before replacing a row.
     prior_cov : ndarray, shape (A, A), optional
-        Replaces the structured prior covariance P₀; must be symmetric positive definite.
+        Replaces the structured prior covariance P₀; must be symmetric positive definite
+        (an action known to have no effect may have a zero row and column).
     """
 
     method: str = "off"
@@ -137,10 +138,13 @@ def _spd(name: str, value) -> np.ndarray:
         raise ConfigError(name, np.asarray(value, dtype=object).tolist(), "must be a finite square matrix")
     if not np.allclose(P, P.T, rtol=1e-9, atol=1e-12):
         raise ConfigError(name, "...", "must be symmetric")
+    # The zero action's row and column may be exactly zero (its effect is known to be zero);
+    # the rest must be positive definite.
+    moving = np.any(P != 0.0, axis=1)
     try:
-        np.linalg.cholesky(P)
+        np.linalg.cholesky(P[np.ix_(moving, moving)])
     except np.linalg.LinAlgError:
-        raise ConfigError(name, "...", "must be positive definite") from None
+        raise ConfigError(name, "...", "must be positive definite (zero rows and columns allowed)") from None
     return P
 
 
@@ -174,8 +178,18 @@ class EffectModel:
         raise NotImplementedError
 
     def state(self) -> dict:
-        """The model state for the log: mean and sd (lists of lists)."""
-        return {"method": self.name, "mean": self.mean().tolist(), "sd": np.nan_to_num(self.sd(), nan=-1.0).tolist()}
+        """The model state for the log: method, mean and sd (NaN: none)."""
+        return {"method": self.name, "mean": self.mean(), "sd": self.sd()}
+
+    def learned_config(self, cfg):
+        """``cfg`` with the learned table as its effect table, to start the next run warm.
+
+        A model with a covariance also writes it as ``online.prior_cov``, so
+        the next run starts from this posterior, not from the structured prior.
+        """
+        effects = type(cfg.effects)(self.mean(), axes=cfg.effects.axes)
+        online = cfg.online if self.name == cfg.online.method else replace(cfg.online, method=self.name)
+        return cfg.replace(effects=effects, online=online)
 
 
 class OnlineEffectTable(EffectModel):
@@ -316,10 +330,11 @@ class JointGaussian(EffectModel):
         return self.m + self.spec.explore * (L @ self.rng.standard_normal(self.m.shape))
 
     def state(self) -> dict:
-        out = super().state()
-        out["cov"] = self.P.tolist()
-        out["surprises"] = self.surprises
-        return out
+        return {**super().state(), "cov": self.P, "surprises": self.surprises}
+
+    def learned_config(self, cfg):
+        out = super().learned_config(cfg)
+        return out.replace(online=replace(out.online, prior_cov=self.P.copy()))
 
 
 def make_learner(cfg, method: str | None = None, seed=None) -> EffectModel | None:

@@ -105,8 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--search", metavar="METHOD", help="override the config's search method")
     s.add_argument("--plant", metavar="KIND", help="override the config's plant kind (table, mujoco)")
     s.add_argument("--plot", metavar="PNG", help="write the episode figure")
-    s.add_argument("--online", action="store_true",
-                   help="update the effect table online from the observed steps (median of the last 9 per action)")
+    s.add_argument("--online", nargs="?", const="thompson", metavar="METHOD",
+                   help="learn the effect table online: thompson (default; the joint model, exploring), bayes "
+                        "(its mean), median (per action) or off; default: the config's [online] method")
+    s.add_argument("--save-model", metavar="TOML",
+                   help="write the learned table (and its covariance) as a config, to start the next run warm")
     s.add_argument("--out", metavar="JSON", help="write the episode as JSON")
     s.add_argument("--log", metavar="MCAP", help="write every step to an MCAP log as it goes (pip extra mcap)")
 
@@ -222,6 +225,7 @@ def _first(specs, group, target):
 
 
 def cmd_simulate(args) -> int:
+    from .adapt import make_learner
     from .episode import run_episode
     from .metrics import episode_metrics
     from .planner import Planner
@@ -233,6 +237,10 @@ def cmd_simulate(args) -> int:
     plot = _check_output_path("--plot", args.plot, ".png")
     outp = _check_output_path("--out", args.out, ".json")
     logp = _check_output_path("--log", args.log, ".mcap")
+    modelp = _check_output_path("--save-model", args.save_model, ".toml")
+    learner = make_learner(cfg, args.online)
+    if modelp is not None and learner is None:
+        raise ConfigError("--save-model", args.save_model, "needs online learning (--online or [online] method)")
     if args.target is None:
         if cfg.task.target is None:
             raise ConfigError("--target", None, "is required (the config has no task.target)")
@@ -268,14 +276,11 @@ def cmd_simulate(args) -> int:
         show(k, plan, obs)
         if logger is not None:
             logger.on_step(k, plan, obs)
+            if learner is not None:
+                logger.model(k, learner.state())
 
     try:
-        online = None
-        if args.online:
-            from .adapt import OnlineEffectTable
-
-            online = OnlineEffectTable(cfg.effects.mu)
-        ep = run_episode(planner, plant, target, seed=args.seed, on_step=step, online=online)
+        ep = run_episode(planner, plant, target, seed=args.seed, on_step=step, online=learner or "off")
     except BaseException as exc:
         if logger is not None:
             logger.finish("error", f"{exc.__class__.__name__}: {exc}")
@@ -301,6 +306,12 @@ def cmd_simulate(args) -> int:
         _write_atomic(outp, json.dumps(doc, indent=2) + "\n")
     if plot is not None:
         _write_atomic(plot, figure_png(ep, cfg, f"{cfg.name}, target {list(map(float, target))}"))
+    if modelp is not None:
+        from .io.config import dump_config
+
+        learned = learner.learned_config(cfg).replace(name=f"{cfg.name}-learned")
+        _write_atomic(modelp, f"# Effect table learned online ({learner.name}) by: postgrasp {' '.join(sys.argv[1:])}\n"
+                      + dump_config(learned))
     return 0
 
 

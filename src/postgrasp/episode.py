@@ -158,8 +158,10 @@ def run_episodes(
         ``[online] method`` (``"off"``: no learning).  With several plants and
         a method name, each episode gets its own learner and runs on its own.
     """
-    if online is None and planner.cfg.online.enabled:
+    if online is None:
         online = planner.cfg.online.method
+    if isinstance(online, str) and make_learner(planner.cfg, online) is None:  # "off" (an unknown name raises)
+        online = None
     if online is not None and len(plants) != 1:
         if not isinstance(online, str):
             raise InputError("plants", len(plants), "one learner object runs one episode at a time")

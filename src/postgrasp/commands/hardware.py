@@ -55,6 +55,11 @@ def register(sub, parser_class, formatter_class) -> None:
     r.add_argument("--log", metavar="MCAP", help="write every step to this MCAP file")
     r.add_argument("--fsync", action="store_true", help="fsync the log after every step")
     r.add_argument("--quiet", action="store_true", help="print only the stop line")
+    r.add_argument("--online", nargs="?", const="thompson", metavar="METHOD",
+                   help="learn the effect table online (thompson, bayes, median or off; default: the hand "
+                        "config's [planner] online, else the planner config's [online] method)")
+    r.add_argument("--save-model", metavar="TOML",
+                   help="write the learned table (and its covariance) as a planner config, to start the next run warm")
     r.set_defaults(func=cmd_run)
 
     h = sub.add_parser(
@@ -101,6 +106,13 @@ def cmd_run(args) -> int:
 
     hand = load_hand_config(args.config)
     logp = check_output_path("--log", args.log, ".mcap")
+    modelp = check_output_path("--save-model", args.save_model, ".toml")
+    if args.online is not None:
+        from dataclasses import replace
+
+        hand = replace(hand, planner=hand.planner.replace(online=replace(hand.planner.online, method=args.online)))
+    if modelp is not None and not hand.planner.online.enabled:
+        raise ConfigError("--save-model", args.save_model, "needs online learning (--online or [planner] online)")
     target = None if args.target is None else check_pose("--target", args.target, hand.planner.n_axes)
     if target is None and hand.runtime.target is None and hand.planner.task.target is None:
         raise ConfigError("--target", None, "is required (the hand config has no runtime.target)")
@@ -126,6 +138,14 @@ def cmd_run(args) -> int:
     print(f"postgrasp run: {res.reason}: {res.message}", file=stream, flush=True)
     if logp is not None:
         print(f"# log: {logp}", flush=True)
+    if modelp is not None and rt.model is not None:
+        from ..cliutil import write_atomic
+        from ..io.config import dump_config
+
+        learned = rt.model.learned_config(hand.planner).replace(name=f"{hand.planner.name}-learned")
+        write_atomic(modelp, f"# Effect table learned online ({rt.model.name}) by: postgrasp {' '.join(sys.argv[1:])}\n"
+                     + dump_config(learned))
+        print(f"# learned table: {modelp}", flush=True)
     return res.exit_code
 
 

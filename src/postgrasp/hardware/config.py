@@ -236,7 +236,7 @@ class HandConfig:
 #: (``[planner]``: where the planning problem comes from, and the planner config's own keys).
 _SCHEMA: dict[str, tuple[str, ...]] = {
     "hand": ("name",),
-    "planner": ("preset", "file", "config", *PLANNER_KEYS),
+    "planner": ("preset", "file", "config", "online", *PLANNER_KEYS),
     "motors": keys(MotorsSpec),
     "servo": keys(ServoSpec),
     "pose_source": keys(PoseSourceSpec),
@@ -306,12 +306,23 @@ def _planner(sec: dict, base: Path) -> Config:
         except ConfigError as exc:
             raise ConfigError(f"planner.config.{exc.field}", exc.value, exc.reason) from None
     changes = {k: sec[k] for k in PLANNER_KEYS if k in sec}
+    if "online" in sec:  # the learner's method; its parameters stay the planner config's [online]
+        changes["online"] = _online(cfg, sec["online"])
     if changes:
         try:
             cfg = cfg.replace(**changes)
         except ConfigError as exc:
             raise ConfigError(exc.field, exc.value, exc.reason) from None
     return cfg
+
+
+def _online(cfg: Config, method: Any):
+    from dataclasses import replace
+
+    try:
+        return replace(cfg.online, method=method)
+    except ConfigError as exc:
+        raise ConfigError("planner.online", exc.value, exc.reason) from None
 
 
 def _servos(raw: Any, cfg: Config) -> tuple[ServoSpec, ...]:

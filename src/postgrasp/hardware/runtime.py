@@ -48,7 +48,7 @@ import numpy as np
 
 from ..episode import Episode
 from ..errors import ConfigError, InputError, PostgraspError
-from ..loop import STATUS_KEY, STOP_REASONS, Loop, PlannerPolicy, Step, Stop, StopRules
+from ..loop import STATUS_KEY, STOP_REASONS, EffectLearner, Loop, PlannerPolicy, Step, Stop, StopRules
 from ..planner import Planner
 from ..plants.base import Observation
 from . import MotorCommError
@@ -139,7 +139,10 @@ class Runtime:
         :class:`~postgrasp.loop.ScriptedPolicy` executes chosen actions (probing)
         through the same clamping, deadline and watchdogs.
     learner : Learner, optional
-        Sees every executed step and its outcome (online adaptation).
+        Sees every executed step and its outcome (online adaptation).  Default:
+        the planner config's ``[online] method`` (the hand config's
+        ``[planner] online``), its model state logged per step on
+        ``/postgrasp/model``; :attr:`model` is the learner's model.
     rules : StopRules, optional
         Default: the task's threshold and ``runtime.max_steps``, infeasible plans stop
         the run; ``StopRules(None, n, infeasible=True)`` for a probing run without a
@@ -174,6 +177,14 @@ class Runtime:
         self._stop_request: tuple[str, str] | None = None
         self.faults: list[tuple[int, str, str]] = []
         self.link = Link(hand, backend, source, self._fault, self._check_stop)
+        self.model = None
+        if learner is None and policy is None:
+            from ..adapt import make_learner
+
+            self.model = make_learner(self.cfg)
+            if self.model is not None:
+                self.model.reset()
+                learner = EffectLearner(self.model, on_learn=self._log_model)
         self.loop = Loop(PlannerPolicy(self.planner, margins=False) if policy is None else policy, self,
                          rules or StopRules(self.threshold, self.max_steps, infeasible=True), learner=learner)
         self.refs: np.ndarray | None = None  # the last safe references (what the servos hold); never changed in place
@@ -184,6 +195,10 @@ class Runtime:
         self._t_step = time.perf_counter()
         self.held: np.ndarray | None = None
         self.torque_on: bool | None = None
+
+    def _log_model(self, step: Step, model) -> None:
+        if self.logger is not None:
+            self.logger.model(step.k, model.state())
 
     @property
     def _k(self) -> int:

@@ -100,6 +100,20 @@ TOPICS: dict[str, dict] = {
         "properties": {"k": {"type": "integer"},
                        **{n: {**_NUM, "description": "ms"} for n in TIMING_KEYS}},
     },
+    "/postgrasp/model": {
+        "title": "postgrasp.EffectModel",
+        "description": "the online learner's table after the update from step k (postgrasp.adapt)",
+        "type": "object",
+        "properties": {
+            "k": {"type": "integer"},
+            "method": {"type": "string"},
+            "mean": {"type": "array", "items": _NUMS, "description": "estimated table (A, D), degrees"},
+            "sd": {"type": "array", "items": _NUMS, "description": "its sd per entry, degrees (null: none)"},
+            "cov": {"type": "array", "items": _NUMS, "description": "the (A, A) covariance shared by the axes"},
+            "surprises": {"type": "integer"},
+        },
+        "required": ["k", "method", "mean", "sd"],
+    },
     "/postgrasp/fault": {
         "title": "postgrasp.Fault",
         "type": "object",

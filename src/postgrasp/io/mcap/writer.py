@@ -152,6 +152,10 @@ class EpisodeLogger:
     def timing(self, k: int, timings: dict) -> None:
         self.write("/postgrasp/timing", {"k": int(k), **{n: float(v) for n, v in timings.items()}})
 
+    def model(self, k: int, state: dict) -> None:
+        """The online learner's state after the update from step k (:meth:`postgrasp.adapt.EffectModel.state`)."""
+        self.write("/postgrasp/model", {"k": int(k), **plain(state)})
+
     def fault(self, k: int, kind: str, message: str) -> None:
         self.write("/postgrasp/fault", {"k": int(k), "kind": kind, "message": message})
         self.log_line(3, f"step {k}: {kind}: {message}")

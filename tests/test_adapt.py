@@ -1,0 +1,182 @@
+"""Online learners (postgrasp.adapt): the model's arithmetic, seeding, the loop hook, configs and errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import postgrasp as pg
+from postgrasp.adapt import JointGaussian, OnlineEffectTable, OnlineSpec, learner_seed, make_learner
+from postgrasp.errors import ConfigError
+from postgrasp.io.config import config_to_dict, dump_config, load_config, loads_config
+
+CFG = pg.paper_config("2d")
+MU, SIGMA = CFG.effects.mu, CFG.actions.sigma
+MIRROR = MU * np.array([1.0, -1.0])  # the rotation axis mirrored: a camera mounted the other way round
+
+
+def test_kalman_updates_equal_the_batch_gaussian_posterior():
+    """Sequential updates give the closed-form posterior of vec(μ) ~ N(μ₀, P₀ ⊗ I) given y = μ_a + ε."""
+    spec = OnlineSpec(method="bayes", surprise=1e9)
+    model = JointGaussian(MU, SIGMA, spec, thompson=False)
+    rng = np.random.default_rng(3)
+    acts = rng.integers(1, 11, size=12)
+    ys = MIRROR[acts] + rng.normal(0, 0.1, size=(12, 2))
+    for a, y in zip(acts, ys):
+        model.observe(int(a), np.full(5, 45.0), y)
+    P0, r = model.P0, spec.noise_sd**2
+    H = np.zeros((12, 11))
+    H[np.arange(12), acts] = 1.0
+    S = H @ P0 @ H.T + r * np.eye(12)
+    K = P0 @ H.T @ np.linalg.inv(S)
+    np.testing.assert_allclose(model.mean(), MU + K @ (ys - H @ MU), atol=1e-10)
+    np.testing.assert_allclose(model.P, P0 - K @ H @ P0, atol=1e-10)
+
+
+def test_one_observation_informs_other_actions_and_the_zero_action_stays_zero():
+    model = JointGaussian(MU, SIGMA, OnlineSpec(method="bayes"), thompson=False)
+    model.observe(2, np.full(5, 45.0), MIRROR[2])
+    m = model.mean()
+    assert np.all(m[0] == 0.0) and np.all(model.sd()[0] == 0.0)
+    # The exact opposite of the observed action moved the opposite way (shared structure).
+    assert np.sign(m[5, 1] - MU[5, 1]) == -np.sign(m[2, 1] - MU[2, 1])
+    assert abs(m[9, 1] - MU[9, 1]) > 0.05  # an action that also moves the index finger learned too
+
+
+def test_thompson_samples_follow_the_seeding_contract():
+    model = JointGaussian(MU, SIGMA, OnlineSpec(method="thompson"))
+    model.reset(seed=7)
+    a = [model.table() for _ in range(3)]
+    model.reset(seed=7)
+    b = [model.table() for _ in range(3)]
+    model.reset()
+    c = model.table()
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a[0], a[1]) and not np.array_equal(c, a[0])
+    assert np.all(a[0][0] == 0.0)
+
+
+def test_learner_seed_is_a_separate_stream_and_leaves_the_seed_alone():
+    ss = np.random.SeedSequence(5, spawn_key=(1, 2))
+    child = learner_seed(ss)
+    assert ss.n_children_spawned == 0
+    assert child.spawn_key == (1, 2, 0x1EA5) and child.entropy == 5
+    assert learner_seed(None) is None
+    assert learner_seed(5).spawn_key == (0x1EA5,)
+
+
+def test_off_is_bit_identical_to_no_learning_and_median_matches_the_old_learner():
+    plant = pg.TablePlant(CFG, effects=MIRROR)
+    a = pg.run_episode(pg.Planner(CFG), plant, [5.0, -5.0], seed=1)
+    b = pg.run_episode(pg.Planner(CFG), plant, [5.0, -5.0], seed=1, online="off")
+    np.testing.assert_array_equal(a.poses, b.poses)
+    c = pg.run_episode(pg.Planner(CFG), plant, [5.0, -5.0], seed=1, online="median")
+    d = pg.run_episode(pg.Planner(CFG), plant, [5.0, -5.0], seed=1, online=OnlineEffectTable(MU))
+    np.testing.assert_array_equal(c.poses, d.poses)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_thompson_recovers_a_mirrored_axis_where_the_fixed_table_fails(seed):
+    plant = pg.TablePlant(CFG, effects=MIRROR)
+    fixed = pg.run_episode(pg.Planner(CFG), plant, [6.0, 6.0], seed=seed)
+    learned = pg.run_episode(pg.Planner(CFG), plant, [6.0, 6.0], seed=seed, online="thompson")
+    assert not fixed.success and learned.success
+
+
+def test_the_config_method_runs_everywhere_the_episode_runs_and_batches_match_single_runs():
+    cfg = CFG.replace(online=OnlineSpec(method="thompson"))
+    plants = [pg.TablePlant(cfg, effects=MIRROR) for _ in range(3)]
+    targets = [[6.0, 6.0], [-5.0, 4.0], [3.0, -7.0]]
+    seeds = [np.random.SeedSequence(0, spawn_key=(i,)) for i in range(3)]
+    batch = pg.run_episodes(pg.Planner(cfg), plants, targets, seeds)
+    for ep, plant, t, s in zip(batch, plants, targets, seeds):
+        one = pg.run_episode(pg.Planner(cfg), plant, t, seed=s)
+        np.testing.assert_array_equal(ep.poses, one.poses)
+        assert ep.success
+
+
+def test_online_section_round_trips_with_a_learned_covariance():
+    model = JointGaussian(MU, SIGMA, OnlineSpec(method="thompson"))
+    for a in (1, 2, 9, 2):
+        model.observe(a, np.full(5, 45.0), MIRROR[a])
+    learned = model.learned_config(CFG)
+    back = loads_config(dump_config(learned))
+    np.testing.assert_allclose(back.effects.mu, model.mean())
+    np.testing.assert_allclose(back.online.prior_cov, model.P)
+    assert back.online.method == "thompson"
+    warm = make_learner(back)
+    np.testing.assert_allclose(warm.P0, model.P)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"method": "kalman"}, "online.method"),
+        ({"method": "bayes", "noise_sd": 0.0}, "online.noise_sd"),
+        ({"method": "bayes", "explore": -1.0}, "online.explore"),
+        ({"method": "median", "window": 2, "min_samples": 3}, "online.min_samples"),
+        ({"method": "bayes", "prior_cov": [[1.0, 2.0], [2.0, 1.0]]}, "online.prior_cov"),  # not positive definite
+        ({"method": "bayes", "prior_cov": [[1.0, 0.5], [0.4, 1.0]]}, "online.prior_cov"),  # not symmetric
+        ({"method": "bayes", "prior_cov": [1.0, 2.0]}, "online.prior_cov"),
+    ],
+)
+def test_bad_online_settings_name_the_field(kwargs, field):
+    with pytest.raises(ConfigError) as err:
+        OnlineSpec(**kwargs)
+    assert err.value.field == field
+
+
+def test_a_prior_covariance_of_the_wrong_size_names_the_field():
+    with pytest.raises(ConfigError) as err:
+        CFG.replace(online=OnlineSpec(method="bayes", prior_cov=np.eye(3)))
+    assert err.value.field == "online.prior_cov"
+
+
+def test_cli_online_save_model_then_warm_start(tmp_path):
+    from postgrasp.cli import main
+
+    learned = tmp_path / "learned.toml"
+    assert main(["simulate", "--preset", "paper-2d", "--target", "6", "4", "--online", "--save-model",
+                 str(learned)]) == 0
+    cfg = load_config(learned)
+    assert cfg.online.method == "thompson" and cfg.online.prior_cov is not None
+    assert main(["simulate", "--config", str(learned), "--target", "6", "4"]) == 0
+
+
+def test_cli_bad_online_is_one_line_exit_2(tmp_path, capsys):
+    from postgrasp.cli import main
+
+    assert main(["simulate", "--preset", "paper-2d", "--target", "6", "4", "--online", "kalman"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "online.method = 'kalman'" in err[0]
+    out = tmp_path / "m.toml"
+    assert main(["simulate", "--preset", "paper-2d", "--target", "6", "4", "--save-model", str(out)]) == 2
+    assert not out.exists()
+
+
+def test_hardware_runtime_learns_from_the_hand_config_and_logs_the_model(tmp_path):
+    pytest.importorskip("mcap")
+    from servo_emulator import example_hand_dict
+
+    from postgrasp.hardware.config import hand_config_from_dict
+    from postgrasp.hardware.runtime import Runtime, make_io
+    from postgrasp.io.mcap import EpisodeLogger
+
+    data = example_hand_dict("/dev/null", 0)
+    data["motors"] = {"backend": "plant"}
+    data["pose_source"] = {"kind": "plant"}
+    data["planner"] = {"config": {**config_to_dict(CFG), "plant": {"kind": "table", "options": {
+        "effects": MIRROR.tolist()}}}, "online": "thompson"}
+    hand = hand_config_from_dict(data)
+    backend, source, _ = make_io(hand)
+    log = tmp_path / "run.mcap"
+    rt = Runtime(hand, backend, source, target=[6.0, 6.0])
+    rt.logger = EpisodeLogger(log, hand.planner, rt.target, source="run")
+    res = rt.run()
+    assert res.reason == "success" and rt.model is not None
+    from mcap.reader import make_reader
+
+    with open(log, "rb") as f:
+        n = sum(1 for _ in make_reader(f).iter_messages(topics=["/postgrasp/model"]))
+    assert n == res.episode.steps
