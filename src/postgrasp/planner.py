@@ -98,11 +98,20 @@ class Planner:
         self.search = make_search(self.model, cfg.search if search is None else search)
 
     def with_effects(self, mu) -> "Planner":
-        """A planner for the same problem with the constant effect table ``mu`` (A, D) (online updating)."""
+        """A planner for the same problem with the constant effect table ``mu`` (A, D) (online updating).
+
+        A table that changes at every decision gains nothing from the precomputed
+        exhaustive search (its set-up costs about a hundred decisions), so where
+        ``"auto"`` chose it, the new planner uses branch-and-bound: the same exact
+        answer (``benchmarks/bench_adapt.py``).
+        """
         from .problem import EffectTable
 
         eff = EffectTable(mu, axes=self.cfg.effects.axes)
-        return Planner(self.cfg.replace(effects=eff), search=self._search_name)
+        search = self._search_name
+        if search is None and self.cfg.search == "auto" and self.search.name == "exhaustive":
+            search = "branch_and_bound"
+        return Planner(self.cfg.replace(effects=eff), search=search)
 
     @property
     def horizon(self) -> int:

@@ -159,3 +159,38 @@ def horizon_study_png(doc: dict) -> bytes:
     axes[2].set_title("(C) Decision latency (one core)", fontsize=10)
     fig.tight_layout()
     return png_bytes(fig)
+
+
+def adapt_study_png(doc: dict) -> bytes:
+    """Success and steps per mismatch and learner (PNG bytes); ``doc`` from :func:`postgrasp.adapt_study.adapt_summary`."""
+    plt = pyplot()
+    mismatches = list(dict.fromkeys(row["mismatch"] for row in doc["rows"]))
+    learners = list(dict.fromkeys(row["learner"] for row in doc["rows"]))
+    by = {(row["mismatch"], row["learner"]): row for row in doc["rows"]}
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2))
+    width = 0.8 / len(learners)
+    x = np.arange(len(mismatches))
+    for i, learner in enumerate(learners):
+        for ax, key, scale in ((axes[0], "success", 100.0), (axes[1], "steps", 1.0)):
+            vals = [scale * by[(m, learner)][key]["mean"] if (m, learner) in by else np.nan for m in mismatches]
+            sds = [scale * by[(m, learner)][key]["sd"] if (m, learner) in by else 0.0 for m in mismatches]
+            ax.bar(x + (i - (len(learners) - 1) / 2) * width, vals, width, yerr=sds, capsize=2,
+                   label=learner, color=f"C{i}")
+    axes[0].set_ylabel("episodes converged (%)")
+    axes[0].set_ylim(0, 105)
+    axes[1].set_ylabel("steps per episode (a failure counts its step limit)")
+    axes[1].set_ylim(0, None)
+    for ax in axes:
+        ax.set_xticks(x)
+        ax.set_xticklabels(mismatches, rotation=25, ha="right", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_title("(A) Convergence by mismatch of the planner's table", fontsize=10)
+    axes[1].set_title("(B) Adjustment steps", fontsize=10)
+    handles, labels = axes[1].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, title="learner", title_fontsize=8, ncol=len(learners),
+               loc="lower center", frameon=False)
+    note = "error bars: sd across repeats" if doc["repeats"] > 1 else "one repeat"
+    fig.suptitle(f"Online adaptation of the effect table: Table 1 as prior, the plant's truth differs ({note})",
+                 fontsize=10)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    return png_bytes(fig)

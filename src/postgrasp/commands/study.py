@@ -23,7 +23,7 @@ DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 def register(sub, parser_class, formatter_class) -> None:
     st = sub.add_parser(
         "study",
-        help="studies beyond the paper (the horizon study)",
+        help="studies beyond the paper (the horizon study, the adaptation study)",
         description="Studies beyond the paper's protocol.",
         epilog=EXAMPLES,
         formatter_class=formatter_class,
@@ -47,7 +47,96 @@ def register(sub, parser_class, formatter_class) -> None:
     h.add_argument("--quiet", action="store_true", help="no progress on stderr")
     add_executor_args(h)
     h.set_defaults(func=cmd_study_horizon)
+    a = ssub.add_parser(
+        "adapt",
+        help="online learners against plants whose true table differs from the planner's",
+        description="Start the planner from the paper's Table 1 on plants whose truth differs (mirrored, rotated "
+        "and scaled, a finger flipped, a drift, the first MuJoCo hand's table, or the MuJoCo hand itself) and "
+        "compare the learners (off, median, bayes, thompson) with the true-table oracle: success, steps, "
+        "action energy and final error, overall and per target.",
+        epilog=EXAMPLES_ADAPT,
+        formatter_class=formatter_class,
+    )
+    a.add_argument("--plant", choices=("table", "mujoco"), default="table",
+                   help="table: every mismatch of the table plant (default); mujoco: the MuJoCo hand itself")
+    a.add_argument("--mismatches", nargs="+", metavar="NAME",
+                   help="table-plant mismatches to run (default: all; listed in docs/method.md)")
+    a.add_argument("--learners", nargs="+", metavar="NAME", default=None,
+                   help="default: off median bayes thompson oracle (no oracle on the MuJoCo hand)")
+    a.add_argument("--repeats", type=int, default=1, metavar="R", help="independent repeats (default 1)")
+    a.add_argument("--trials", type=int, default=10, metavar="N", help="trials per target (default 10)")
+    a.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
+    a.add_argument("--out", default="results/adapt", metavar="DIR", help="output folder (default results/adapt)")
+    a.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_executor_args(a)
+    a.set_defaults(func=cmd_study_adapt)
     st.set_defaults(func=lambda args: _need_study(st))
+
+
+EXAMPLES_ADAPT = """examples:
+  postgrasp study adapt --workers 2 --out runs/adapt                 # every table-plant mismatch
+  postgrasp study adapt --mismatches mirror drift --learners off thompson oracle
+  postgrasp study adapt --plant mujoco --trials 5 --out runs/adapt-mujoco
+
+Writes DIR/adapt_study.json, .md and .png; finished trials are saved in
+DIR/trials.jsonl as they finish, and rerunning the same command resumes.
+"""
+
+def cmd_study_adapt(args) -> int:
+    from ..adapt_study import MISMATCHES, MUJOCO_TARGETS, STUDY_LEARNERS, TARGETS, adapt_specs, adapt_summary
+    from ..executors import TrialStore, run_specs
+    from ..io.results import adapt_study_markdown
+    from ..plots import adapt_study_png
+    from ..presets import paper_config
+
+    for name in ("repeats", "trials"):
+        if getattr(args, name) < 1:
+            raise ConfigError(f"--{name}", getattr(args, name), "must be >= 1")
+    if args.seed < 0:
+        raise ConfigError("--seed", args.seed, "must be >= 0")
+    if args.plant == "mujoco":
+        if args.mismatches:
+            raise ConfigError("--mismatches", args.mismatches, "are table-plant mismatches (not with --plant mujoco)")
+        mismatches, targets = ["mujoco"], MUJOCO_TARGETS
+        learners = args.learners or [n for n in STUDY_LEARNERS if n != "oracle"]
+    else:
+        mismatches, targets = args.mismatches or list(MISMATCHES), TARGETS
+        learners = args.learners or list(STUDY_LEARNERS)
+        for m in mismatches:
+            if m not in MISMATCHES:
+                raise ConfigError("--mismatches", m, f"must be one of {', '.join(MISMATCHES)}")
+    for n in learners:
+        if n not in STUDY_LEARNERS or (args.plant == "mujoco" and n == "oracle"):
+            known = [x for x in STUDY_LEARNERS if args.plant != "mujoco" or x != "oracle"]
+            raise ConfigError("--learners", n, f"must be one of {', '.join(known)}")
+    if args.plant == "mujoco":
+        try:
+            import mujoco  # noqa: F401
+        except ModuleNotFoundError:
+            raise ConfigError("--plant", "mujoco", "needs the mujoco extra: pip install 'postgrasp[mujoco]'") from None
+    check_executor_args(args)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", args.out, "exists and is not a folder")
+    t0 = time.perf_counter()
+    specs = adapt_specs(paper_config("2d"), mismatches, learners, targets, args.trials, args.seed, args.repeats)
+    store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    try:
+        results = run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
+                            progress=Progress("study adapt", not args.quiet))
+    except KeyboardInterrupt:
+        print(interrupted_message("study adapt", store), file=sys.stderr)
+        return 130
+    doc = adapt_summary(results, args.repeats)
+    doc.update(plant=args.plant, trials=args.trials, seed=args.seed, targets=[list(t) for t in targets])
+    md = adapt_study_markdown(doc)
+    files = {"adapt_study.json": json.dumps(doc, indent=2) + "\n", "adapt_study.md": md,
+             "adapt_study.png": adapt_study_png(doc)}
+    for name, data in files.items():
+        write_atomic(out / name, data)
+    print(md)
+    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(files)} and trials.jsonl to {out}/")
+    return 0
 
 
 def _need_study(parser) -> int:

@@ -103,3 +103,29 @@ def horizon_study_markdown(doc: dict) -> str:
 def to_json(doc: Any) -> str:
     """Stable, indented JSON."""
     return json.dumps(doc, indent=2, sort_keys=False) + "\n"
+
+
+def adapt_study_markdown(doc: dict) -> str:
+    """The adaptation study (:func:`postgrasp.adapt_study.adapt_summary`) as Markdown tables."""
+    r = doc["repeats"]
+
+    def cell(stat, digits=2, scale=1.0):
+        return f"{scale * stat['mean']:.{digits}f}" + (f" ± {scale * stat['sd']:.{digits}f}" if r > 1 else "")
+
+    lines = [
+        f"Adaptation study: {sum(row['episodes'] for row in doc['rows'])} episodes, {r} repeat(s). "
+        "Success in %, steps of every episode (a failure counts its 50), steps relative to the oracle's.",
+        "",
+        "| mismatch | learner | success (%) | steps | × oracle steps | action energy | final error (°) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in doc["rows"]:
+        ratio = row["steps_vs_oracle"]
+        lines.append(
+            f"| {row['mismatch']} | {row['learner']} | {cell(row['success'], 1, 100.0)} | {cell(row['steps'], 1)} | "
+            f"{'–' if ratio is None else f'{ratio:.2f}'} | {cell(row['action_energy'], 1)} | {cell(row['final_error'])} |"
+        )
+    lines += ["", "Mismatches:", ""]
+    lines += [f"- `{name}`: {what}" for name, what in doc["mismatches"].items()
+              if any(row["mismatch"] == name for row in doc["rows"])]
+    return "\n".join(lines) + "\n"
