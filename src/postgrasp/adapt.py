@@ -287,6 +287,8 @@ class JointGaussian(EffectModel):
             P0 = (spec.transform_sd**2 * (self.prior @ self.prior.T) + spec.jacobian_sd**2 * (sigma @ sigma.T)
                   + spec.residual_sd**2 * np.diag(moves.astype(float)))
         self.P0 = P0
+        self._moving = np.flatnonzero(np.any(P0 != 0.0, axis=1))
+        self._jitter = 1e-12 * max(1.0, float(np.trace(P0)))
         self.noise_var = spec.noise_sd**2
         self._seed = seed
         self.reset(seed)
@@ -325,9 +327,17 @@ class JointGaussian(EffectModel):
     def table(self) -> np.ndarray:
         if not self.thompson or self.spec.explore == 0.0:
             return self.mean()
-        w, V = np.linalg.eigh(self.P)
-        L = V * np.sqrt(np.clip(w, 0.0, None))
-        return self.m + self.spec.explore * (L @ self.rng.standard_normal(self.m.shape))
+        z = self.rng.standard_normal(self.m.shape)
+        idx = self._moving  # the zero action's row and column stay exactly zero
+        P = self.P[np.ix_(idx, idx)]
+        try:
+            L = np.linalg.cholesky(P + self._jitter * np.eye(P.shape[0]))
+        except np.linalg.LinAlgError:  # numerically semi-definite: the symmetric square root
+            w, V = np.linalg.eigh(P)
+            L = V * np.sqrt(np.clip(w, 0.0, None))
+        out = self.m.copy()
+        out[idx] += self.spec.explore * (L @ z[idx])
+        return out
 
     def state(self) -> dict:
         return {**super().state(), "cov": self.P, "surprises": self.surprises}
