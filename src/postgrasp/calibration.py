@@ -36,7 +36,7 @@ from . import calibration_config, calibration_report
 from .adapt import OnlineEffectTable
 from .errors import ConfigError, InputError, PlantError
 from .plants.base import Plant, StatefulPlant
-from .problem import Config, EffectTable, GraspFloor
+from .problem import Config, EffectTable, GraspFloor, MotorRange
 
 __all__ = ["CalibrationResult", "calibrate", "OnlineEffectTable", "MAD_SCALE"]
 
@@ -118,20 +118,19 @@ class CalibrationResult:
         return calibration_report.markdown(self, reference, reference_name)
 
 
-def _feasible(motors: np.ndarray, incr: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    nxt = motors[None, :] + incr
-    return np.all((nxt >= lo - 1e-9) & (nxt <= hi + 1e-9), axis=1)
+def _feasible(motors: np.ndarray, incr: np.ndarray, motor_range: MotorRange) -> np.ndarray:
+    return motor_range.contains(motors[None, :] + incr)
 
 
-def _walk(rng: np.random.Generator, motors0: np.ndarray, incr: np.ndarray, lo: float, hi: float, length: int) -> list[int]:
+def _walk(rng: np.random.Generator, motors0: np.ndarray, incr: np.ndarray, motor_range: MotorRange,
+          length: int) -> list[int]:
     """A random walk of feasible non-zero actions that keeps every action feasible at its end."""
     step = float(np.max(np.abs(incr))) if incr.size else 0.0
-    inner_lo, inner_hi = lo + step, hi - step
     m = motors0.copy()
     moving = np.flatnonzero(np.any(incr != 0, axis=1))
     seq: list[int] = []
     for _ in range(length):
-        ok = [a for a in moving if np.all(m + incr[a] >= inner_lo - 1e-9) and np.all(m + incr[a] <= inner_hi + 1e-9)]
+        ok = [a for a in moving if motor_range.contains(m + incr[a], inset=step)]
         if not ok:
             break
         a = int(rng.choice(ok))
@@ -180,7 +179,6 @@ def calibrate(
     t0 = time.perf_counter()
     incr = cfg.actions.increments
     A, D = cfg.actions.n_actions, cfg.n_axes
-    lo, hi = cfg.motors.lower, cfg.motors.upper
     ss = np.random.SeedSequence(seed)
     walk_rng, plant_seeds = np.random.default_rng(ss.spawn(1)[0]), ss.spawn(1)[0]
     samples = np.full((starts, A, D), np.nan)
@@ -199,7 +197,7 @@ def calibrate(
         attempts += 1
         if attempts > 4 * starts + 10:
             raise PlantError(f"calibration could not reach {starts} start states (the grasp was lost on the way)")
-        seq = [] if n == 0 else _walk(walk_rng, motors0, incr, lo, hi, walk)
+        seq = [] if n == 0 else _walk(walk_rng, motors0, incr, cfg.motors, walk)
 
         def goto() -> object:
             o = plant.reset()
@@ -214,7 +212,7 @@ def calibrate(
         m_before = start_obs.info.get(margin_key, np.nan) if isinstance(start_obs.info, dict) else np.nan
         mstart[n] = np.atleast_1d(np.asarray(m_before, dtype=float))[0]
         state = plant.save_state() if snap else None
-        feas = _feasible(np.asarray(start_obs.motors, dtype=float), incr, lo, hi)
+        feas = _feasible(np.asarray(start_obs.motors, dtype=float), incr, cfg.motors)
         for a in range(A):
             if not feas[a]:
                 continue

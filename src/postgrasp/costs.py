@@ -1,50 +1,257 @@
-"""The cost terms of eq. (4), one small class each.
+"""The cost terms of eq. (4): the single definition of the cost every search uses.
 
 A sequence's cost is a sum of *stage* costs, one per predicted step
 h = 0..H−1: stage h sees the action a_h, the previous action a_{h−1} (the last
 executed action for h = 0, or none) and the predicted state after the action,
-ŝ_{h+1} and m̂_{h+1}.  Every term is written in this stage form, vectorised
-over N candidates, so that every search method (exhaustive, branch-and-bound,
-dynamic programming) evaluates exactly the same arithmetic.
+ŝ_{h+1}, m̂_{h+1} (and ĝ_{h+1} with a predictive margin model).  Because a
+stage sees nothing else, every term is compatible with every search (the
+dynamic programme's merging included).
 
-All terms are non-negative, which makes branch-and-bound exact.
+Each term is one :class:`CostTerm` subclass that declares its *parts*, the
+pieces a search can precompute:
+
+======================  ==========================================================
+part                    what the searches do with it
+======================  ==========================================================
+:class:`PoseQuadratic`  λ‖s_d − ŝ‖²_Q: expanded affinely in s_d − s_k by the
+                        precomputed exhaustive search; an admissible bound on the
+                        remaining stages for branch-and-bound
+:class:`ActionCost`     a table (A,): summed once per sequence per planner
+:class:`PairCost`       a table (A+1, A) over (previous, action), row −1 = none
+:class:`MotorPenalty`   Σ_j f_j(m̂_j), separable by motor, exactly zero on a
+                        declared *quiet* interval per motor: a motor whose
+                        reachable range stays inside it is skipped
+:class:`MarginPenalty`  Σ_k f_k(ĝ_k), the same for the predicted grasp margins
+======================  ==========================================================
+
+A term's :meth:`CostTerm.stage` is the sum of its parts, so the generic stage
+evaluation (level searches, frontier, greedy bound, a plan's breakdown) and the
+precomputed one are the same definition.  A term that fits none of the kinds
+sets ``parts = None`` and overrides :meth:`CostTerm.stage`; every search then
+evaluates it stage by stage (correct, only slower).
+
+Adding a term: write one subclass here with ``name``, its parts (or ``stage``)
+and a ``from_config`` classmethod, decorate it with :func:`default_term`, and
+test it in tests/test_costs.py.  :data:`TERM_NAMES`, :func:`build_terms`, every
+search, a plan's per-term breakdown and the log's term columns pick it up.  A
+weight from the config needs a field of :class:`~postgrasp.problem.CostWeights`.
+
+All terms must be non-negative, which makes branch-and-bound exact.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
+from .errors import SearchError
 from .problem import Config
 
 __all__ = [
     "CostTerm",
+    "Part",
+    "PoseQuadratic",
+    "ActionCost",
+    "PairCost",
+    "MotorPenalty",
+    "MarginPenalty",
     "PoseError",
     "ActionMagnitude",
     "MotorLimitMargin",
     "GraspMargin",
     "Switching",
+    "StageCost",
+    "DEFAULT_TERMS",
     "TERM_NAMES",
+    "default_term",
     "build_terms",
+    "evaluate_sequence",
 ]
 
-#: Names of the terms, in the order of eq. (4).
-TERM_NAMES = ("pose_error", "action_magnitude", "motor_limit", "grasp_margin", "switching")
-
 NO_ACTION = -1  # marks "no previous action"
+
+
+def _rows(*arrays) -> int:
+    """The candidate count N of a stage call (the first array given)."""
+    for a in arrays:
+        if a is not None:
+            return int(np.shape(a)[0])
+    return 0
+
+
+# ----------------------------------------------------------------------------- parts
+
+
+class Part:
+    """One precomputable piece of a term's stage cost (see the module docstring).
+
+    Every part evaluates its weighted stage cost with the signature of
+    :meth:`CostTerm.stage`; ``live`` is False when it is identically zero (a
+    zero weight or an all-zero table) and the searches may drop it.
+    """
+
+    live = True
+
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
+        raise NotImplementedError
+
+    def stage_lower_bound(self) -> float:
+        """A constant lower bound on this part's cost of any stage after the first (default 0)."""
+        return 0.0
+
+
+class PoseQuadratic(Part):
+    """``weight · ‖s_d − ŝ_{h+1}‖²_Q``.
+
+    Parameters
+    ----------
+    weight : float
+    Q : array_like, shape (D, D)
+        Symmetric positive semi-definite.
+    """
+
+    def __init__(self, weight: float, Q):
+        self.weight = float(weight)
+        self.Q = np.asarray(Q, dtype=float)
+        self.identity = bool(np.array_equal(self.Q, np.eye(self.Q.shape[0])))
+        self.live = self.weight != 0.0
+
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        err = target - pose_next
+        if self.identity:
+            q = np.einsum("nd,nd->n", err, err)
+        else:
+            q = np.einsum("nd,de,ne->n", err, self.Q, err)
+        return self.weight * q
+
+    def remaining_lower_bound(self, target, poses, remaining: int, max_step: float) -> np.ndarray:
+        """Admissible bound on this part's cost over ``remaining`` more stages, shape (N,).
+
+        After j more actions the error is at least ``‖s_d − ŝ‖_Q − j·max_step``
+        (triangle inequality in the Q-seminorm; ``max_step`` bounds one
+        action's pose change in that norm), so the remaining cost is at least
+        ``weight Σ_j max(0, d − j·max_step)²``.
+        """
+        err = target - poses
+        d = np.sqrt(np.maximum(np.einsum("nd,de,ne->n", err, self.Q, err), 0.0))
+        steps = max_step * np.arange(1, remaining + 1)
+        gap = np.maximum(0.0, d[:, None] - steps[None, :])
+        return self.weight * np.einsum("nj,nj->n", gap, gap)
+
+
+class ActionCost(Part):
+    """``table[a_h]``: a weighted cost per action, shape (A,)."""
+
+    def __init__(self, table):
+        self.table = np.ascontiguousarray(table, dtype=float)
+        self.live = bool(np.any(self.table))
+
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        return self.table[action]
+
+    def stage_lower_bound(self) -> float:
+        return float(self.table.min())
+
+
+class PairCost(Part):
+    """``table[a_{h−1}, a_h]``: a weighted cost per (previous, action), shape (A+1, A).
+
+    Row ``A`` (index −1) is "no previous action" (only the first stage can see it).
+    """
+
+    def __init__(self, table):
+        self.table = np.ascontiguousarray(table, dtype=float)
+        self.live = bool(np.any(self.table))
+
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        return self.table[previous, action]
+
+    def stage_lower_bound(self) -> float:
+        return float(self.table[:-1].min())  # every stage after the first has a previous action
+
+
+class _Separable(Part):
+    """``weight Σ_i f_i(x_i)`` over some columns of one predicted quantity, f ≥ 0.
+
+    Parameters
+    ----------
+    weight : float
+    penalty : callable
+        ``penalty(x, k)``: the unweighted, elementwise, non-negative f of the
+        columns at positions ``k`` of ``columns`` (an int, or ``slice(None)``
+        for all of them with ``x``'s last axis in their order).
+    columns : sequence of int, optional
+        The columns it depends on; None = all of them (then ``k`` is the column index).
+    quiet : (array_like, array_like)
+        ``(lo, hi)``, scalars or one per column: f is exactly zero on
+        ``[lo, hi]`` (use ``(inf, -inf)`` if it is never known to be zero).
+    """
+
+    source = ""  # "motors" or "margin": which predicted quantity
+
+    def __init__(self, weight: float, penalty: Callable, columns=None, quiet=(-np.inf, np.inf)):
+        self.weight = float(weight)
+        self.penalty = penalty
+        self.columns = None if columns is None else np.asarray(columns, dtype=int).reshape(-1)
+        self.quiet_lower = np.asarray(quiet[0], dtype=float)
+        self.quiet_upper = np.asarray(quiet[1], dtype=float)
+        # Loose but exact skip test of the generic stage: nothing below max(lo) or above min(hi).
+        self._lo = float(self.quiet_lower.max()) if self.quiet_lower.size else -np.inf
+        self._hi = float(self.quiet_upper.min()) if self.quiet_upper.size else np.inf
+        self.live = self.weight != 0.0 and (self.columns is None or self.columns.size > 0)
+
+    def quiet(self, k: int) -> tuple[float, float]:
+        """The quiet interval of the column at position ``k``."""
+        lo = self.quiet_lower if self.quiet_lower.ndim == 0 else self.quiet_lower[k]
+        hi = self.quiet_upper if self.quiet_upper.ndim == 0 else self.quiet_upper[k]
+        return float(lo), float(hi)
+
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        x = motors_next if self.source == "motors" else margin_next
+        if x is None or x.size == 0:
+            return np.zeros(_rows(action, pose_next, motors_next))
+        if self.columns is not None:
+            x = x[:, self.columns]
+        if not (x.min() < self._lo or x.max() > self._hi):
+            return np.zeros(x.shape[0])
+        return self.weight * self.penalty(x, slice(None)).sum(axis=1)
+
+
+class MotorPenalty(_Separable):
+    """``weight Σ_j f_j(m̂_{h+1,j})``: separable by motor (see :class:`_Separable` for the parameters)."""
+
+    source = "motors"
+
+
+class MarginPenalty(_Separable):
+    """``weight Σ_k f_k(ĝ_{h+1,k})``: separable by predicted grasp margin; zero without a margin model."""
+
+    source = "margin"
+
+
+# ----------------------------------------------------------------------------- terms
 
 
 class CostTerm:
     """One weighted, non-negative term of the sequence cost.
 
-    Subclasses implement :meth:`stage`.
+    Subclasses set ``name``, declare ``parts`` (a tuple of :class:`Part`; an
+    empty tuple is a term that is identically zero) or set ``parts = None``
+    and override :meth:`stage`, and implement :meth:`from_config`.
     """
 
     name: str = ""
 
     def __init__(self, weight: float):
         self.weight = float(weight)
+        self.parts: tuple[Part, ...] | None = None
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> "CostTerm":
+        """The term of a config (with its weight)."""
+        raise NotImplementedError
 
     def stage(
         self,
@@ -55,7 +262,7 @@ class CostTerm:
         previous: np.ndarray,
         margin_next: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Weighted stage cost of N candidates.
+        """Weighted stage cost of N candidates (the sum of the parts).
 
         Parameters
         ----------
@@ -76,9 +283,31 @@ class CostTerm:
         -------
         ndarray, shape (N,)
         """
-        raise NotImplementedError
+        if self.parts is None:
+            raise NotImplementedError(f"cost term {self.name!r} declares no parts and no stage()")
+        if not self.parts:
+            return np.zeros(_rows(action, pose_next, motors_next))
+        out = self.parts[0].stage(target, pose_next, motors_next, action, previous, margin_next)
+        for part in self.parts[1:]:
+            out = out + part.stage(target, pose_next, motors_next, action, previous, margin_next)
+        return out
+
+    def stage_lower_bound(self) -> float:
+        """A constant lower bound (>= 0) on the term's cost of any stage after the first; default 0."""
+        return 0.0
 
 
+#: The term classes of eq. (4), in order; :func:`default_term` appends to it.
+DEFAULT_TERMS: list[type[CostTerm]] = []
+
+
+def default_term(cls: type[CostTerm]) -> type[CostTerm]:
+    """Class decorator: make ``cls`` one of the terms :func:`build_terms` builds for every config."""
+    DEFAULT_TERMS.append(cls)
+    return cls
+
+
+@default_term
 class PoseError(CostTerm):
     """λ_e ‖s_d − ŝ_{h+1}‖²_Q."""
 
@@ -86,18 +315,15 @@ class PoseError(CostTerm):
 
     def __init__(self, weight: float, Q: np.ndarray):
         super().__init__(weight)
-        self.Q = np.asarray(Q, dtype=float)
-        self.identity = bool(np.array_equal(self.Q, np.eye(self.Q.shape[0])))
+        self.parts = (PoseQuadratic(weight, Q),)
+        self.Q = self.parts[0].Q
 
-    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
-        err = target - pose_next
-        if self.identity:
-            q = np.einsum("nd,nd->n", err, err)
-        else:
-            q = np.einsum("nd,de,ne->n", err, self.Q, err)
-        return self.weight * q
+    @classmethod
+    def from_config(cls, cfg):
+        return cls(cfg.weights.pose, cfg.task.Q)
 
 
+@default_term
 class ActionMagnitude(CostTerm):
     """λ_θ ‖σ_{a_h}‖² (eq. 2's ‖a‖²/‖δ‖²)."""
 
@@ -106,11 +332,14 @@ class ActionMagnitude(CostTerm):
     def __init__(self, weight: float, sigma: np.ndarray):
         super().__init__(weight)
         self.per_action = self.weight * np.einsum("am,am->a", sigma, sigma)
+        self.parts = (ActionCost(self.per_action),)
 
-    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
-        return self.per_action[action]
+    @classmethod
+    def from_config(cls, cfg):
+        return cls(cfg.weights.magnitude, cfg.actions.sigma)
 
 
+@default_term
 class MotorLimitMargin(CostTerm):
     """λ_l Σ_j [(max(0, lo + c − m̂_j)/c)² + (max(0, m̂_j − (hi − c))/c)²]."""
 
@@ -121,13 +350,19 @@ class MotorLimitMargin(CostTerm):
         self.low = lower + margin
         self.high = upper - margin
         self.margin = margin
+        self.parts = (MotorPenalty(weight, self.penalty, quiet=(self.low, self.high)),)
 
-    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
-        under = np.maximum(0.0, self.low - motors_next) / self.margin
-        over = np.maximum(0.0, motors_next - self.high) / self.margin
-        return self.weight * (np.einsum("nm,nm->n", under, under) + np.einsum("nm,nm->n", over, over))
+    def penalty(self, x, k):
+        under = np.maximum(0.0, self.low - x) / self.margin
+        over = np.maximum(0.0, x - self.high) / self.margin
+        return under * under + over * over
+
+    @classmethod
+    def from_config(cls, cfg):
+        return cls(cfg.weights.limit, cfg.motors.lower, cfg.motors.upper, cfg.motors.margin)
 
 
+@default_term
 class GraspMargin(CostTerm):
     """λ_s Σ_{j ∈ support} (max(0, g_j − m̂_j)/δ)²: closure floors on support motors;
     plus, with a predictive margin model, λ_s Σ_k (max(0, g_min,k − ĝ_k)/scale_k)²."""
@@ -142,22 +377,28 @@ class GraspMargin(CostTerm):
         self.step = float(step)
         self.margin_min = None if margin_min is None else np.asarray(margin_min, dtype=float)
         self.margin_scale = None if margin_scale is None else np.asarray(margin_scale, dtype=float)
+        parts: list[Part] = []
+        if self.support.size:
+            parts.append(MotorPenalty(weight, self.floor_penalty, self.support, quiet=(self.floor, np.inf)))
+        if self.margin_min is not None:
+            parts.append(MarginPenalty(weight, self.margin_penalty, quiet=(self.margin_min, np.inf)))
+        self.parts = tuple(parts)
 
-    def floor_part(self, motors_next: np.ndarray) -> np.ndarray:
-        short = np.maximum(0.0, self.floor - motors_next[:, self.support]) / self.step
-        return self.weight * np.einsum("nm,nm->n", short, short)
+    def floor_penalty(self, x, k):
+        short = np.maximum(0.0, self.floor[k] - x) / self.step
+        return short * short
 
-    def margin_part(self, margin_next: np.ndarray) -> np.ndarray:
-        short = np.maximum(0.0, self.margin_min - margin_next) / self.margin_scale
-        return self.weight * np.einsum("nk,nk->n", short, short)
+    def margin_penalty(self, g, k):
+        short = np.maximum(0.0, self.margin_min[k] - g) / self.margin_scale[k]
+        return short * short
 
-    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
-        out = np.zeros(motors_next.shape[0]) if self.support.size == 0 else self.floor_part(motors_next)
-        if self.margin_min is not None and margin_next is not None:
-            out = out + self.margin_part(margin_next)
-        return out
+    @classmethod
+    def from_config(cls, cfg):
+        g = cfg.grasp
+        return cls(cfg.weights.stability, g.support, g.floor, cfg.actions.step, g.margin_min, g.margin_scale)
 
 
+@default_term
 class Switching(CostTerm):
     """λ_c ‖σ_{a_h} − σ_{a_{h−1}}‖², zero where there is no previous action."""
 
@@ -171,23 +412,69 @@ class Switching(CostTerm):
         table = np.zeros((A + 1, A))
         table[:A] = self.weight * np.einsum("bam,bam->ba", diff, diff)
         self.table = table  # table[previous, action]
+        self.parts = (PairCost(table),)
 
-    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
-        return self.table[previous, action]
+    @classmethod
+    def from_config(cls, cfg):
+        return cls(cfg.weights.switching, cfg.actions.sigma)
+
+
+#: Names of the terms, in the order of eq. (4) (the columns of a plan's breakdown and of the logs).
+TERM_NAMES = tuple(cls.name for cls in DEFAULT_TERMS)
 
 
 def build_terms(cfg: Config) -> tuple[CostTerm, ...]:
-    """The five terms of eq. (4) for a config, in :data:`TERM_NAMES` order."""
-    w = cfg.weights
-    sigma = cfg.actions.sigma
-    return (
-        PoseError(w.pose, cfg.task.Q),
-        ActionMagnitude(w.magnitude, sigma),
-        MotorLimitMargin(w.limit, cfg.motors.lower, cfg.motors.upper, cfg.motors.margin),
-        GraspMargin(w.stability, cfg.grasp.support, cfg.grasp.floor, cfg.actions.step,
-                    cfg.grasp.margin_min, cfg.grasp.margin_scale),
-        Switching(w.switching, sigma),
-    )
+    """The terms of eq. (4) for a config, in :data:`TERM_NAMES` order."""
+    return tuple(cls.from_config(cfg) for cls in DEFAULT_TERMS)
+
+
+# ----------------------------------------------------------------------------- the searches' view
+
+
+class StageCost:
+    """The terms' parts grouped by kind: the stage cost every search evaluates.
+
+    Parts are summed in kind order (pose, action, pair, motor, margin), then
+    the terms and parts of no known kind; identically zero parts are dropped.
+
+    Attributes
+    ----------
+    pose, actions, pairs, motors, margins : list of Part
+        The live parts of each kind.
+    generic : list
+        Terms with ``parts = None`` and parts of no known kind: evaluated by ``stage`` only.
+    floor : float
+        Sum of the constant per-stage lower bounds (every stage after the first).
+    """
+
+    def __init__(self, terms):
+        self.terms = tuple(terms)
+        parts = [p for t in self.terms if t.parts is not None for p in t.parts if p.live]
+        kinds = (PoseQuadratic, ActionCost, PairCost, MotorPenalty, MarginPenalty)
+        self.pose, self.actions, self.pairs, self.motors, self.margins = (
+            [p for p in parts if isinstance(p, k)] for k in kinds
+        )
+        self.generic = [p for p in parts if not isinstance(p, kinds)] + [t for t in self.terms if t.parts is None]
+        self.ordered = self.pose + self.actions + self.pairs + self.motors + self.margins + self.generic
+        bounds = [(p, p.stage_lower_bound()) for p in parts] + [
+            (t, t.stage_lower_bound()) for t in self.terms if t.parts is None]
+        for owner, b in bounds:
+            if not b >= 0.0:
+                raise SearchError(f"cost terms must be non-negative: {type(owner).__name__} has a per-stage "
+                                  f"lower bound of {b!r}")
+        self.floor = float(sum(b for _, b in bounds))
+
+    def __call__(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
+        """Sum of the weighted stage costs of all terms, shape (N,)."""
+        if not self.ordered:
+            return np.zeros(_rows(action, pose_next, motors_next))
+        total = self.ordered[0].stage(target, pose_next, motors_next, action, previous, margin_next)
+        for part in self.ordered[1:]:
+            total = total + part.stage(target, pose_next, motors_next, action, previous, margin_next)
+        return total
+
+
+# ----------------------------------------------------------------------------- one sequence
 
 
 @dataclass(frozen=True)
@@ -235,5 +522,5 @@ def evaluate_sequence(
         gnext = margin[None, :] + np.cumsum(cfg.grasp.margin_effect[seq], axis=0)
     per = {t.name: float(t.stage(target, poses[1:], mots[1:], seq, prev, gnext).sum()) for t in terms}
     total = float(sum(per.values()))
-    feasible = bool(np.all((mots >= cfg.motors.lower) & (mots <= cfg.motors.upper)))
+    feasible = bool(np.all(cfg.motors.contains(mots)))
     return SequenceCost(total, per, poses, mots, feasible)

@@ -192,6 +192,13 @@ class EffectTable:
         return int(self.mu.shape[1])
 
 
+#: Tolerance (degrees) of :meth:`MotorRange.contains`: none.  Every party computes a next reference
+#: with the same floating-point expression (m + δσ executed, m_k + δ Σσ predicted, see docs/design.md),
+#: so planner, plants and calibration agree on the closed range [lower, upper] to the bit; a
+#: tolerance would only let references leave the range by a rounding error.
+RANGE_TOLERANCE = 0.0
+
+
 @dataclass(frozen=True, eq=False)
 class MotorRange:
     """Motor-reference limits, initial references and the limit margin.
@@ -237,6 +244,27 @@ class MotorRange:
         object.__setattr__(self, "upper", upper)
         object.__setattr__(self, "initial", initial)
         object.__setattr__(self, "margin", margin)
+
+    def contains(self, motors, inset: float = 0.0):
+        """Whether references lie in the range: the one motor-range feasibility check.
+
+        Parameters
+        ----------
+        motors : array_like, shape (..., M)
+            Motor references (or any references along the last axis, e.g. one
+            motor's trajectory (T, H)), degrees.
+        inset : float
+            Shrinks the range to [lower + inset, upper − inset] (e.g. one step inside).
+
+        Returns
+        -------
+        ndarray of bool, shape (...)
+            True where every entry along the last axis lies in the (shrunk) closed
+            range, within :data:`RANGE_TOLERANCE`.
+        """
+        x = np.asarray(motors)
+        tol = RANGE_TOLERANCE
+        return np.all((x >= self.lower + inset - tol) & (x <= self.upper - inset + tol), axis=-1)
 
 
 @dataclass(frozen=True, eq=False)

@@ -164,7 +164,7 @@ def cmd_hand(args) -> int:
                 status = []
                 if bits:
                     status.append(f"hardware error 0x{bits:02x} ({describe_error_bits(bits)})")
-                if not lo <= pos <= hi:
+                if not cfg.motors.contains([pos]):
                     status.append(f"outside the motor range [{lo:g}, {hi:g}]°")
                 problems += [f"{name}: {x}" for x in status]
                 sid = "" if s is None else str(s.id)

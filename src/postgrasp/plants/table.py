@@ -114,8 +114,8 @@ class TablePlant:
         if isinstance(action, bool) or not isinstance(action, (int, np.integer)) or not 0 <= action < A:
             raise PlantError(f"action = {action!r}: must be an action index in 0..{A - 1}")
         motors = self.motors + self.incr[action]
-        lo, hi = self.cfg.motors.lower, self.cfg.motors.upper
-        if np.any(motors < lo) or np.any(motors > hi):
+        if not self.cfg.motors.contains(motors):
+            lo, hi = self.cfg.motors.lower, self.cfg.motors.upper
             raise PlantError(
                 f"action = {action}: would move the motor references to {motors.tolist()}, outside [{lo:g}, {hi:g}]"
             )

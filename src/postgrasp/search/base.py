@@ -7,7 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..costs import NO_ACTION, CostTerm, build_terms
+from ..costs import NO_ACTION, CostTerm, StageCost, build_terms
 from ..errors import InfeasibleError
 from ..problem import Config
 
@@ -33,15 +33,21 @@ def pick_first_min(cost: np.ndarray) -> int:
 class Model:
     """A config compiled into the arrays a search needs.
 
+    The cost is seen only through :attr:`cost` (a :class:`~postgrasp.costs.StageCost`
+    of the terms) and :meth:`remaining_lower_bound`; feasibility only through
+    :meth:`feasible` (:meth:`~postgrasp.problem.MotorRange.contains`).
+
     Parameters
     ----------
     cfg : Config
         The problem.
     horizon : int, optional
         Overrides ``cfg.horizon``.
+    terms : sequence of CostTerm, optional
+        The cost terms; default :func:`~postgrasp.costs.build_terms` of ``cfg``.
     """
 
-    def __init__(self, cfg: Config, horizon: int | None = None):
+    def __init__(self, cfg: Config, horizon: int | None = None, terms=None):
         self.cfg = cfg
         self.horizon = int(cfg.horizon if horizon is None else horizon)
         self.mu = np.ascontiguousarray(cfg.effects.mu, dtype=float)
@@ -50,11 +56,10 @@ class Model:
         self.step = cfg.actions.step
         self.n_actions, self.n_motors = self.sigma.shape
         self.n_axes = self.mu.shape[1]
-        self.lower = cfg.motors.lower
-        self.upper = cfg.motors.upper
-        self.terms: tuple[CostTerm, ...] = build_terms(cfg)
-        self.weights = cfg.weights
-        self.Q = np.array(cfg.task.Q, dtype=float)
+        self.range = cfg.motors
+        self.terms: tuple[CostTerm, ...] = build_terms(cfg) if terms is None else tuple(terms)
+        #: The stage cost of all terms, grouped by what can be precomputed.
+        self.cost = StageCost(self.terms)
         self.effects = cfg.effects
         #: (A, K) change of the grasp margins per action, or None (no predictive margin model).
         self.nu = None if not cfg.grasp.predictive else np.ascontiguousarray(cfg.grasp.margin_effect)
@@ -62,29 +67,12 @@ class Model:
         self.constant_table = cfg.effects.constant
 
     def stage_cost(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
-        """Sum of the weighted stage costs of all terms, shape (N,).
-
-        The motor-limit and grasp-margin terms are skipped when no candidate is
-        inside their margin (they are exactly zero there).
-        """
-        pose_t, mag_t, lim_t, grasp_t, sw_t = self.terms
-        total = pose_t.stage(target, pose_next, motors_next, action, previous)
-        total = total + mag_t.per_action[action]
-        total = total + sw_t.table[previous, action]
-        if lim_t.weight > 0 and motors_next.size:
-            if motors_next.min() < lim_t.low or motors_next.max() > lim_t.high:
-                total = total + lim_t.stage(target, pose_next, motors_next, action, previous)
-        if grasp_t.weight > 0 and grasp_t.support.size and motors_next.size:
-            if motors_next[:, grasp_t.support].min() < grasp_t.floor.max():
-                total = total + grasp_t.floor_part(motors_next)
-        if grasp_t.weight > 0 and self.nu is not None and margin_next is not None and margin_next.size:
-            if np.any(margin_next.min(axis=0) < grasp_t.margin_min):
-                total = total + grasp_t.margin_part(margin_next)
-        return total
+        """Sum of the weighted stage costs of all terms, shape (N,) (see :class:`~postgrasp.costs.StageCost`)."""
+        return self.cost(target, pose_next, motors_next, action, previous, margin_next)
 
     def feasible(self, motors: np.ndarray) -> np.ndarray:
         """Rows of ``motors`` (N, M) inside the motor range, shape (N,)."""
-        return np.all((motors >= self.lower) & (motors <= self.upper), axis=1)
+        return self.range.contains(motors)
 
     @staticmethod
     def previous_index(previous: int | None) -> int:
@@ -99,24 +87,29 @@ class Model:
         return self.effects.delta(motors_before, action)
 
     @cached_property
-    def max_step_q(self) -> float:
-        """An upper bound on the one-step pose change in the Q-(semi)norm (max_a ‖μ_a‖_Q for a table)."""
-        return self.effects.max_step(self.Q, self.lower, self.upper)
+    def _max_steps(self) -> list[float]:
+        """Per pose part, a bound on the one-step pose change in its Q-(semi)norm (max_a ‖μ_a‖_Q for a table)."""
+        return [self.effects.max_step(p.Q, self.range.lower, self.range.upper) for p in self.cost.pose]
 
-    def pose_lower_bound(self, target: np.ndarray, poses: np.ndarray, remaining: int) -> np.ndarray:
-        """Admissible bound on the pose-error cost of the ``remaining`` stages, shape (N,).
+    def remaining_lower_bound(self, target: np.ndarray, poses: np.ndarray, remaining: int) -> np.ndarray:
+        """Admissible bound on the cost of the ``remaining`` stages after a prefix ending at ``poses``, shape (N,).
 
-        After j more actions the error is at least ``‖s_d − ŝ‖_Q − j·max_a ‖μ_a‖_Q``
-        (triangle inequality in the Q-seminorm), so the remaining pose error is at
-        least ``λ_e Σ_j max(0, d − j r)²``.  Every other term is non-negative.
+        The sum of each pose part's bound
+        (:meth:`~postgrasp.costs.PoseQuadratic.remaining_lower_bound`) and
+        ``remaining`` times the constant per-stage bounds of the other parts
+        (every term is non-negative, so 0 is always admissible).
         """
-        if remaining <= 0 or self.weights.pose == 0.0:
+        if remaining <= 0:
             return np.zeros(poses.shape[0])
-        err = target - poses
-        d = np.sqrt(np.maximum(np.einsum("nd,de,ne->n", err, self.Q, err), 0.0))
-        steps = self.max_step_q * np.arange(1, remaining + 1)
-        gap = np.maximum(0.0, d[:, None] - steps[None, :])
-        return self.weights.pose * np.einsum("nj,nj->n", gap, gap)
+        out = None
+        for part, r in zip(self.cost.pose, self._max_steps):
+            b = part.remaining_lower_bound(target, poses, remaining, r)
+            out = b if out is None else out + b
+        if out is None:
+            out = np.zeros(poses.shape[0])
+        if self.cost.floor > 0:
+            out = out + remaining * self.cost.floor
+        return out
 
     def greedy_bound(self, pose, motors, target, previous: int | None, margin=None) -> float:
         """Cost of the greedy feasible sequence (an upper bound on the optimum), or inf."""

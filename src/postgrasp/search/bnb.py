@@ -10,8 +10,9 @@ class BranchAndBound(SearchMethod):
     """Exact search that drops prefixes which cannot beat an upper bound.
 
     The upper bound is the cost of the greedy sequence; the lower bound on a
-    prefix's remaining cost is the pose-error bound of
-    :meth:`~postgrasp.search.base.Model.pose_lower_bound` (every other term is
+    prefix's remaining cost is
+    :meth:`~postgrasp.search.base.Model.remaining_lower_bound` (the pose
+    parts' bound plus the terms' constant per-stage bounds; every term is
     non-negative).  Prefixes are never merged, so the method is exact for any
     effect model; its work depends on how tight the bounds are.
     """

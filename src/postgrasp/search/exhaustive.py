@@ -30,14 +30,17 @@ class Exhaustive(SearchMethod):
     lexicographically smallest sequence.
 
     Under a constant effect table everything that does not depend on the
-    observed state is computed once per planner: the cumulative effect sums
-    S1 = Σ_h Σ_{j<h} μ_{a_j} and S2 = Σ_h ‖Σ_{j<h} μ_{a_j}‖²_Q, the magnitude and
-    the inner switching costs, and the cumulative motor increments.  With
-    e = s_d − s_k the pose error of every sequence is then the affine function
-    λ_e (H‖e‖²_Q − 2 eᵀQ S1 + S2), and the motor-limit and grasp terms are
-    evaluated only for motors that can come within their margin during the
-    horizon.  Memory and set-up time grow as A^H; above :data:`MAX_SEQUENCES`
-    sequences it refuses with :class:`~postgrasp.errors.SearchError`.
+    observed state is computed once per planner, part by part of the cost
+    terms (:class:`~postgrasp.costs.StageCost`): the cumulative effect sums
+    S1 = Σ_h Σ_{j<h} μ_{a_j} and, per pose part, S2 = Σ_h ‖Σ_{j<h} μ_{a_j}‖²_Q;
+    the action parts and the inner stages of the pair parts; per motor the
+    distinct reference trajectories.  With e = s_d − s_k a pose part's cost is
+    then the affine function λ (H‖e‖²_Q − 2 eᵀQ S1 + S2); a motor part is
+    evaluated only for motors whose reachable range leaves its quiet interval,
+    feasibility only for motors that can leave the motor range; parts of no
+    known kind are evaluated on all N·H stages.  Memory and set-up time grow
+    as A^H; above :data:`MAX_SEQUENCES` sequences it refuses with
+    :class:`~postgrasp.errors.SearchError`.
     """
 
     name = "exhaustive"
@@ -51,8 +54,8 @@ class Exhaustive(SearchMethod):
 
     def _prepare(self) -> None:
         m = self.model
+        cost = m.cost
         A, H, M = m.n_actions, m.horizon, m.n_motors
-        w = m.weights
         N = A**H
         seqs = np.empty((N, H), dtype=np.int64)
         idx = np.arange(N)
@@ -60,15 +63,23 @@ class Exhaustive(SearchMethod):
             seqs[:, h] = (idx // A ** (H - 1 - h)) % A
         cm = np.cumsum(m.mu[seqs], axis=1)  # (N, H, D): Σ_{j<=h} μ
         self.S1T = np.ascontiguousarray(cm.sum(axis=1).T)  # (D, N): Σ_h Σ_{j<=h} μ
-        S2 = np.einsum("nhd,de,nhe->n", cm, m.Q, cm)
-        sig2 = np.einsum("am,am->a", m.sigma, m.sigma)
-        mag = w.magnitude * sig2[seqs].sum(axis=1)
-        sw = m.terms[4].table  # (A+1, A), row -1 = no previous
-        inner = np.zeros(N)
-        for h in range(1, H):
-            inner += sw[seqs[:, h - 1], seqs[:, h]]
-        self.static = w.pose * S2 + mag + inner
-        self.first_switch = sw  # + sw[prev, a_0]
+        static = []
+        #: (λ, Q as nested lists) of each pose part
+        self.quads = [(p.weight, p.Q.tolist()) for p in cost.pose]
+        static += [p.weight * np.einsum("nhd,de,nhe->n", cm, p.Q, cm) for p in cost.pose]
+        static += [p.table[seqs].sum(axis=1) for p in cost.actions]
+        first = None
+        for p in cost.pairs:
+            inner = np.zeros(N)
+            for h in range(1, H):
+                inner += p.table[seqs[:, h - 1], seqs[:, h]]
+            static.append(inner)
+            first = p.table if first is None else first + p.table
+        self.static = static[0] if static else np.zeros(N)
+        for part in static[1:]:
+            self.static = self.static + part
+        self.first_pair = first  # (A+1, A): + first_pair[prev, a_0]
+        self.first_if_none = first is not None and bool(np.any(first[-1]))
         cs = np.cumsum(m.sigma[seqs], axis=1)  # (N, H, M) normalised cumulative increments
         # Per motor, the distinct trajectories m̂_{1..H} - m_k over all sequences (few: at most
         # 3^H for σ in {-1, 0, 1}) and each sequence's trajectory index.
@@ -79,21 +90,43 @@ class Exhaustive(SearchMethod):
             uniq, inv = np.unique(col, axis=0, return_inverse=True)
             self.trajectories.append(uniq)  # (T_j, H)
             self.trajectory_of.append(inv.reshape(-1))  # (N,)
-        self.reach = (
-            np.array([t.min() for t in self.trajectories]),
-            np.array([t.max() for t in self.trajectories]),
-        )
+        self.reach_lo = [float(t.min()) for t in self.trajectories]
+        self.reach_hi = [float(t.max()) for t in self.trajectories]
+        # Per motor: the motor parts touching it (part, position, quiet interval), and a gate:
+        # a motor whose reachable range stays inside every quiet interval and inside the motor
+        # range (where contains() is true for any tolerance >= 0) adds exactly nothing.
+        rng = m.range
+        self.motor_parts: list[list] = [[] for _ in range(M)]
+        for p in cost.motors:
+            cols = range(M) if p.columns is None else p.columns.tolist()
+            for k, j in enumerate(cols):
+                k = j if p.columns is None else k
+                self.motor_parts[j].append((p, k, *p.quiet(k)))
+        self.safe = (rng.lower, rng.upper)
+        self.gate_lo = [max([rng.lower] + [q[2] for q in parts]) for parts in self.motor_parts]
+        self.gate_hi = [min([rng.upper] + [q[3] for q in parts]) for parts in self.motor_parts]
         self.block = N // A
         self.H = H
-        mt = m.terms
-        self.limit_term, self.grasp_term = mt[2], mt[3]
-        self.floors = dict(zip(mt[3].support.tolist(), mt[3].floor.tolist()))
         # Predictive margin: cumulative changes Σ_{j<=h} ν_{a_j} per sequence, (N, H, K).
-        if m.nu is not None:
-            self.margin_steps = np.cumsum(m.nu[seqs], axis=1)
-            self.margin_reach = self.margin_steps.min(axis=(0, 1))
-        else:
-            self.margin_steps = None
+        self.margin_steps = None if m.nu is None else np.cumsum(m.nu[seqs], axis=1)
+        self.margin_parts = []
+        if self.margin_steps is not None:
+            for p in cost.margins:
+                steps = self.margin_steps if p.columns is None else np.ascontiguousarray(self.margin_steps[..., p.columns])
+                n = steps.shape[2]
+                qlo = np.broadcast_to(p.quiet_lower, (n,))
+                qhi = np.broadcast_to(p.quiet_upper, (n,))
+                cols = slice(None) if p.columns is None else p.columns
+                self.margin_parts.append((p, cols, steps, steps.min(axis=(0, 1)), steps.max(axis=(0, 1)),
+                                          qlo, qhi, bool(np.isfinite(qhi).any())))
+        # Parts of no known kind: every stage of every sequence, evaluated per state.
+        self.generic = cost.generic
+        if self.generic:
+            self.g_pose = cm  # ŝ_{h+1} - s_k
+            self.g_motors = m.step * cs  # m̂_{h+1} - m_k
+            self.g_actions = seqs.reshape(-1)
+            self.g_previous = np.empty_like(seqs)
+            self.g_previous[:, 1:] = seqs[:, :-1]
 
     # -------------------------------------------------------------- per state
 
@@ -102,91 +135,106 @@ class Exhaustive(SearchMethod):
     # batch result equals the single-state result to the bit, whatever the batch size.
 
     def _cost_single(self, pose, motors, target, previous, margin=None) -> np.ndarray:
-        m = self.model
-        w = m.weights
-        e = [float(target[d]) - float(pose[d]) for d in range(pose.shape[0])]
-        D = len(e)
-        qe = []
-        for d in range(D):
-            acc = 0.0
-            for k in range(D):
-                acc = acc + float(m.Q[d, k]) * e[k]
-            qe.append(acc)
-        eqe = 0.0
-        for d in range(D):
-            eqe = eqe + e[d] * qe[d]
-        cost = self.static + w.pose * self.H * eqe
-        for d in range(D):
-            cost = cost - (2.0 * w.pose * qe[d]) * self.S1T[d]
-        prev = m.previous_index(previous)
-        if prev >= 0:
-            cost.reshape(m.n_actions, self.block)[...] += self.first_switch[prev][:, None]
-        self._add_motor_terms(cost, motors)
-        self._add_margin_terms(cost, margin)
+        D = pose.shape[0]
+        e = [float(target[d]) - float(pose[d]) for d in range(D)]
+        cost = None
+        for w, Q in self.quads:
+            qe = []
+            for d in range(D):
+                acc = 0.0
+                for k in range(D):
+                    acc = acc + Q[d][k] * e[k]
+                qe.append(acc)
+            eqe = 0.0
+            for d in range(D):
+                eqe = eqe + e[d] * qe[d]
+            c = (self.static if cost is None else cost) + w * self.H * eqe
+            for d in range(D):
+                c = c - (2.0 * w * qe[d]) * self.S1T[d]
+            cost = c
+        if cost is None:
+            cost = self.static.copy()
+        self._add_state_terms(cost, pose, motors, target, previous, margin)
         return cost
 
     def _cost_batch(self, poses, motors, targets, previous, margins=None) -> np.ndarray:
-        m = self.model
-        w = m.weights
         B, D = poses.shape
         e = targets - poses
-        qe = np.zeros((B, D))
-        for d in range(D):
-            acc = np.zeros(B)
-            for k in range(D):
-                acc = acc + float(m.Q[d, k]) * e[:, k]
-            qe[:, d] = acc
-        eqe = np.zeros(B)
-        for d in range(D):
-            eqe = eqe + e[:, d] * qe[:, d]
-        cost = self.static[None, :] + (w.pose * self.H * eqe)[:, None]
-        for d in range(D):
-            cost = cost - (2.0 * w.pose * qe[:, d])[:, None] * self.S1T[d][None, :]
+        cost = None
+        for w, Q in self.quads:
+            qe = np.zeros((B, D))
+            for d in range(D):
+                acc = np.zeros(B)
+                for k in range(D):
+                    acc = acc + Q[d][k] * e[:, k]
+                qe[:, d] = acc
+            eqe = np.zeros(B)
+            for d in range(D):
+                eqe = eqe + e[:, d] * qe[:, d]
+            c = (self.static[None, :] if cost is None else cost) + (w * self.H * eqe)[:, None]
+            for d in range(D):
+                c = c - (2.0 * w * qe[:, d])[:, None] * self.S1T[d][None, :]
+            cost = c
+        if cost is None:
+            cost = np.repeat(self.static[None, :], B, axis=0)
         for b in range(B):
-            prev = m.previous_index(previous[b])
-            if prev >= 0:
-                cost[b].reshape(m.n_actions, self.block)[...] += self.first_switch[prev][:, None]
-            self._add_motor_terms(cost[b], motors[b])
-            self._add_margin_terms(cost[b], None if margins is None else margins[b])
+            self._add_state_terms(cost[b], poses[b], motors[b], targets[b], previous[b],
+                                  None if margins is None else margins[b])
         return cost
 
+    def _add_state_terms(self, cost, pose, motors, target, previous, margin) -> None:
+        """Add, in place, everything that depends on more than the pose error e."""
+        prev = self.model.previous_index(previous)
+        if self.first_pair is not None and (prev >= 0 or self.first_if_none):
+            cost.reshape(self.model.n_actions, self.block)[...] += self.first_pair[prev][:, None]
+        self._add_motor_terms(cost, motors)
+        self._add_margin_terms(cost, margin)
+        if self.generic:
+            self._add_generic_terms(cost, pose, motors, target, prev, margin)
+
     def _add_margin_terms(self, cost: np.ndarray, margin) -> None:
-        """Add the predictive grasp-margin part of P_stab in place (when it can be non-zero)."""
-        if self.margin_steps is None or margin is None:
+        """Add the margin parts in place (when the margins can leave a quiet interval)."""
+        if margin is None or not self.margin_parts:
             return
-        gr = self.grasp_term
-        if gr.weight == 0 or not np.any(np.asarray(margin) + self.margin_reach < gr.margin_min):
-            return
-        x = np.asarray(margin)[None, None, :] + self.margin_steps  # (N, H, K)
-        short = np.maximum(0.0, gr.margin_min - x) / gr.margin_scale
-        cost += gr.weight * (short * short).sum(axis=(1, 2))
+        g = np.asarray(margin)
+        for p, cols, steps, lo_r, hi_r, qlo, qhi, upper in self.margin_parts:
+            g0 = g[cols]
+            if not (np.any(g0 + lo_r < qlo) or (upper and np.any(g0 + hi_r > qhi))):
+                continue
+            x = g0[None, None, :] + steps  # (N, H, K)
+            cost += p.weight * p.penalty(x, slice(None)).sum(axis=(1, 2))
 
     def _add_motor_terms(self, cost: np.ndarray, motors: np.ndarray) -> None:
-        """Add P_lim, P_stab and infeasibility (inf) in place, for motors that can reach a margin."""
-        m = self.model
-        lo_r, hi_r = self.reach
-        lim, gr = self.limit_term, self.grasp_term
-        for j in range(m.n_motors):
+        """Add the motor parts and infeasibility (inf) in place, for motors that can leave a quiet interval."""
+        rng = self.model.range
+        safe_lo, safe_hi = self.safe
+        for j in range(len(self.trajectories)):
             mj = float(motors[j])
-            low, high = mj + lo_r[j], mj + hi_r[j]
-            limit_active = lim.weight > 0 and (low < lim.low or high > lim.high)
-            feas_active = low < m.lower or high > m.upper
-            floor = self.floors.get(j)
-            grasp_active = floor is not None and gr.weight > 0 and low < floor
-            if not (limit_active or feas_active or grasp_active):
+            low, high = mj + self.reach_lo[j], mj + self.reach_hi[j]
+            if low >= self.gate_lo[j] and high <= self.gate_hi[j]:
                 continue
             x = mj + self.trajectories[j]  # (T_j, H)
             pen = np.zeros(x.shape[0])
-            if limit_active:
-                under = np.maximum(0.0, lim.low - x) / lim.margin
-                over = np.maximum(0.0, x - lim.high) / lim.margin
-                pen += lim.weight * ((under * under).sum(axis=1) + (over * over).sum(axis=1))
-            if grasp_active:
-                short = np.maximum(0.0, floor - x) / gr.step
-                pen += gr.weight * (short * short).sum(axis=1)
-            if feas_active:
-                pen[np.any((x < m.lower) | (x > m.upper), axis=1)] = np.inf
+            for p, k, qlo, qhi in self.motor_parts[j]:
+                if low < qlo or high > qhi:
+                    pen += p.weight * p.penalty(x, k).sum(axis=1)
+            if low < safe_lo or high > safe_hi:
+                pen[~rng.contains(x)] = np.inf
             cost += pen[self.trajectory_of[j]]
+
+    def _add_generic_terms(self, cost, pose, motors, target, prev, margin) -> None:
+        """Add the parts of no known kind, evaluated on all N·H stages."""
+        N, H = self.g_previous.shape
+        P = (pose + self.g_pose).reshape(N * H, -1)
+        Mo = (motors + self.g_motors).reshape(N * H, -1)
+        pv = self.g_previous.copy()
+        pv[:, 0] = prev
+        G = None
+        if margin is not None and self.margin_steps is not None:
+            G = (np.asarray(margin) + self.margin_steps).reshape(N * H, -1)
+        for t in self.generic:
+            c = t.stage(target, P, Mo, self.g_actions, pv.reshape(-1), G)
+            cost += c.reshape(N, H).sum(axis=1)
 
     def _result(self, cost: np.ndarray) -> SearchResult:
         idx = pick_first_min(cost)

@@ -8,7 +8,7 @@ minima is always the lexicographically smallest sequence.
 Pruning: a child whose prefix cost plus an admissible bound on its remaining
 cost exceeds an upper bound U on the optimum (plus the tie tolerance) cannot be
 optimal or tied with the optimum, and is dropped.  All cost terms are
-non-negative, so the bound of :meth:`Model.pose_lower_bound` is admissible.
+non-negative, so the bound of :meth:`Model.remaining_lower_bound` is admissible.
 """
 
 from __future__ import annotations
@@ -72,14 +72,14 @@ def level_search(
         act = np.tile(acts, S)
         cn = c[par] + m.sigma[act]
         qn = motors + m.step * cn
-        ok = np.all((qn >= m.lower) & (qn <= m.upper), axis=1)
+        ok = m.feasible(qn)
         par, act, qn, cn = par[ok], act[ok], qn[ok], cn[ok]
         sn = s[par] + (m.mu[act] if m.constant_table else m.delta(motors + m.step * c[par], act))
         gn = g[par] + m.nu[act] if use_margin else g[par]
         Gn = G[par] + m.stage_cost(target, sn, qn, act, last[par], margin + gn if use_margin else None)
         nodes += Gn.shape[0]
         if np.isfinite(limit):
-            keep = Gn + m.pose_lower_bound(target, sn, H - h - 1) <= limit
+            keep = Gn + m.remaining_lower_bound(target, sn, H - h - 1) <= limit
             par, act, sn, cn, Gn, gn = par[keep], act[keep], sn[keep], cn[keep], Gn[keep], gn[keep]
         if Gn.shape[0] == 0:
             # Every child is infeasible (with a finite bound the optimum always survives).

@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from ...errors import ConfigError, PlantError
-from ...problem import Config
+from ...problem import Config, MotorRange
 from ..base import Observation, SeedLike, make_rng
 from .model import FINGERS, HandParams, build_mjcf
 
@@ -105,6 +105,8 @@ class MujocoPlant:
         self.axes = tuple(axes)
         self._sel = np.array([AXES3.index(a) for a in self.axes], dtype=int)
         self.lower, self.upper = float(lower), float(upper)
+        # The plant's motor range (its margin is the planner's business: any valid value).
+        self.motor_range = MotorRange(self.lower, self.upper, self.refs0, margin=(self.upper - self.lower) / 2)
         self.noise_sd = float(noise_sd)
         self.rng = make_rng(seed)
         self.xml = build_mjcf(self.params, self.refs0)
@@ -387,7 +389,7 @@ class MujocoPlant:
         if self._grasp is None:
             self.reset()
         new = self.refs + self.increments[action]
-        if np.any(new < self.lower - 1e-9) or np.any(new > self.upper + 1e-9):
+        if not self.motor_range.contains(new):
             raise PlantError(
                 f"action = {action}: would move the motor references to {new.tolist()}, "
                 f"outside [{self.lower:g}, {self.upper:g}]"
