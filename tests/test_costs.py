@@ -55,3 +55,63 @@ def test_evaluate_sequence_sums_terms():
     assert ev.terms["pose_error"] == pytest.approx(expect)
     # switching: 1 -> 9: |[1,0,0]-[0,1,-1]|^2 = 3; 9 -> 9: 0; 9 -> 2: |[0,1,0]-[0,1,-1]|^2 = 1
     assert ev.terms["switching"] == pytest.approx(0.1 * 4)
+
+
+def test_term_names_are_derived_from_the_term_classes():
+    from postgrasp.costs import DEFAULT_TERMS, TERM_NAMES
+
+    cfg = pg.paper_config("2d")
+    assert TERM_NAMES == ("pose_error", "action_magnitude", "motor_limit", "grasp_margin", "switching")
+    assert TERM_NAMES == tuple(c.name for c in DEFAULT_TERMS) == tuple(t.name for t in build_terms(cfg))
+
+
+def test_each_term_is_the_sum_of_its_parts_and_the_stage_cost_of_all_terms():
+    from postgrasp.costs import StageCost
+
+    cfg = pg.paper_config("2d")
+    terms = build_terms(cfg)
+    rng = np.random.default_rng(0)
+    N = 200
+    motors = rng.uniform(-1, 91, (N, 5))  # limits and floors active in some rows
+    pose, action, prev = rng.normal(0, 5, (N, 2)), rng.integers(0, 11, N), rng.integers(-1, 11, N)
+    target = np.array([3.0, -2.0])
+    per = [t.stage(target, pose, motors, action, prev) for t in terms]
+    assert all((p >= 0).all() for p in per) and all(p.any() for p in per[:3] + per[4:])
+    for t, p in zip(terms, per):
+        parts = sum(q.stage(target, pose, motors, action, prev) for q in t.parts)
+        np.testing.assert_allclose(p, parts, rtol=1e-12)
+    np.testing.assert_allclose(StageCost(terms)(target, pose, motors, action, prev), sum(per), rtol=1e-12)
+
+
+def test_evaluate_sequence_breaks_down_any_terms():
+    from postgrasp.costs import ActionCost, CostTerm
+
+    class Bias(CostTerm):
+        name = "bias"
+
+        def __init__(self):
+            super().__init__(1.0)
+            self.parts = (ActionCost(np.arange(11.0)),)
+
+    cfg = pg.paper_config("2d")
+    ev = evaluate_sequence(cfg, build_terms(cfg) + (Bias(),), np.zeros(2), np.full(5, 45.0), np.zeros(2), (9, 9, 2), 1)
+    assert ev.terms["bias"] == 20.0 and ev.total == pytest.approx(sum(ev.terms.values()))
+
+
+def test_motor_range_contains_is_the_one_feasibility_check():
+    rng = pg.MotorRange(0.0, 90.0, np.full(5, 45.0))
+    assert rng.contains([0.0, 90.0, 45.0]) and not rng.contains([0.0, 90.0 + 1e-12])
+    np.testing.assert_array_equal(rng.contains(np.array([[0, 3], [-1e-12, 3], [6, 84]])), [True, False, True])
+    assert rng.contains([3.0, 87.0], inset=3.0) and not rng.contains([2.9, 45.0], inset=3.0)
+    assert rng.contains(np.zeros((4, 2, 5))).shape == (4, 2)
+    # A sequence that ends exactly on a limit is feasible, one step beyond is not, everywhere.
+    cfg = pg.paper_config("2d")
+    m = np.array([87.0, 45, 45, 45, 45])
+    assert evaluate_sequence(cfg, build_terms(cfg), np.zeros(2), m, np.zeros(2), (1,), None).feasible  # thumb +3
+    assert not evaluate_sequence(cfg, build_terms(cfg), np.zeros(2), m, np.zeros(2), (1, 1), None).feasible
+    plant = pg.TablePlant(cfg)
+    plant.reset()
+    plant.motors = m.copy()
+    plant.apply(1)
+    with pytest.raises(pg.PlantError, match="outside"):
+        plant.apply(1)

@@ -271,3 +271,228 @@ def test_predictive_margin_in_the_planner_and_the_loop():
     plans = planner.plan_batch(P, np.full((3, 5), 45.0), [[5, 5], [1, 0], [-3, 2]], [None, 2, 9], [0.1, 1.0, -1.0])
     for b, (t, prev, g) in enumerate(zip([[5, 5], [1, 0], [-3, 2]], [None, 2, 9], [0.1, 1.0, -1.0])):
         assert plans[b].actions == planner.plan(P[b], [45.0] * 5, t, prev, margin=g).actions
+
+
+# ----------------------------------------------------------------------------- toy cost terms
+# Terms defined here alone, one of each kind the interface supports: every search must pick them
+# up without edits and still equal a brute force (which evaluates them through the same term
+# objects' generic stage, over its own independent enumeration and prediction).
+
+from postgrasp.costs import (  # noqa: E402
+    ActionCost, CostTerm, MarginPenalty, MotorPenalty, PairCost, PoseQuadratic, build_terms,
+)
+
+
+class ToyActionBias(CostTerm):
+    """A per-action bias with a positive floor (so the branch-and-bound bound uses it)."""
+
+    name = "toy_bias"
+
+    def __init__(self, weight, n_actions):
+        super().__init__(weight)
+        self.parts = (ActionCost(weight * (0.5 + np.arange(n_actions) % 3)),)
+
+
+class ToyPair(CostTerm):
+    """A random (previous, action) cost, non-zero also with no previous action (row -1)."""
+
+    name = "toy_pair"
+
+    def __init__(self, weight, n_actions, rng):
+        super().__init__(weight)
+        self.parts = (PairCost(weight * rng.uniform(0.0, 1.0, (n_actions + 1, n_actions))),)
+
+
+class ToyHoldMotor(CostTerm):
+    """(m̂_j − c)² on one motor: quiet only at c, so nearly always active."""
+
+    name = "toy_hold"
+
+    def __init__(self, weight, motor, centre):
+        super().__init__(weight)
+        self.centre = centre
+        self.parts = (MotorPenalty(weight, self.penalty, columns=[motor], quiet=(centre, centre)),)
+
+    def penalty(self, x, k):
+        return ((x - self.centre) / 10.0) ** 2
+
+
+class ToyBand(CostTerm):
+    """A band per motor on two motors, with per-column quiet intervals."""
+
+    name = "toy_band"
+
+    def __init__(self, weight, columns, lo, hi):
+        super().__init__(weight)
+        self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        self.parts = (MotorPenalty(weight, self.penalty, columns=columns, quiet=(self.lo, self.hi)),)
+
+    def penalty(self, x, k):
+        return np.maximum(0.0, self.lo[k] - x) ** 2 + np.maximum(0.0, x - self.hi[k]) ** 2
+
+
+class ToyMarginCeiling(CostTerm):
+    """Predicted margins above a ceiling cost (a quiet interval bounded above)."""
+
+    name = "toy_ceiling"
+
+    def __init__(self, weight, ceiling):
+        super().__init__(weight)
+        self.ceiling = ceiling
+        self.parts = (MarginPenalty(weight, self.penalty, quiet=(-np.inf, ceiling)),)
+
+    def penalty(self, g, k):
+        return np.maximum(0.0, g - self.ceiling) ** 2
+
+
+class ToySecondPose(CostTerm):
+    """A second pose quadratic with a semi-definite Q (its own bound, its own affine expansion)."""
+
+    name = "toy_pose"
+
+    def __init__(self, weight):
+        super().__init__(weight)
+        self.parts = (PoseQuadratic(weight, [[1.0, 0.0], [0.0, 0.0]]),)
+
+
+class ToyGeneric(CostTerm):
+    """No precomputable part: |error| on the first axis times a motor's distance from 45."""
+
+    name = "toy_generic"
+
+    def __init__(self, weight):
+        super().__init__(weight)
+        self.parts = None
+
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        return self.weight * np.abs(target[0] - pose_next[:, 0]) * (1.0 + np.abs(motors_next[:, 1] - 45.0) / 45.0)
+
+
+def toy_terms(cfg, rng, margin=False):
+    A, M = cfg.actions.n_actions, cfg.actions.n_motors
+    lo, hi = cfg.motors.lower, cfg.motors.upper
+    mid = (lo + hi) / 2
+    out = [ToyActionBias(0.2, A), ToyPair(0.3, A, rng), ToyHoldMotor(0.5, 1, mid),
+           ToyBand(2.0, [0, M - 1], [lo + 10, mid - 5], [mid + 5, hi - 10]), ToySecondPose(0.4), ToyGeneric(0.5)]
+    if margin:
+        out.append(ToyMarginCeiling(3.0, 1.0))
+    return out
+
+
+def brute_with_terms(cfg, extra, pose, motors, target, previous, margin=None):
+    """brute.py's cost plus the extra terms stage by stage, over its own enumeration; (sequence, cost) or None."""
+    import itertools
+
+    from brute import TIE_RTOL, sequence_cost
+
+    H, A = cfg.horizon, cfg.actions.n_actions
+    sigma, mu, step = cfg.actions.sigma.tolist(), cfg.effects.mu.tolist(), cfg.actions.step
+    nu = cfg.grasp.margin_effect.tolist() if margin is not None else None
+    costs = []
+    for seq in itertools.product(range(A), repeat=H):
+        J = sequence_cost(cfg, pose.tolist(), motors.tolist(), target.tolist(), seq, previous,
+                          None if margin is None else margin.tolist())
+        if J is None:
+            continue
+        s, csum, g = list(pose), [0.0] * len(motors), None if nu is None else list(margin)
+        P, Mo, G = [], [], []
+        for a in seq:
+            s = [s[d] + mu[a][d] for d in range(len(s))]
+            csum = [csum[j] + sigma[a][j] for j in range(len(csum))]
+            P.append(s)
+            Mo.append([motors[j] + step * csum[j] for j in range(len(csum))])
+            if g is not None:
+                g = [g[k] + nu[a][k] for k in range(len(g))]
+                G.append(g)
+        prev = [-1 if previous is None else previous] + list(seq[:-1])
+        for t in extra:
+            J += float(t.stage(target, np.array(P), np.array(Mo), np.array(seq), np.array(prev),
+                               np.array(G) if G else None).sum())
+        costs.append((J, seq))
+    if not costs:
+        return None
+    best = min(J for J, _ in costs)
+    return min(seq for J, seq in costs if J <= best + TIE_RTOL * max(1.0, abs(best))), best
+
+
+def check_against_brute(cfg, extra, states, margins=None):
+    model = Model(cfg, terms=build_terms(cfg) + tuple(extra))
+    methods = [Exhaustive(model), LevelExhaustive(model)] + [make_search(model, n) for n in METHODS]
+    assert [p.name for p in model.terms][-len(extra):] == [t.name for t in extra]
+    for i, st in enumerate(states):
+        g = None if margins is None else margins[i]
+        ref = brute_with_terms(cfg, extra, *st, margin=g)
+        for method in methods:
+            if ref is None:
+                with pytest.raises(pg.InfeasibleError):
+                    method.solve(*st, g)
+                continue
+            got = method.solve(*st, g)
+            assert got.sequence == ref[0], (type(method).__name__, st, g)
+            assert got.cost == pytest.approx(ref[1], rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("H", [1, 2, 3])
+def test_toy_terms_paper_problem_every_method_equals_brute_force(H):
+    rng = np.random.default_rng(300 + H)
+    cfg = pg.paper_config("2d", horizon=H)
+    check_against_brute(cfg, toy_terms(cfg, rng), list(random_states(cfg, {1: 40, 2: 30, 3: 12}[H], rng)))
+
+
+@pytest.mark.parametrize("opposites", [True, False])
+def test_toy_terms_user_action_sets_every_method_equals_brute_force(opposites):
+    rng = np.random.default_rng(400 + opposites)
+    for _ in range(3):
+        cfg = user_config(rng, opposites, A=5).replace(horizon=4)
+        check_against_brute(cfg, toy_terms(cfg, rng), list(random_states(cfg, 12, rng)))
+
+
+@pytest.mark.parametrize("H", [1, 3])
+def test_toy_terms_with_a_predictive_margin_every_method_equals_brute_force(H):
+    rng = np.random.default_rng(500 + H)
+    cfg = margin_config(rng, H, K=2)
+    states = list(random_states(cfg, {1: 30, 3: 10}[H], rng))
+    margins = [rng.uniform(-0.5, 2.5, 2) for _ in states]
+    check_against_brute(cfg, toy_terms(cfg, rng, margin=True), states, margins)
+
+
+def test_toy_terms_batch_equals_single_to_the_bit():
+    rng = np.random.default_rng(6)
+    cfg = margin_config(rng, 3, K=1)
+    model = Model(cfg, terms=build_terms(cfg) + tuple(toy_terms(cfg, rng, margin=True)))
+    ex = Exhaustive(model)
+    states = list(random_states(cfg, 12, rng))
+    g = [rng.uniform(-0.5, 2.5, 1) for _ in states]
+    P, Mo, T = (np.array([s[i] for s in states]) for i in range(3))
+    prev = [s[3] for s in states]
+    batch = ex._cost_batch(P, Mo, T, prev, g)
+    for b, st in enumerate(states):
+        np.testing.assert_array_equal(batch[b], ex._cost_single(*st, g[b]))
+
+
+def test_a_negative_term_is_refused():
+    cfg = pg.paper_config("2d")
+    with pytest.raises(pg.SearchError, match="non-negative"):
+        Model(cfg, terms=build_terms(cfg) + (ToyActionBias(-1.0, cfg.actions.n_actions),))
+
+
+def test_remaining_bound_is_admissible_and_uses_the_per_stage_floors():
+    rng = np.random.default_rng(8)
+    cfg = pg.paper_config("2d")
+    extra = tuple(toy_terms(cfg, rng))
+    for r in (1, 2, 3):
+        model = Model(cfg, horizon=r, terms=build_terms(cfg) + extra)
+        ref = LevelExhaustive(model)
+        for pose, motors, target, previous in random_states(cfg, 30, rng):
+            prev = 0 if previous is None else previous  # stages after a prefix always have a previous action
+            try:
+                best = ref.solve(pose, motors, target, prev).cost
+            except pg.InfeasibleError:
+                continue
+            assert model.remaining_lower_bound(target, pose[None, :], r)[0] <= best + 1e-9
+    # Tight where only the per-stage floor remains: at the target, the zero action costs exactly its bias.
+    model = Model(cfg, terms=build_terms(cfg) + (ToyActionBias(1.0, cfg.actions.n_actions),))
+    assert model.cost.floor == 0.5
+    best = LevelExhaustive(model).solve(np.zeros(2), np.full(5, 45.0), np.zeros(2), 0)
+    assert best.sequence == (0, 0, 0) and best.cost == pytest.approx(1.5)
+    assert model.remaining_lower_bound(np.zeros(2), np.zeros((1, 2)), 3)[0] == pytest.approx(1.5)
