@@ -6,6 +6,8 @@ of the naive loop's median to each method's median.
 
     python benchmarks/bench_planner.py                     # H = 1..10, every method, naive baseline at H <= 3
     python benchmarks/bench_planner.py --horizons 3 --json out.json
+
+Against a previous revision of the code (no slowdown): ``benchmarks/compare.py --baseline-ref REV``.
 """
 
 from __future__ import annotations
