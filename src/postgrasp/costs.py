@@ -37,6 +37,10 @@ search, a plan's per-term breakdown and the log's term columns pick it up.  A
 weight from the config needs a field of :class:`~postgrasp.problem.CostWeights`.
 
 All terms must be non-negative, which makes branch-and-bound exact.
+
+This module is longer than most on purpose: it is the whole definition of the cost (the part
+kinds, the terms, their grouping for the searches and the evaluation of one sequence), so that a
+contributor adding a term reads and edits this one file.
 """
 
 from __future__ import annotations
@@ -55,6 +59,7 @@ __all__ = [
     "PoseQuadratic",
     "ActionCost",
     "PairCost",
+    "SeparablePenalty",
     "MotorPenalty",
     "MarginPenalty",
     "PoseError",
@@ -79,6 +84,16 @@ def _rows(*arrays) -> int:
         if a is not None:
             return int(np.shape(a)[0])
     return 0
+
+
+def _sum_stages(parts, target, pose_next, motors_next, action, previous, margin_next) -> np.ndarray:
+    """The stage costs of ``parts`` (anything with ``stage``) summed in order, shape (N,)."""
+    if not parts:
+        return np.zeros(_rows(action, pose_next, motors_next))
+    total = parts[0].stage(target, pose_next, motors_next, action, previous, margin_next)
+    for part in parts[1:]:
+        total = total + part.stage(target, pose_next, motors_next, action, previous, margin_next)
+    return total
 
 
 # ----------------------------------------------------------------------------- parts
@@ -141,11 +156,19 @@ class PoseQuadratic(Part):
         return self.weight * np.einsum("nj,nj->n", gap, gap)
 
 
+def _table(table) -> np.ndarray:
+    """A cost table as a contiguous float array, refused (SearchError) with a negative or non-finite entry."""
+    out = np.ascontiguousarray(table, dtype=float)
+    if not np.all(np.isfinite(out) & (out >= 0.0)):
+        raise SearchError(f"cost terms must be non-negative and finite: a cost table holds {out.min()!r}")
+    return out
+
+
 class ActionCost(Part):
     """``table[a_h]``: a weighted cost per action, shape (A,)."""
 
     def __init__(self, table):
-        self.table = np.ascontiguousarray(table, dtype=float)
+        self.table = _table(table)
         self.live = bool(np.any(self.table))
 
     def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
@@ -162,7 +185,7 @@ class PairCost(Part):
     """
 
     def __init__(self, table):
-        self.table = np.ascontiguousarray(table, dtype=float)
+        self.table = _table(table)
         self.live = bool(np.any(self.table))
 
     def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
@@ -172,7 +195,7 @@ class PairCost(Part):
         return float(self.table[:-1].min())  # every stage after the first has a previous action
 
 
-class _Separable(Part):
+class SeparablePenalty(Part):
     """``weight Σ_i f_i(x_i)`` over some columns of one predicted quantity, f ≥ 0.
 
     Parameters
@@ -184,14 +207,15 @@ class _Separable(Part):
         for all of them with ``x``'s last axis in their order).
     columns : sequence of int, optional
         The columns it depends on; None = all of them (then ``k`` is the column index).
-    quiet : (array_like, array_like)
+    quiet : (array_like, array_like), optional
         ``(lo, hi)``, scalars or one per column: f is exactly zero on
-        ``[lo, hi]`` (use ``(inf, -inf)`` if it is never known to be zero).
+        ``[lo, hi]``, so a search may skip a column whose reachable range stays
+        inside.  Default ``(inf, -inf)``: never known to be zero, always evaluated.
     """
 
     source = ""  # "motors" or "margin": which predicted quantity
 
-    def __init__(self, weight: float, penalty: Callable, columns=None, quiet=(-np.inf, np.inf)):
+    def __init__(self, weight: float, penalty: Callable, columns=None, quiet=(np.inf, -np.inf)):
         self.weight = float(weight)
         self.penalty = penalty
         self.columns = None if columns is None else np.asarray(columns, dtype=int).reshape(-1)
@@ -210,22 +234,20 @@ class _Separable(Part):
 
     def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
         x = motors_next if self.source == "motors" else margin_next
-        if x is None or x.size == 0:
-            return np.zeros(_rows(action, pose_next, motors_next))
-        if self.columns is not None:
+        if x is not None and self.columns is not None:
             x = x[:, self.columns]
-        if not (x.min() < self._lo or x.max() > self._hi):
-            return np.zeros(x.shape[0])
+        if x is None or x.size == 0 or not (x.min() < self._lo or x.max() > self._hi):
+            return np.zeros(_rows(action, pose_next, motors_next, margin_next))
         return self.weight * self.penalty(x, slice(None)).sum(axis=1)
 
 
-class MotorPenalty(_Separable):
-    """``weight Σ_j f_j(m̂_{h+1,j})``: separable by motor (see :class:`_Separable` for the parameters)."""
+class MotorPenalty(SeparablePenalty):
+    """``weight Σ_j f_j(m̂_{h+1,j})``: separable by motor (see :class:`SeparablePenalty` for the parameters)."""
 
     source = "motors"
 
 
-class MarginPenalty(_Separable):
+class MarginPenalty(SeparablePenalty):
     """``weight Σ_k f_k(ĝ_{h+1,k})``: separable by predicted grasp margin; zero without a margin model."""
 
     source = "margin"
@@ -285,12 +307,7 @@ class CostTerm:
         """
         if self.parts is None:
             raise NotImplementedError(f"cost term {self.name!r} declares no parts and no stage()")
-        if not self.parts:
-            return np.zeros(_rows(action, pose_next, motors_next))
-        out = self.parts[0].stage(target, pose_next, motors_next, action, previous, margin_next)
-        for part in self.parts[1:]:
-            out = out + part.stage(target, pose_next, motors_next, action, previous, margin_next)
-        return out
+        return _sum_stages(self.parts, target, pose_next, motors_next, action, previous, margin_next)
 
     def stage_lower_bound(self) -> float:
         """A constant lower bound (>= 0) on the term's cost of any stage after the first; default 0."""
@@ -466,12 +483,7 @@ class StageCost:
 
     def __call__(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
         """Sum of the weighted stage costs of all terms, shape (N,)."""
-        if not self.ordered:
-            return np.zeros(_rows(action, pose_next, motors_next))
-        total = self.ordered[0].stage(target, pose_next, motors_next, action, previous, margin_next)
-        for part in self.ordered[1:]:
-            total = total + part.stage(target, pose_next, motors_next, action, previous, margin_next)
-        return total
+        return _sum_stages(self.ordered, target, pose_next, motors_next, action, previous, margin_next)
 
 
 # ----------------------------------------------------------------------------- one sequence
