@@ -87,13 +87,13 @@ def _rows(*arrays) -> int:
 
 
 def _sum_stages(parts, target, pose_next, motors_next, action, previous, margin_next) -> np.ndarray:
-    """The stage costs of ``parts`` (anything with ``stage``) summed in order, shape (N,)."""
-    if not parts:
-        return np.zeros(_rows(action, pose_next, motors_next))
-    total = parts[0].stage(target, pose_next, motors_next, action, previous, margin_next)
-    for part in parts[1:]:
-        total = total + part.stage(target, pose_next, motors_next, action, previous, margin_next)
-    return total
+    """The stage costs of ``parts`` summed in order, shape (N,); parts that are exactly zero are skipped."""
+    total = None
+    for part in parts:
+        c = part.contribution(target, pose_next, motors_next, action, previous, margin_next)
+        if c is not None:
+            total = c if total is None else total + c
+    return np.zeros(_rows(action, pose_next, motors_next, margin_next)) if total is None else total
 
 
 # ----------------------------------------------------------------------------- parts
@@ -111,6 +111,10 @@ class Part:
 
     def stage(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
         raise NotImplementedError
+
+    def contribution(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        """:meth:`stage`, or None where it is exactly zero for every candidate (a sum may skip it)."""
+        return self.stage(target, pose_next, motors_next, action, previous, margin_next)
 
     def stage_lower_bound(self) -> float:
         """A constant lower bound on this part's cost of any stage after the first (default 0)."""
@@ -232,13 +236,17 @@ class SeparablePenalty(Part):
         hi = self.quiet_upper if self.quiet_upper.ndim == 0 else self.quiet_upper[k]
         return float(lo), float(hi)
 
-    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
+    def contribution(self, target, pose_next, motors_next, action, previous, margin_next=None):
         x = motors_next if self.source == "motors" else margin_next
         if x is not None and self.columns is not None:
             x = x[:, self.columns]
         if x is None or x.size == 0 or not (x.min() < self._lo or x.max() > self._hi):
-            return np.zeros(_rows(action, pose_next, motors_next, margin_next))
+            return None  # every value inside the quiet interval
         return self.weight * self.penalty(x, slice(None)).sum(axis=1)
+
+    def stage(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        c = self.contribution(target, pose_next, motors_next, action, previous, margin_next)
+        return np.zeros(_rows(action, pose_next, motors_next, margin_next)) if c is None else c
 
 
 class MotorPenalty(SeparablePenalty):
@@ -308,6 +316,10 @@ class CostTerm:
         if self.parts is None:
             raise NotImplementedError(f"cost term {self.name!r} declares no parts and no stage()")
         return _sum_stages(self.parts, target, pose_next, motors_next, action, previous, margin_next)
+
+    def contribution(self, target, pose_next, motors_next, action, previous, margin_next=None):
+        """:meth:`stage` (how :class:`StageCost` sums a term that has no parts)."""
+        return self.stage(target, pose_next, motors_next, action, previous, margin_next)
 
     def stage_lower_bound(self) -> float:
         """A constant lower bound (>= 0) on the term's cost of any stage after the first; default 0."""
