@@ -254,7 +254,7 @@ def reachable_states(plant, n: int, seed: int = 0, steps=(1, 3)):
             for _ in range(int(rng.integers(steps[0], steps[1] + 1))):
                 a = int(rng.integers(A))
                 new = plant.refs + plant.increments[a]
-                if np.any(new < plant.lower) or np.any(new > plant.upper):
+                if not plant.motor_range.contains(new):
                     continue
                 plant.apply(a)
         except PlantError:
