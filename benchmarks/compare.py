@@ -6,8 +6,8 @@
 The baseline revision's ``src/`` is exported with ``git archive`` into a temporary folder.  Each
 side runs in one long-lived worker subprocess (``PYTHONPATH`` = that side's ``src/``) that times
 ``Planner.plan`` on the same states: closed-loop states of the paper's 2-D task, drawn once by the
-current tree (``--random-states``: uniformly drawn hard states).  The sides alternate block by block
-(A B, then B A, ...) so that both see the same machine load; per state the best time over all
+current tree (``--random-states``: uniformly drawn hard states).  Both workers are pinned to one
+CPU and the sides alternate block by block (A B, then B A, ...) so that both see the same machine load; per state the best time over all
 rounds and repeats is kept, and the table shows p50 and p99 over the states and the ratios
 current / baseline (below 1 = faster).
 
@@ -95,11 +95,13 @@ def _plan(planner, st, pg) -> bool:
 class Side:
     """One tree (its ``src`` folder) behind a worker subprocess."""
 
-    def __init__(self, label: str, src: Path):
+    def __init__(self, label: str, src: Path, cpu: int | None = None):
         self.label, self.src = label, src
         self.env = dict(os.environ, PYTHONPATH=str(src))
         self.proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--worker"], env=self.env,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        if cpu is not None and hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(self.proc.pid, {cpu})  # both sides on one core: the same contention
 
     def ask(self, **cmd):
         self.proc.stdin.write(json.dumps(cmd) + "\n")
@@ -162,12 +164,19 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=3, help="calls per state per round (best kept)")
     ap.add_argument("--random-states", action="store_true", help="uniformly drawn hard states")
     ap.add_argument("--reproduce-runs", type=int, default=3, help="reproduce runs per side (0: skip)")
+    ap.add_argument("--cpu", type=int, default=None,
+                    help="pin both workers to this CPU (default: the last one allowed; -1: no pinning)")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
+    cpu = args.cpu
+    if cpu is None and hasattr(os, "sched_getaffinity"):
+        cpu = max(os.sched_getaffinity(0))
+    cpu = None if cpu is not None and cpu < 0 else cpu
 
     with tempfile.TemporaryDirectory(prefix="postgrasp-compare-") as tmpdir:
         tmp = Path(tmpdir)
-        sides = [Side("baseline", export_revision(args.baseline_ref, tmp / "baseline")), Side("current", REPO / "src")]
+        sides = [Side("baseline", export_revision(args.baseline_ref, tmp / "baseline"), cpu),
+                 Side("current", REPO / "src", cpu)]
         try:
             states = sides[1].ask(cmd="states", n=args.states, seed=0, random=args.random_states)
             for s in sides:

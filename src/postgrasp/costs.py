@@ -87,10 +87,10 @@ def _rows(*arrays) -> int:
 
 
 def _sum_stages(parts, target, pose_next, motors_next, action, previous, margin_next) -> np.ndarray:
-    """The stage costs of ``parts`` summed in order, shape (N,); parts that are exactly zero are skipped."""
+    """The ``contribution`` callables ``parts`` summed in order, shape (N,); None (exactly zero) is skipped."""
     total = None
-    for part in parts:
-        c = part.contribution(target, pose_next, motors_next, action, previous, margin_next)
+    for contribution in parts:
+        c = contribution(target, pose_next, motors_next, action, previous, margin_next)
         if c is not None:
             total = c if total is None else total + c
     return np.zeros(_rows(action, pose_next, motors_next, margin_next)) if total is None else total
@@ -315,7 +315,8 @@ class CostTerm:
         """
         if self.parts is None:
             raise NotImplementedError(f"cost term {self.name!r} declares no parts and no stage()")
-        return _sum_stages(self.parts, target, pose_next, motors_next, action, previous, margin_next)
+        return _sum_stages([p.contribution for p in self.parts], target, pose_next, motors_next, action, previous,
+                           margin_next)
 
     def contribution(self, target, pose_next, motors_next, action, previous, margin_next=None):
         """:meth:`stage` (how :class:`StageCost` sums a term that has no parts)."""
@@ -485,6 +486,9 @@ class StageCost:
         )
         self.generic = [p for p in parts if not isinstance(p, kinds)] + [t for t in self.terms if t.parts is None]
         self.ordered = self.pose + self.actions + self.pairs + self.motors + self.margins + self.generic
+        # contribution() where a part can skip itself, else stage() directly (one call less per stage).
+        self._calls = [p.stage if type(p).contribution in (Part.contribution, CostTerm.contribution)
+                       else p.contribution for p in self.ordered]
         bounds = [(p, p.stage_lower_bound()) for p in parts] + [
             (t, t.stage_lower_bound()) for t in self.terms if t.parts is None]
         for owner, b in bounds:
@@ -495,7 +499,7 @@ class StageCost:
 
     def __call__(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
         """Sum of the weighted stage costs of all terms, shape (N,)."""
-        return _sum_stages(self.ordered, target, pose_next, motors_next, action, previous, margin_next)
+        return _sum_stages(self._calls, target, pose_next, motors_next, action, previous, margin_next)
 
 
 # ----------------------------------------------------------------------------- one sequence

@@ -264,7 +264,7 @@ class MotorRange:
         """
         x = np.asarray(motors)
         tol = RANGE_TOLERANCE
-        return np.all((x >= self.lower + inset - tol) & (x <= self.upper - inset + tol), axis=-1)
+        return ((x >= self.lower + inset - tol) & (x <= self.upper - inset + tol)).all(axis=-1)
 
 
 @dataclass(frozen=True, eq=False)
