@@ -26,7 +26,9 @@ def test_reproduce_writes_everything(tmp_path):
     assert doc["repeats"] == 1 and doc["seed"] == 4 and doc["trials"] == 2
     assert doc["single_axis"][0]["final_error"]["sd"] == 0.0
     assert "Table 2" in p.stdout and "(0.50)" in p.stdout and "(3.70)" in p.stdout
-    assert "trials" in p.stderr  # progress
+    assert p.stderr == ""  # progress only on a terminal
+    assert {oct(f.stat().st_mode & 0o777) for f in out.iterdir()} == {"0o644"}  # the umask (022 here), as open() gives
+    assert doc["provenance"]["command"].startswith("postgrasp reproduce --trials 2")
     assert (out / "fig1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -116,7 +118,9 @@ def test_reproduce_same_numbers_for_any_executor(tmp_path, executor):
         out = tmp_path / ("o" + "".join(extra))
         p = run("reproduce", "--repeats", "2", "--trials", "4", "--quiet", "--out", str(out), *extra)
         assert p.returncode == 0, p.stderr
-        docs.append(json.loads((out / "results.json").read_text()))
+        doc = json.loads((out / "results.json").read_text())
+        assert doc.pop("provenance")["command"].endswith(" ".join(extra))  # the one field that differs
+        docs.append(doc)
     assert docs[0] == docs[1]
 
 

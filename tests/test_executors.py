@@ -111,6 +111,7 @@ def test_reproduce_killed_then_resumed_matches_an_uninterrupted_run(tmp_path):
     assert again.returncode == 0, again.stderr
     a = json.loads((full / "results.json").read_text())
     b = json.loads((cut / "results.json").read_text())
+    a.pop("provenance"), b.pop("provenance")  # the command lines differ (--out, --workers)
     assert a == b
 
 

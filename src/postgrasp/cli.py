@@ -1,11 +1,12 @@
 """The ``postgrasp`` command: a thin layer over the library.
 
-Every command parses its arguments, calls the library, prints, and returns an
-exit code.  Any :class:`~postgrasp.errors.PostgraspError` (and any bad
-argument) becomes one line on stderr and exit code 2; output files are written
-only once everything they hold has been computed.  The one deliberate
-exception is an MCAP log (``--log``): it is written step by step, so that a
-crash or a kill leaves a log readable up to the last completed step.
+Every command parses its arguments, checks every output path (:class:`~postgrasp.cliutil.Outputs`),
+calls the library, prints, and returns an exit code (:data:`EXIT_CODES`).  Any
+:class:`~postgrasp.errors.PostgraspError`, any bad argument and any missing extra becomes one line on
+stderr and exit code 2; output files are written only once everything they hold has been computed, all
+of one command's at once.  The deliberate exceptions are written as they go: an MCAP log (``--log``),
+so that a crash or a kill leaves a log readable up to the last completed step, and the trial store
+(``DIR/trials.jsonl``), so that an interrupted study resumes.
 """
 
 from __future__ import annotations
@@ -20,10 +21,33 @@ from typing import Sequence
 
 import numpy as np
 
-from .cliutil import Progress, add_executor_args, check_executor_args, interrupted_message, load_config_args
-from .cliutil import check_output_path as _check_output_path
-from .cliutil import write_atomic as _write_atomic
+from .cliutil import (
+    Outputs,
+    Progress,
+    add_executor_args,
+    check_executor_args,
+    extra_message,
+    interrupted_message,
+    load_config_args,
+    missing_extra,
+    plural,
+    provenance,
+    reuse_message,
+    search_help,
+    unreachable_warning,
+)
 from .errors import ConfigError, InputError, PostgraspError
+
+#: The exit codes of every command (``postgrasp --help`` and the README show this table).
+EXIT_CODES = """exit codes (every command):
+  0    done: the command ran and, where it has one, reached its goal
+  1    ran, but did not reach the goal: simulate or run stopped without reaching the
+       threshold (step limit, plant failure); reproduce: a trial missed the threshold
+  2    bad input, nothing run or written: a bad argument, config value or output path,
+       a missing file, or a missing extra (the line names the pip install)
+  3    run: a safety stop (watchdog, servo error, deadline); hand check: a problem found
+  130  interrupted (Ctrl-C); 143 terminated (SIGTERM)
+"""
 
 EXAMPLES = {
     "reproduce": """examples:
@@ -65,9 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Post-grasp pose adjustment for tendon-driven underactuated hands: "
         "finite-action-set receding-horizon planning of motor references.",
         epilog="examples:\n  postgrasp reproduce\n  postgrasp simulate --preset paper-2d --target 15 -8\n"
-        "  postgrasp config show paper-2d\n\nRun 'postgrasp COMMAND --help' for a command's options.",
+        "  postgrasp config show paper-2d\n\n" + EXIT_CODES + "\nRun 'postgrasp COMMAND --help' for a command's options.",
         formatter_class=_Formatter,
     )
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"postgrasp {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     r = sub.add_parser(
@@ -83,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
     r.add_argument("--out", default="results", metavar="DIR", help="output folder (default results/)")
     r.add_argument("--trials", type=int, default=20, metavar="N", help="trials per target (default 20, as the paper)")
-    r.add_argument("--search", default="auto", metavar="METHOD", help="search method (default auto)")
+    r.add_argument("--search", default="auto", metavar="METHOD", help=search_help("auto"))
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
     add_executor_args(r)
 
@@ -98,16 +125,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     src = s.add_mutually_exclusive_group(required=True)
     src.add_argument("--config", metavar="FILE", help="a TOML config (see 'postgrasp config show')")
-    src.add_argument("--preset", metavar="NAME", help="paper-2d or paper-tilt")
-    s.add_argument("--target", type=float, nargs="+", metavar="DEG", help="target pose, one value per axis")
+    src.add_argument("--preset", metavar="NAME", help="paper-2d (or 2d) or paper-tilt (or tilt)")
+    s.add_argument("--target", type=float, nargs="+", metavar="DEG",
+                   help="target pose, one value per axis (default: the config's task.target)")
     s.add_argument("--seed", type=int, default=0, metavar="S", help="plant seed (default 0)")
-    s.add_argument("--horizon", type=int, metavar="H", help="override the config's horizon")
-    s.add_argument("--search", metavar="METHOD", help="override the config's search method")
-    s.add_argument("--plant", metavar="KIND", help="override the config's plant kind (table, mujoco)")
+    s.add_argument("--horizon", type=int, metavar="H", help="override the config's horizon (default: the config's)")
+    s.add_argument("--search", metavar="METHOD", help=search_help(None))
+    s.add_argument("--plant", metavar="KIND", help="override the config's plant kind: table or mujoco (default: the config's)")
     s.add_argument("--plot", metavar="PNG", help="write the episode figure")
     s.add_argument("--online", action="store_true",
                    help="update the effect table online from the observed steps (median of the last 9 per action)")
-    s.add_argument("--out", metavar="JSON", help="write the episode as JSON")
+    s.add_argument("--out", metavar="JSON", help="write the episode as JSON (with each step's cost terms and plan)")
     s.add_argument("--log", metavar="MCAP", help="write every step to an MCAP log as it goes (pip extra mcap)")
 
     c = sub.add_parser(
@@ -119,9 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     csub = c.add_subparsers(dest="action", metavar="ACTION", parser_class=_Parser)
     cs = csub.add_parser("show", help="print a preset as TOML", epilog=EXAMPLES["config"], formatter_class=_Formatter)
-    cs.add_argument("name", help="paper-2d or paper-tilt")
+    cs.add_argument("name", help="paper-2d (or 2d) or paper-tilt (or tilt)")
+    cs.add_argument("--out", metavar="TOML", help="write the config to this file instead of stdout")
     cc = csub.add_parser("check", help="validate a config file", epilog=EXAMPLES["config"], formatter_class=_Formatter)
-    cc.add_argument("file")
+    cc.add_argument("file", help="the planner config (TOML) to validate; a hand config: postgrasp hand check")
 
     # Commands of optional back-ends live in postgrasp.commands.<name>, each with
     # ``register(sub, parser_class, formatter_class)`` adding subparsers that set ``func``.
@@ -135,7 +164,17 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.register(sub, _Parser, _Formatter)
+    _add_exit_codes(sub)
     return p
+
+
+def _add_exit_codes(sub) -> None:
+    """Every command's --help ends with the exit-code table."""
+    for parser in set(sub.choices.values()):
+        parser.epilog = (parser.epilog or "").rstrip("\n") + "\n\n" + EXIT_CODES
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                _add_exit_codes(action)
 
 
 #: Modules that add subcommands (see ``build_parser``); they import their back-ends lazily.
@@ -169,9 +208,8 @@ def cmd_reproduce(args) -> int:
 
     if args.search not in SEARCH_METHODS:
         raise ConfigError("--search", args.search, f"must be one of {', '.join(SEARCH_METHODS)}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", args.out, "exists and is not a folder")
+    outputs = Outputs()
+    out = outputs.folder("--out", args.out)
 
     check_executor_args(args)
     from .executors import TrialStore
@@ -179,6 +217,9 @@ def cmd_reproduce(args) -> int:
     t0 = time.perf_counter()
     specs = paper_protocol(args.repeats, args.seed, args.trials, args.search)
     store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    if not args.quiet and store.done:
+        print(reuse_message("reproduce", store), file=sys.stderr)
+    reused = len(store.done)
     try:
         results = run_trials(
             specs,
@@ -193,28 +234,27 @@ def cmd_reproduce(args) -> int:
         return 130
     doc = aggregate(results, args.repeats, args.seed, args.trials)
     doc["search"] = args.search
-    files: dict[str, bytes | str] = {
-        "results.json": to_json(doc),
-        "table2.md": table2_markdown(doc),
-        "table3.md": table3_markdown(doc),
-        "horizon.md": horizon_markdown(doc),
-    }
+    # Provenance is an addition at the end: without it the document is the one of earlier versions.
+    doc["provenance"] = provenance(args, {"tilt": paper_config("tilt"), "2d": paper_config("2d")})
+    text = {"table2.md": table2_markdown(doc), "table3.md": table3_markdown(doc), "horizon.md": horizon_markdown(doc)}
+    outputs.add(out / "results.json", to_json(doc))
+    for name, data in text.items():
+        outputs.add(out / name, data)
     # Representative episodes: trial 0 of repeat 0 for the 20° and [15, -8] targets.
     fig1 = run_trial(replace(_first(specs, "single_axis", (20.0,)), keep_episode=True))
     fig2 = run_trial(replace(_first(specs, "two_dim", (15.0, -8.0)), keep_episode=True))
-    files["fig1.png"] = figure_png(fig1.episode, paper_config("tilt"), "Fig. 1 — single-axis adjustment, target 20°")
-    files["fig2.png"] = figure_png(fig2.episode, paper_config("2d"), "Fig. 2 — 2-D adjustment, target [15°, −8°]")
-    for name, data in files.items():
-        _write_atomic(out / name, data)
-    files["trials.jsonl"] = ""
-    print(files["table2.md"])
-    print(files["table3.md"])
-    print(files["horizon.md"])
+    outputs.add(out / "fig1.png", figure_png(fig1.episode, paper_config("tilt"), "Fig. 1 — single-axis adjustment, target 20°"))
+    outputs.add(out / "fig2.png", figure_png(fig2.episode, paper_config("2d"), "Fig. 2 — 2-D adjustment, target [15°, −8°]"))
+    names = outputs.names + ["trials.jsonl"]
+    outputs.commit()
+    for data in text.values():
+        print(data)
     ok = "all trials reached the threshold" if doc["all_trials_succeeded"] else "SOME TRIALS FAILED"
     lo, hi = doc["motor_range_seen"]
-    print(f"{doc['total_trials']} trials, {ok}; motor references seen in [{lo:g}, {hi:g}]°; "
-          f"{time.perf_counter() - t0:.1f} s; wrote {', '.join(files)} to {out}/")
-    return 0
+    again = f" ({reused} of them reused from {store.path})" if reused else ""
+    print(f"{plural(doc['total_trials'], 'trial')}{again}, {ok}; motor references seen in [{lo:g}, {hi:g}]°; "
+          f"{time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} to {out}/")
+    return 0 if doc["all_trials_succeeded"] else 1
 
 
 def _first(specs, group, target):
@@ -229,10 +269,11 @@ def cmd_simulate(args) -> int:
     from .plots import figure_png
     from .problem import check_pose
 
+    outputs = Outputs()
+    plot = outputs.file("--plot", args.plot, ".png")
+    outp = outputs.file("--out", args.out, ".json")
+    logp = outputs.file("--log", args.log, ".mcap")
     cfg = load_config_args(args)
-    plot = _check_output_path("--plot", args.plot, ".png")
-    outp = _check_output_path("--out", args.out, ".json")
-    logp = _check_output_path("--log", args.log, ".mcap")
     if args.target is None:
         if cfg.task.target is None:
             raise ConfigError("--target", None, "is required (the config has no task.target)")
@@ -245,26 +286,34 @@ def cmd_simulate(args) -> int:
     plant = make_plant(cfg, seed=args.seed)
     names = cfg.actions.names
     axes = cfg.effects.axes
+    # The plant defines the start (a physics plant settles its grasp): reset(seed) here and again in
+    # run_episode gives the same start, by the seeding contract.
+    s0 = np.asarray(plant.reset(seed=args.seed).pose, dtype=float)
+    warning = unreachable_warning(cfg, s0, target)
+    if warning:
+        print(f"postgrasp simulate: warning: {warning}", file=sys.stderr)
     print(f"# {cfg.name}: H = {planner.horizon}, search = {planner.search.name}, target = {list(map(float, target))}")
-    print("  k  " + "  ".join(f"{a:>9}" for a in axes) + "   error  action        cost  motors")
+    print("  k  " + "  ".join(f"{a:>9}" for a in axes) + "   error  action        cost  motors      plan")
 
     def show(k, plan, obs):
         pose = obs.pose
         err = float(np.linalg.norm(target - pose))
         print(f"{k + 1:3d}  " + "  ".join(f"{v:9.3f}" for v in pose) + f"  {err:6.3f}  {names[plan.first]:>6}"
-              f"  {plan.cost:10.3f}  " + " ".join(f"{m:g}" for m in obs.motors))
+              f"  {plan.cost:10.3f}  " + " ".join(f"{m:g}" for m in obs.motors)
+              + "  " + " ".join(names[a] for a in plan.actions))
 
-    # The plant defines the start (a physics plant settles its grasp): reset(seed) here and again in
-    # run_episode gives the same start, by the seeding contract.
-    s0 = np.asarray(plant.reset(seed=args.seed).pose, dtype=float)
     print(f"{0:3d}  " + "  ".join(f"{v:9.3f}" for v in s0) + f"  {float(np.linalg.norm(target - s0)):6.3f}")
     logger = None
     if logp is not None:
         from .io.mcap import EpisodeLogger
 
-        logger = EpisodeLogger(logp, cfg, target, source="simulate", seed=args.seed, horizon=planner.horizon)
+        logger = EpisodeLogger(logp, cfg, target, source="simulate", seed=args.seed, horizon=planner.horizon,
+                               command=provenance(args)["command"])
+    plans = []
 
     def step(k, plan, obs):
+        plans.append({"sequence": [names[a] for a in plan.actions], "cost": float(plan.cost),
+                      "terms": {t: float(v) for t, v in plan.terms.items()}})
         show(k, plan, obs)
         if logger is not None:
             logger.on_step(k, plan, obs)
@@ -283,8 +332,10 @@ def cmd_simulate(args) -> int:
     if logger is not None:
         logger.finish_episode(ep)
     m = episode_metrics(ep)
-    print(f"# {'success' if m.success else 'FAILED (max steps)'}: steps {m.steps}, final error {m.final_error:.3f}°, "
-          f"average error {m.average_error:.3f}°, action energy {m.action_energy:g}, switches {m.switches}")
+    ending = "success" if m.success else f"FAILED ({ep.reason.replace('_', ' ')})"
+    print(f"# {ending}: {plural(m.steps, 'step')}, final error {m.final_error:.3f}°, "
+          f"average error {m.average_error:.3f}°, action energy {m.action_energy:g}, "
+          f"{plural(m.switches, 'switch', 'switches')}")
     if outp is not None:
         doc = {
             "config": cfg.name,
@@ -297,29 +348,59 @@ def cmd_simulate(args) -> int:
             "actions": ep.actions.tolist(),
             "action_names": [names[a] for a in ep.actions],
             "costs": ep.costs.tolist(),
+            "plans": plans,
+            "provenance": provenance(args, cfg),
         }
-        _write_atomic(outp, json.dumps(doc, indent=2) + "\n")
+        outputs.add(outp, json.dumps(doc, indent=2) + "\n")
     if plot is not None:
-        _write_atomic(plot, figure_png(ep, cfg, f"{cfg.name}, target {list(map(float, target))}"))
-    return 0
+        outputs.add(plot, figure_png(ep, cfg, f"{cfg.name}, target {list(map(float, target))}"))
+    outputs.commit()
+    return 0 if m.success else 1
 
 
 def cmd_config(args) -> int:
-    from .io.config import dump_config, load_config
+    from .io.config import dump_config, load_config, read_text
     from .presets import preset
 
     if args.action == "show":
-        sys.stdout.write(dump_config(preset(args.name)))
+        outputs = Outputs()
+        out = outputs.file("--out", args.out, ".toml")
+        text = dump_config(preset(args.name))
+        if out is None:
+            sys.stdout.write(text)
+            return 0
+        outputs.add(out, text)
+        outputs.commit()
+        print(f"wrote {out}")
         return 0
     if args.action == "check":
         from .plants import check_plant_options
 
+        _not_a_hand_config(args.file, read_text(args.file))
         cfg = load_config(args.file)
         check_plant_options(cfg)
-        print(f"{args.file}: ok ({cfg.actions.n_actions} actions, {cfg.actions.n_motors} motors, "
-              f"{cfg.n_axes} pose axes, H = {cfg.horizon})")
+        print(f"{args.file}: ok ({plural(cfg.actions.n_actions, 'action')}, {plural(cfg.actions.n_motors, 'motor')}, "
+              f"{plural(cfg.n_axes, 'pose axis', 'pose axes')}, H = {cfg.horizon})")
         return 0
     raise ConfigError("config", args.action, "needs an action: show or check")
+
+
+#: Sections only a hand config has (``postgrasp hand check`` validates those).
+HAND_SECTIONS = ("hand", "pose_source", "safety", "runtime")
+
+
+def _not_a_hand_config(path: str, text: str) -> None:
+    """A hand config given to ``config check`` is pointed to ``hand check``."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return  # load_config reports it
+    found = [k for k in HAND_SECTIONS if k in data]
+    if found:
+        raise ConfigError("config", path, f"is a hand config (it has [{found[0]}]): check it with "
+                          f"postgrasp hand check --config {path}")
 
 
 COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "config": cmd_config}
@@ -342,20 +423,38 @@ def as_flags(exc: PostgraspError) -> str:
     return text
 
 
+#: The attribute that holds each command's action (``config check``, ``log plot``, ...).
+ACTIONS = ("action", "model_action", "log_action", "hand_action", "camera_action", "study")
+
+
+def command_name(args) -> str:
+    """``postgrasp config check``: the command and its action, as the error lines name them."""
+    words = [args.command] + [str(getattr(args, a)) for a in ACTIONS if getattr(args, a, None)]
+    return "postgrasp " + " ".join(words)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return 2
+    args.argv = argv
     func = COMMANDS.get(args.command) or getattr(args, "func", None)
     try:
         return func(args)
     except PostgraspError as exc:
-        print(f"postgrasp {args.command}: error: {as_flags(exc)}", file=sys.stderr)
+        print(f"{command_name(args)}: error: {as_flags(exc)}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        extra = missing_extra(exc)
+        if extra is None:
+            raise
+        print(f"{command_name(args)}: error: {extra_message(extra)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"postgrasp {args.command}: interrupted", file=sys.stderr)
+        print(f"{command_name(args)}: interrupted", file=sys.stderr)
         return 130
 
 

@@ -34,22 +34,63 @@ def png_bytes(fig, dpi: float | None = 110) -> bytes:
     return buf.getvalue()
 
 
+#: One marker per motor, so that motors with the same references stay visible where their lines overlap.
+MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">", "h")
+
+
+def _pad(ax, values, frac: float = 0.12) -> None:
+    """Y limits that hold ``values`` (data, targets, threshold bands) with a margin: nothing on the frame."""
+    v = np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in values])
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return
+    lo, hi = float(v.min()), float(v.max())
+    pad = frac * max(hi - lo, 1.0)
+    ax.set_ylim(lo - pad, hi + pad)
+
+
+def _same_as(motors: np.ndarray, names) -> dict[int, list[str]]:
+    """For each motor, the earlier motors whose references are identical over the episode."""
+    same: dict[int, list[str]] = {}
+    for j in range(motors.shape[1]):
+        same[j] = [names[i] for i in range(j) if np.array_equal(motors[:, i], motors[:, j])]
+    return same
+
+
 def _motors_panel(ax, ep: Episode, cfg: Config) -> None:
-    k = np.arange(ep.motors.shape[0])
+    """Motor references per decision step, held until the next one (the last one held past the last step)."""
+    n = ep.motors.shape[0]
+    k = np.arange(n + 1)  # one more edge: the last references are held after the last decision
+    same = _same_as(ep.motors, cfg.actions.motors)
+    groups = {j: [i for i in range(ep.motors.shape[1]) if np.array_equal(ep.motors[:, i], ep.motors[:, j])]
+              for j in range(ep.motors.shape[1])}
     for j, name in enumerate(cfg.actions.motors):
         support = j in cfg.grasp.support
-        ax.plot(k, ep.motors[:, j], marker=".", ms=3, label=name + (" (support)" if support else ""),
-                drawstyle="steps-post", ls="--" if support else "-")
+        label = name + (" (support)" if support else "") + (f" = {', '.join(same[j])}" if same[j] else "")
+        group = groups[j]
+        if len(group) > 1:
+            # identical references: interleaved dashes, so that every motor's colour shows on the shared line
+            dash = 5.0
+            ls = (dash * group.index(j), (dash, dash * (len(group) - 1)))
+        else:
+            ls = "--" if support else "-"
+        y = np.append(ep.motors[:, j], ep.motors[-1, j])
+        # a marker of its own shape per motor (at each decision step), hollow so that overlaps stay readable
+        ax.plot(k, y, drawstyle="steps-post", ls=ls, lw=1.5, marker=MARKERS[j % len(MARKERS)], ms=4.5,
+                mfc="none", mew=1.0, markevery=list(range(n)), label=label)
     lo, hi = cfg.motors.lower, cfg.motors.upper
     ax.axhline(lo, color="k", lw=1.2, ls="-")
-    ax.axhline(hi, color="k", lw=1.2, ls="-", label="limits")
+    ax.axhline(hi, color="k", lw=1.2, ls="-", label=f"range [{lo:g}, {hi:g}]°")
     c = cfg.motors.margin
-    ax.axhspan(lo, lo + c, color="r", alpha=0.12, label=f"limit margin ({c:g}°)")
+    ax.axhspan(lo, lo + c, color="r", alpha=0.12, label=f"limit margin {c:g}°")
     ax.axhspan(hi - c, hi, color="r", alpha=0.12)
-    ax.set_ylim(lo - 5, hi + 0.3 * (hi - lo))
+    span = hi - lo
+    ax.set_ylim(lo - 0.05 * span, hi + 0.05 * span)
+    ax.set_xlim(-0.5, n + 0.5)
     ax.set_xlabel("decision step k")
     ax.set_ylabel("motor reference (°)")
-    ax.legend(fontsize=7, ncol=4, loc="upper center")
+    # below the axes: the legend never hides a line or a tick
+    ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
 
 
 def _error_panel(ax, ep: Episode, label: str) -> None:
@@ -58,15 +99,67 @@ def _error_panel(ax, ep: Episode, label: str) -> None:
     ax.axhline(ep.threshold, color="k", ls="--", lw=1, label=f"threshold {ep.threshold:g}°")
     ax.set_xlabel("decision step k")
     ax.set_ylabel(label)
-    ax.set_ylim(bottom=0)
+    finite = ep.errors[np.isfinite(ep.errors)]
+    ax.set_ylim(0, 1.08 * max(float(finite.max()) if finite.size else 1.0, ep.threshold))
     ax.legend(fontsize=8)
 
 
-def episode_figure(ep: Episode, cfg: Config, title: str | None = None):
-    """A four-panel figure of one episode, laid out as the paper's Fig. 1 (D = 1) or Fig. 2 (D ≥ 2)."""
+def action_label(cfg: Config, a: int) -> str:
+    """``a9: +index −middle``: an action's name and the motors its σ row moves (by ±δ)."""
+    row = cfg.actions.sigma[a]
+    moves = [f"{'+' if v > 0 else '−'}{'' if abs(v) == 1 else f'{abs(v):g}·'}{m}"
+             for v, m in zip(row, cfg.actions.motors) if v != 0]
+    return f"{cfg.actions.names[a]}: {' '.join(moves) or 'hold'}"
+
+
+def _actions_panel(ax, ep: Episode, cfg: Config) -> None:
+    """The selected action of each step, held from step k to k + 1; ticks name each action's σ."""
+    ka = np.arange(ep.steps + 1)
+    if ep.steps:
+        ax.stairs(ep.actions, ka, baseline=None, color="C2", lw=1.5)
+        ax.plot(ka[:-1], ep.actions, "o", ms=4, color="C2")
+    A = cfg.actions.n_actions
+    ax.set_yticks(range(A))
+    ax.set_yticklabels([action_label(cfg, a) for a in range(A)], fontsize=7)
+    ax.set_ylim(-0.6, A - 0.4)
+    ax.set_xlim(-0.5, ep.steps + 0.5)
+    ax.set_xlabel("decision step k")
+    ax.set_ylabel(f"selected action (σ: motors moved by ±δ = {cfg.actions.step:g}°)", fontsize=9)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def _servo_panels(axes, servos: dict) -> None:
+    """(E) commanded vs measured servo positions, (F) servo currents, per observation."""
+    e, f = axes
+    k = servos["k"]
+    for j, name in enumerate(servos["motors"]):
+        line = e.plot(k, servos["commanded"][:, j], drawstyle="steps-post", lw=1.2, label=f"{name} commanded")[0]
+        e.plot(k, servos["measured"][:, j], ls="none", marker=MARKERS[j % len(MARKERS)], ms=4, mfc="none",
+               mec=line.get_color(), label=f"{name} measured")
+        if servos.get("currents") is not None:
+            f.plot(k, servos["currents"][:, j], marker=MARKERS[j % len(MARKERS)], ms=3, lw=1, color=line.get_color(),
+                   label=name)
+    e.set_xlabel("decision step k")
+    e.set_ylabel("servo position (°)")
+    e.set_title("(E) Servo positions: commanded (lines) and measured (markers)", fontsize=10)
+    e.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+    f.set_xlabel("decision step k")
+    f.set_ylabel("servo current (mA)")
+    f.set_title("(F) Servo currents" + ("" if servos.get("currents") is not None else ": not logged"), fontsize=10)
+    if servos.get("currents") is not None:
+        f.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+
+
+def episode_figure(ep: Episode, cfg: Config, title: str | None = None, servos: dict | None = None):
+    """A four-panel figure of one episode, laid out as the paper's Fig. 1 (D = 1) or Fig. 2 (D ≥ 2).
+
+    ``servos`` (from a hardware log: ``k``, ``commanded``, ``measured``, ``currents``, ``motors``) adds
+    a third row: commanded vs measured servo positions, and servo currents.
+    """
     plt = pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7.5))
-    (a, b), (c, d) = axes
+    rows = 3 if servos is not None else 2
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 4.4 * rows), layout="constrained")
+    (a, b), (c, d) = axes[0], axes[1]
     k = np.arange(ep.poses.shape[0])
     axes_names = cfg.effects.axes
     if ep.poses.shape[1] == 1:
@@ -74,31 +167,25 @@ def episode_figure(ep: Episode, cfg: Config, title: str | None = None):
         a.axhline(ep.target[0], color="k", ls="--", lw=1, label=f"target {ep.target[0]:g}°")
         a.axhspan(ep.target[0] - ep.threshold, ep.target[0] + ep.threshold, color="g", alpha=0.12,
                   label=f"± threshold {ep.threshold:g}°")
+        _pad(a, [ep.poses[:, 0], ep.target[0] - ep.threshold, ep.target[0] + ep.threshold])
         a.set_xlabel("decision step k")
         a.set_ylabel("object tilt angle (°)")
-        a.legend(fontsize=8)
+        a.legend(fontsize=8, loc="best")
         a.set_title("(A) Object tilt angle", fontsize=10)
         _error_panel(b, ep, "pose error |s_d − s_k| (°)")
         b.set_title("(B) Pose error", fontsize=10)
         _motors_panel(c, ep, cfg)
         c.set_title("(C) Motor reference angles", fontsize=10)
-        ka = np.arange(ep.steps)
-        d.step(ka, ep.actions, where="post", color="C2")
-        d.plot(ka, ep.actions, "o", ms=4, color="C2")
-        d.set_yticks(range(cfg.actions.n_actions))
-        d.set_yticklabels(cfg.actions.names, fontsize=7)
-        d.set_ylim(-0.5, cfg.actions.n_actions - 0.5)
-        d.set_xlabel("decision step k")
-        d.set_ylabel("selected action")
-        d.grid(axis="y", alpha=0.3)
+        _actions_panel(d, ep, cfg)
         d.set_title("(D) Selected action sequence", fontsize=10)
     else:
         for i in range(ep.poses.shape[1]):
             line = a.plot(k, ep.poses[:, i], marker="o", ms=3, label=axes_names[i])[0]
             a.axhline(ep.target[i], color=line.get_color(), ls="--", lw=1, label=f"target {axes_names[i]} {ep.target[i]:g}°")
+        _pad(a, [ep.poses, ep.target])
         a.set_xlabel("decision step k")
         a.set_ylabel("pose angle (°)")
-        a.legend(fontsize=8)
+        a.legend(fontsize=8, loc="best")
         a.set_title("(A) Pose angles", fontsize=10)
         b.plot(ep.poses[:, 0], ep.poses[:, 1], marker="o", ms=3, color="C0", label="trajectory")
         b.plot(*ep.poses[0, :2], "s", color="k", label="start")
@@ -109,53 +196,63 @@ def episode_figure(ep: Episode, cfg: Config, title: str | None = None):
         b.set_aspect("equal", adjustable="datalim")
         b.set_xlabel(f"{axes_names[0]} angle (°)")
         b.set_ylabel(f"{axes_names[1]} angle (°)")
-        b.legend(fontsize=8)
+        b.legend(fontsize=8, loc="best")
         b.set_title(f"(B) Pose trajectory in the {axes_names[0]}–{axes_names[1]} plane", fontsize=10)
         _error_panel(c, ep, "pose error norm ‖s_d − s_k‖ (°)")
         c.set_title("(C) Pose error norm", fontsize=10)
         _motors_panel(d, ep, cfg)
         d.set_title("(D) Motor reference angles", fontsize=10)
+    if servos is not None:
+        _servo_panels(axes[2], servos)
     for ax in axes.flat:
         ax.grid(alpha=0.3)
     if title:
         fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
     return fig
 
 
-def figure_png(ep: Episode, cfg: Config, title: str | None = None) -> bytes:
+def figure_png(ep: Episode, cfg: Config, title: str | None = None, servos: dict | None = None) -> bytes:
     """The episode figure as PNG bytes (written by the caller, all at once)."""
-    return png_bytes(episode_figure(ep, cfg, title))
+    return png_bytes(episode_figure(ep, cfg, title, servos))
 
 
 def horizon_study_png(doc: dict) -> bytes:
     """Switches, steps and decision latency against the horizon, both tasks (PNG bytes).
 
-    ``doc`` is the horizon study's document (:func:`postgrasp.studies.horizon_summary`).
+    ``doc`` is the horizon study's document (:func:`postgrasp.studies.horizon_summary`).  Switches and
+    steps are plotted from zero, so that a difference is shown at its true size; error bars are ± one
+    standard deviation across repeats (none with one repeat).
     """
     plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.3), layout="constrained")
+    r = int(doc.get("repeats", 1))
+    bars = f"mean ± sd across {r} repeats" if r > 1 else "one repeat: no error bars"
     for task, marker, color in (("tilt", "o", "C0"), ("2d", "s", "C1")):
         rows = [row for row in doc["rows"] if row["task"] == task]
         H = [row["horizon"] for row in rows]
         for ax, key, label in ((axes[0], "switches", "action switches per trial"), (axes[1], "steps", "steps to threshold")):
             mean = np.array([row[key]["mean"] for row in rows])
             sd = np.array([row[key]["sd"] for row in rows])
-            ax.errorbar(H, mean, yerr=sd, marker=marker, color=color, capsize=3, label=f"{task} task")
+            ax.errorbar(H, mean, yerr=sd if r > 1 else None, marker=marker, color=color, capsize=3,
+                        label=f"{task} task" + (" (± sd)" if r > 1 else ""))
             ax.set_ylabel(label)
         if rows and "latency_ms" in rows[0]:
             axes[2].plot(H, [row["latency_ms"]["median"] for row in rows], marker=marker, color=color,
                          label=f"{task}: median")
             axes[2].plot(H, [row["latency_ms"]["p99"] for row in rows], marker=marker, color=color, ls="--",
                          label=f"{task}: p99")
+    for ax in axes[:2]:
+        top = max((line.get_ydata().max() for line in ax.get_lines() if len(line.get_ydata())), default=1.0)
+        ax.set_ylim(0, 1.4 * top)  # from zero: no zoom that makes a 0.01-step difference look large
     axes[2].set_yscale("log")
-    axes[2].set_ylabel("decision latency (ms)")
+    axes[2].set_ylabel("decision latency (ms, log scale)")
     for ax in axes:
         ax.set_xlabel("prediction horizon H")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper left" if ax is axes[2] else "upper right", ncol=1 if ax is axes[2] else 2)
     axes[0].set_title("(A) Switching", fontsize=10)
     axes[1].set_title("(B) Adjustment steps", fontsize=10)
-    axes[2].set_title("(C) Decision latency (one core)", fontsize=10)
-    fig.tight_layout()
+    axes[2].set_title("(C) Decision latency (one decision at a time, one core)", fontsize=10)
+    fig.suptitle(f"Horizon study: the paper's protocol at each horizon, {doc.get('episodes', '?')} episodes "
+                 f"({doc.get('trials', '?')} trials per target); {bars}", fontsize=11)
     return png_bytes(fig)

@@ -93,7 +93,8 @@ def paper_config(task: str = "2d", horizon: int = 3) -> Config:
     ----------
     task : {"2d", "tilt"}
         ``"2d"``: pose (tilt, rotation), threshold 1.5°; ``"tilt"``: pose (tilt,),
-        threshold 1.0°, only the tilt column of Table 1.
+        threshold 1.0°, only the tilt column of Table 1.  The preset names
+        ``"paper-2d"`` and ``"paper-tilt"`` are accepted too.
     horizon : int
         Prediction horizon H (the paper: 3; its comparison: 1).
 
@@ -101,8 +102,10 @@ def paper_config(task: str = "2d", horizon: int = 3) -> Config:
     -------
     Config
     """
+    if isinstance(task, str) and task.startswith("paper-"):
+        task = task[len("paper-"):]
     if task not in ("2d", "tilt"):
-        raise InputError("task", task, 'must be "2d" or "tilt"')
+        raise InputError("task", task, 'must be "2d" or "tilt" (or "paper-2d", "paper-tilt")')
     two = task == "2d"
     mu = PAPER_MU if two else PAPER_MU[:, :1]
     axes = ("tilt", "rotation") if two else ("tilt",)
@@ -123,8 +126,9 @@ PRESETS = {"paper-2d": lambda: paper_config("2d"), "paper-tilt": lambda: paper_c
 
 
 def preset(name: str) -> Config:
-    """A named preset: ``paper-2d`` or ``paper-tilt``."""
+    """A named preset: ``paper-2d`` or ``paper-tilt`` (or ``2d``, ``tilt``, as :func:`paper_config` names them)."""
+    key = f"paper-{name}" if isinstance(name, str) and f"paper-{name}" in PRESETS else name
     try:
-        return PRESETS[name]()
-    except KeyError:
-        raise ConfigError("preset", name, f"must be one of {', '.join(PRESETS)}") from None
+        return PRESETS[key]()
+    except (KeyError, TypeError):
+        raise ConfigError("preset", name, f"must be one of {', '.join(PRESETS)} (or 2d, tilt)") from None

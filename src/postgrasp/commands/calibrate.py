@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import json
-import sys
-import time
 
-from ..cliutil import Progress, add_source_args, check_output_path, load_config_args, write_atomic
+from ..cliutil import Outputs, Progress, add_source_args, command_line, load_config_args, provenance
 from ..errors import ConfigError
 
 EXAMPLES = """examples:
@@ -56,8 +54,9 @@ def cmd_calibrate(args) -> int:
     from ..io.config import dump_config
     from ..plants import make_plant
 
-    out = check_output_path("--out", args.out, ".toml")
-    js = check_output_path("--json", args.json, ".json")
+    outputs = Outputs()
+    out = outputs.file("--out", args.out, ".toml")
+    js = outputs.file("--json", args.json, ".json")
     if args.starts < 1:
         raise ConfigError("--starts", args.starts, "must be >= 1")
     if args.walk < 0:
@@ -69,7 +68,7 @@ def cmd_calibrate(args) -> int:
     cfg = load_config_args(args)
     plant = make_plant(cfg, seed=args.seed)
     res = calibrate(plant, cfg, starts=args.starts, walk=args.walk, seed=args.seed,
-                    progress=_StartProgress("calibrate", not args.quiet), margin_key=args.margin_key)
+                    progress=Progress("calibrate", not args.quiet, unit="start"), margin_key=args.margin_key)
     new = res.to_config(cfg)
     if args.grasp_floor is not None:
         try:
@@ -96,18 +95,14 @@ def cmd_calibrate(args) -> int:
     print(f"# grasp kept in {int(res.kept.sum())}/{int(res.probes.sum())} probes ({lost} lost); "
           f"settle timeouts {int(res.timeouts.sum())}")
     if out is not None:
-        text = dump_config(new)
-        header = (f"# Effect table calibrated by: postgrasp calibrate --plant {cfg.plant.kind} --starts {args.starts} "
-                  f"--walk {args.walk} --seed {args.seed}\n")
-        write_atomic(out, header + text)
-        print(f"wrote {out}")
+        from .. import __version__
+
+        header = (f"# Effect table calibrated by postgrasp {__version__} on the {cfg.plant.kind} plant:\n"
+                  f"#   {command_line(args)}\n")
+        outputs.add(out, header + dump_config(new))
     if js is not None:
-        write_atomic(js, json.dumps(res.as_dict(), indent=2) + "\n")
+        outputs.add(js, json.dumps({**res.as_dict(), "provenance": provenance(args, cfg)}, indent=2) + "\n")
+    for path in outputs.commit():
+        print(f"wrote {path}")
     return 0
-
-
-class _StartProgress(Progress):
-    def __call__(self, done: int, total: int) -> None:
-        if self.enabled and (done == total or done % max(1, total // 5) == 0):
-            print(f"{self.label}: {done}/{total} start states, {time.perf_counter() - self.t0:.1f} s", file=sys.stderr, flush=True)
 

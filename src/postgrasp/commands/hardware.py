@@ -14,9 +14,6 @@ EXAMPLES_RUN = """examples:
   postgrasp run --config examples/hand-emulated.toml --dry-run      # plan and log, never command
   postgrasp run --config hand.toml --target 15 -8 --log run.mcap
   postgrasp log summary run.mcap
-
-exit codes: 0 success, 1 step limit reached, 2 bad input (nothing was enabled),
-  3 safety stop (watchdog, servo error, deadline, ...), 130 SIGINT, 143 SIGTERM.
 """
 
 EXAMPLES_HAND = """examples:
@@ -49,7 +46,7 @@ def register(sub, parser_class, formatter_class) -> None:
         epilog=EXAMPLES_RUN,
         formatter_class=formatter_class,
     )
-    r.add_argument("--config", required=True, metavar="FILE", help="the hand config (TOML)")
+    r.add_argument("--config", required=True, metavar="FILE", help="the hand config (TOML; postgrasp hand check checks it)")
     r.add_argument("--target", type=float, nargs="+", metavar="DEG", help="target pose (default: runtime.target)")
     r.add_argument("--dry-run", action="store_true", help="plan and log without enabling torque or commanding")
     r.add_argument("--log", metavar="MCAP", help="write every step to this MCAP file")
@@ -79,28 +76,30 @@ def register(sub, parser_class, formatter_class) -> None:
         formatter_class=formatter_class,
     )
     lsub = lg.add_subparsers(dest="log_action", metavar="ACTION", parser_class=parser_class)
+    log_help = "the MCAP log of postgrasp run or simulate --log (also one cut short by a killed process)"
     s = lsub.add_parser("summary", help="print the episode, its stop reason, metrics, faults and timing",
                         epilog=EXAMPLES_LOG, formatter_class=formatter_class)
-    s.add_argument("file")
+    s.add_argument("file", help=log_help)
     e = lsub.add_parser("export", help="write steps.csv and faults.csv", epilog=EXAMPLES_LOG,
                         formatter_class=formatter_class)
-    e.add_argument("file")
-    e.add_argument("--csv", required=True, metavar="DIR", help="output folder")
-    p = lsub.add_parser("plot", help="draw the paper-style figure of the logged episode", epilog=EXAMPLES_LOG,
+    e.add_argument("file", help=log_help)
+    e.add_argument("--csv", required=True, metavar="DIR", help="output folder (created if needed)")
+    p = lsub.add_parser("plot", help="draw the paper-style figure of the logged episode (and the servos' "
+                        "commanded and measured positions and currents, when logged)", epilog=EXAMPLES_LOG,
                         formatter_class=formatter_class)
-    p.add_argument("file")
+    p.add_argument("file", help=log_help)
     p.add_argument("--out", required=True, metavar="PNG", help="output figure")
     lg.set_defaults(func=cmd_log)
 
 
 def cmd_run(args) -> int:
-    from ..cliutil import check_output_path
+    from ..cliutil import check_output_path, command_line
     from ..hardware.config import load_hand_config
     from ..hardware.runtime import Runtime, make_io
     from ..problem import check_pose
 
-    hand = load_hand_config(args.config)
     logp = check_output_path("--log", args.log, ".mcap")
+    hand = load_hand_config(args.config)
     target = None if args.target is None else check_pose("--target", args.target, hand.planner.n_axes)
     if target is None and hand.runtime.target is None and hand.planner.task.target is None:
         raise ConfigError("--target", None, "is required (the hand config has no runtime.target)")
@@ -110,14 +109,15 @@ def cmd_run(args) -> int:
     def show(rec):
         act = "" if rec.plan is None else f"  {names[rec.plan.first]:>4}  J {rec.plan.cost:8.3f}"
         print(f"{rec.k:3d}  pose {' '.join(f'{v:8.3f}' for v in rec.pose)}  error {rec.error:6.3f}{act}  "
-              f"refs {' '.join(f'{v:g}' for v in rec.refs)}  {rec.timings.get('step', 0):6.1f} ms", flush=True)
+              f"refs {' '.join(f'{v:6.2f}' for v in rec.refs)}  {rec.timings.get('step', 0):6.1f} ms", flush=True)
 
     rt = Runtime(hand, backend, source, target=target, dry_run=args.dry_run, on_step=None if args.quiet else show)
     if logp is not None:
         from ..io.mcap import EpisodeLogger
 
         rt.logger = EpisodeLogger(logp, hand.planner, rt.target, source="run", hand=hand.raw, fsync=args.fsync,
-                                  dry_run=bool(args.dry_run), config_file=str(args.config), max_steps=rt.max_steps)
+                                  dry_run=bool(args.dry_run), config_file=str(args.config), max_steps=rt.max_steps,
+                                  command=command_line(args))
     if not args.quiet:
         print(f"# {hand.name}: backend {hand.motors.backend}, pose source {hand.pose_source.kind}, "
               f"target {[float(v) for v in rt.target]}{' (dry run)' if args.dry_run else ''}", flush=True)
@@ -199,28 +199,58 @@ def cmd_hand(args) -> int:
 
 
 def cmd_log(args) -> int:
-    from ..cliutil import check_output_path, write_atomic
+    from ..cliutil import Outputs
     from ..io.mcap import export_csv, log_episode, read_log, summary_text
 
     action = getattr(args, "log_action", None)
     if action is None:
         raise ConfigError("log", None, "needs an action: summary, export or plot")
+    outputs = Outputs()
+    if action == "export":
+        folder = outputs.folder("--csv", args.csv)
+    if action == "plot":
+        out = outputs.file("--out", args.out, ".png")
     log = read_log(args.file)
     if action == "summary":
         sys.stdout.write(summary_text(log))
         return 0
     if action == "export":
-        files = export_csv(log, args.csv)
-        print("wrote " + ", ".join(str(f) for f in files))
+        import tempfile
+        from pathlib import Path
+
+        with tempfile.TemporaryDirectory() as tmp:  # then all files at once into --csv
+            for f in export_csv(log, tmp):
+                outputs.add(folder / f.name, Path(f).read_bytes())
+        print("wrote " + ", ".join(str(f) for f in outputs.commit()))
         return 0
     if action == "plot":
-        out = check_output_path("--out", args.out, ".png")
         from ..plots import figure_png
 
         ep, cfg = log_episode(log)
         title = f"{log.meta.get('name', '')} ({log.meta.get('source', '')}), target {log.meta.get('target')}, " \
                 f"{ep.reason}"
-        write_atomic(out, figure_png(ep, cfg, title))
+        outputs.add(out, figure_png(ep, cfg, title, servos=servo_series(log)))
+        outputs.commit()
         print(f"wrote {out}")
         return 0
     raise ConfigError("log", action, "needs an action: summary, export or plot")
+
+
+def servo_series(log) -> dict | None:
+    """The servos' commanded references, measured positions (degrees) and currents (mA) per observation.
+
+    None when the log has no measured positions (a simulated run logs only the references).
+    """
+    import numpy as np
+
+    obs = sorted(log.observations, key=lambda o: int(o["k"]))
+    if not any(o.get("present") for o in obs):
+        return None
+    M = len(log.meta["motors"])
+
+    def column(key):
+        return np.array([o.get(key) or [np.nan] * M for o in obs], dtype=float)
+
+    return {"k": np.array([int(o["k"]) for o in obs]), "commanded": column("refs"), "measured": column("present"),
+            "currents": column("currents") if any(o.get("currents") for o in obs) else None,
+            "motors": list(log.meta["motors"])}

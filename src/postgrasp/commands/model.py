@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..cliutil import add_source_args, check_output_path, load_config_args, write_atomic
+from ..cliutil import Outputs, Progress, add_source_args, load_config_args, plural
 from ..errors import ConfigError, PlantError
 
 EXAMPLES = """examples:
@@ -32,7 +32,7 @@ def register(sub, parser_class, formatter_class) -> None:
     )
     msub = m.add_subparsers(dest="model_action", metavar="ACTION", parser_class=parser_class)
     me = msub.add_parser("export", help="write the MJCF file", epilog=EXAMPLES, formatter_class=formatter_class)
-    me.add_argument("file", help="output .xml")
+    me.add_argument("file", help="the MJCF file to write (.xml)")
     add_source_args(me)
     me.add_argument("--no-keyframe", action="store_true", help="do not settle the grasp to store it as keyframe 'grasp'")
     me.set_defaults(func=cmd_model_export)
@@ -41,6 +41,7 @@ def register(sub, parser_class, formatter_class) -> None:
     add_source_args(mc)
     mc.add_argument("--seconds", type=float, default=2.0, metavar="S", help="hold time for the drift (default 2)")
     mc.add_argument("--payload", type=float, default=1.25, metavar="X", help="payload factor for the hold test (default 1.25)")
+    mc.add_argument("--quiet", action="store_true", help="no progress on stderr")
     mc.set_defaults(func=cmd_model_check)
     m.set_defaults(func=cmd_model_export)
 
@@ -59,7 +60,8 @@ def _hand_params(cfg):
 def cmd_model_export(args) -> int:
     if getattr(args, "model_action", None) != "export":
         raise ConfigError("model", getattr(args, "model_action", None), "needs an action: export or check")
-    out = check_output_path("file", args.file, ".xml")
+    outputs = Outputs()
+    out = outputs.file("file", args.file, ".xml")
     cfg = load_config_args(args, kind="mujoco")
     params = _hand_params(cfg)
     from ..plants.mujoco.model import build_mjcf
@@ -76,7 +78,8 @@ def cmd_model_export(args) -> int:
     import mujoco  # check that it loads
 
     mujoco.MjModel.from_xml_string(xml)
-    write_atomic(out, xml)
+    outputs.add(out, xml)
+    outputs.commit()
     print(f"wrote {out} ({len(xml.splitlines())} lines); view: python -m mujoco.viewer --mjcf={out}")
     return 0
 
@@ -88,7 +91,7 @@ PAYLOADS = (1.25, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0)
 
 
 def cmd_model_check(args) -> int:
-    from ..plants.mujoco.plant import MujocoPlant
+    from ..plants.mujoco import plant as mj
 
     if getattr(args, "model_action", None) != "check":
         raise ConfigError("model", getattr(args, "model_action", None), "needs an action: export or check")
@@ -97,7 +100,7 @@ def cmd_model_check(args) -> int:
     if not args.payload > 0:
         raise ConfigError("--payload", args.payload, "must be > 0")
     cfg = load_config_args(args, kind="mujoco")
-    plant = MujocoPlant.from_config(cfg.replace(plant=replace(cfg.plant, noise_sd=0.0)), seed=0)
+    plant = mj.MujocoPlant.from_config(cfg.replace(plant=replace(cfg.plant, noise_sd=0.0)), seed=0)
     obs = plant.reset()
     i = obs.info
     names = cfg.actions.names
@@ -107,7 +110,10 @@ def cmd_model_check(args) -> int:
           f"drift in {args.seconds:g} s at {args.payload:g}x payload | sag at {args.payload:g}x | largest payload held |")
     print("|---|---|---|---|---|---|")
     worst = 0.0
-    for seq in CHECK_STATES:
+    diverged: list[str] = []
+    progress = Progress("model check", not getattr(args, "quiet", False), unit="state")
+    progress(0, len(CHECK_STATES))
+    for n, seq in enumerate(CHECK_STATES, 1):
         obs = plant.reset()
         for a in seq:
             obs = plant.apply(a)
@@ -122,6 +128,7 @@ def cmd_model_check(args) -> int:
         for x in PAYLOADS:
             plant.restore_state(start)
             plant.set_payload(x)
+            warned = len(mj.WARNINGS)
             try:
                 plant.hold(0.5)
                 o = plant.apply(0)
@@ -129,12 +136,20 @@ def cmd_model_check(args) -> int:
                     break
             except PlantError:
                 break
+            finally:
+                if len(mj.WARNINGS) > warned:
+                    diverged.append(f"{x:g}x")
             held = x
         plant.set_payload(1.0)
         worst = max(worst, drift)
         label = " ".join(names[a] for a in seq) or "reference grasp"
         print(f"| {label} | {np.round(a0, 2).tolist()} | {drift:.4f}° | {pdrift:.4f}° | "
               f"{float(np.max(np.abs(sagged - a0))):.2f}° | {held:g}x |")
+        progress(n, len(CHECK_STATES))
+    if diverged:
+        print(f"# MuJoCo warned of an unstable simulation ({mj.WARNINGS[-1].split('.')[0]}) under "
+              f"{plural(len(diverged), 'payload')} too heavy to hold ({', '.join(diverged)}) in the largest-payload search; "
+              "each counts as not held (the table's numbers are not affected)")
     print(f"# largest drift at constant references over {args.seconds:g} s: {worst:.4f}°")
     return 0
 

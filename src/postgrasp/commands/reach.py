@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cliutil import Progress, add_source_args, check_output_path, load_config_args, write_atomic
+from ..cliutil import Outputs, Progress, add_source_args, load_config_args, provenance
 from ..errors import ConfigError
 
 EXAMPLES = """examples:
@@ -33,7 +33,7 @@ def register(sub, parser_class, formatter_class) -> None:
     s.add_argument("--grid", type=float, nargs=3, metavar=("LO", "HI", "STEP"), help="targets on a grid (each axis)")
     s.add_argument("--trials", type=int, default=10, metavar="N", help="trials per target (default 10)")
     s.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
-    s.add_argument("--plant", metavar="KIND", help="override the config's plant kind")
+    s.add_argument("--plant", metavar="KIND", help="override the config's plant kind: table or mujoco (default: the config's)")
     s.add_argument("--out", metavar="JSON", help="write the results")
     s.add_argument("--plot", metavar="PNG", help="write the reach map (targets coloured by outcome)")
     s.add_argument("--load", metavar="JSON", help="summarise (and --plot) a results file of an earlier run instead of running")
@@ -45,8 +45,9 @@ def cmd_reach(args) -> int:
     from ..problem import check_pose
     from ..reach import reach_png, run_reach, summarize
 
-    out = check_output_path("--out", args.out, ".json")
-    plot = check_output_path("--plot", args.plot, ".png")
+    outputs = Outputs()
+    out = outputs.file("--out", args.out, ".json")
+    plot = outputs.file("--plot", args.plot, ".png")
     if args.trials < 1:
         raise ConfigError("--trials", args.trials, "must be >= 1")
     if args.seed < 0:
@@ -59,7 +60,8 @@ def cmd_reach(args) -> int:
             raise ConfigError("--load", args.load, f"is not a results file of postgrasp reach ({exc.__class__.__name__})") from None
         _print_reach(doc, summarize(recs))
         if plot is not None:
-            write_atomic(plot, reach_png(doc, f"{doc['config']} on the {doc['plant']} plant, H = {doc['horizon']}"))
+            outputs.add(plot, reach_png(doc, f"{doc['config']} on the {doc['plant']} plant, H = {doc['horizon']}"))
+        outputs.commit()
         return 0
     if not (getattr(args, "config", None) or getattr(args, "preset", None)):
         raise ConfigError("--config", None, "is required (or --load a results file)")
@@ -80,12 +82,14 @@ def cmd_reach(args) -> int:
     rows = summarize(recs)
     doc = {"config": cfg.name, "plant": cfg.plant.kind, "horizon": cfg.horizon, "threshold": cfg.task.threshold,
            "noise_sd": cfg.plant.noise_sd, "axes": list(cfg.effects.axes), "trials": args.trials, "seed": args.seed,
-           "seconds": round(time.perf_counter() - t0, 1), "summary": rows, "records": recs}
+           "seconds": round(time.perf_counter() - t0, 1), "summary": rows, "records": recs,
+           "provenance": provenance(args, cfg)}
     _print_reach(doc, rows)
     if out is not None:
-        write_atomic(out, json.dumps(doc, indent=1) + "\n")
+        outputs.add(out, json.dumps(doc, indent=1) + "\n")
     if plot is not None:
-        write_atomic(plot, reach_png(doc, f"{cfg.name} on the {cfg.plant.kind} plant, H = {cfg.horizon}"))
+        outputs.add(plot, reach_png(doc, f"{cfg.name} on the {cfg.plant.kind} plant, H = {cfg.horizon}"))
+    outputs.commit()
     return 0
 
 

@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from ..cliutil import add_source_args, check_output_path, load_config_args, write_atomic
+from ..cliutil import Outputs, add_source_args, load_config_args
 from ..errors import ConfigError
 
 EXAMPLES = """examples:
@@ -33,7 +33,7 @@ def register(sub, parser_class, formatter_class) -> None:
     r.add_argument("--out", required=True, metavar="PNG", help="output .png (a folder with --markers or --board)")
     r.add_argument("--actions", nargs="*", default=[], metavar="A", help="action names or indices to apply first")
     r.add_argument("--camera", default="both", choices=("front", "side", "both"), help="camera (default both)")
-    r.add_argument("--size", type=int, nargs=2, default=(480, 640), metavar=("H", "W"), help="image size per camera")
+    r.add_argument("--size", type=int, nargs=2, default=(480, 640), metavar=("H", "W"), help="image size per camera (default 480 640)")
     from .vision import add_render_args
 
     add_render_args(r)
@@ -58,14 +58,15 @@ def cmd_render(args) -> int:
         from .vision import render_frames
 
         return render_frames(args)
+    outputs = Outputs()
+    out = outputs.file("--out", args.out, ".png")
+    if min(args.size) < 16 or max(args.size) > 2048:
+        raise ConfigError("--size", list(args.size), "must be between 16 and 2048 pixels")
     from ..plants.mujoco.render import choose_gl, render_png
 
     choose_gl()  # before MuJoCo is imported
     from ..plants.mujoco.plant import MujocoPlant
 
-    out = check_output_path("--out", args.out, ".png")
-    if min(args.size) < 16 or max(args.size) > 2048:
-        raise ConfigError("--size", list(args.size), "must be between 16 and 2048 pixels")
     cfg = load_config_args(args, kind="mujoco")
     actions = [_action_index(cfg, t) for t in args.actions]
     plant = MujocoPlant.from_config(cfg, seed=0)
@@ -76,8 +77,8 @@ def cmd_render(args) -> int:
     for a in actions:
         obs = plant.apply(a)
     cams = ("front", "side") if args.camera == "both" else (args.camera,)
-    png = render_png(plant, cams, args.size)
-    write_atomic(out, png)
+    outputs.add(out, render_png(plant, cams, args.size))
+    outputs.commit()
     ang = obs.info["angles"]
     print(f"wrote {out}: after {len(actions)} actions, tilt {ang[0]:+.2f}°, rotation {ang[1]:+.2f}°, twist {ang[2]:+.2f}°, "
           f"finger forces {np.round(obs.info['normal_force'], 2).tolist()} N, MUJOCO_GL={os.environ.get('MUJOCO_GL')}")

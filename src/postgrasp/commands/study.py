@@ -5,9 +5,17 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 
-from ..cliutil import Progress, add_executor_args, check_executor_args, interrupted_message, write_atomic
+from ..cliutil import (
+    Outputs,
+    Progress,
+    add_executor_args,
+    check_executor_args,
+    interrupted_message,
+    provenance,
+    reuse_message,
+    search_help,
+)
 from ..errors import ConfigError
 
 EXAMPLES = """examples:
@@ -38,11 +46,12 @@ def register(sub, parser_class, formatter_class) -> None:
         epilog=EXAMPLES,
         formatter_class=formatter_class,
     )
-    h.add_argument("--horizons", type=int, nargs="+", default=[1, 2, 3, 4, 6, 8, 10], metavar="H")
+    h.add_argument("--horizons", type=int, nargs="+", default=[1, 2, 3, 4, 6, 8, 10], metavar="H",
+                   help="prediction horizons to compare (default 1 2 3 4 6 8 10)")
     h.add_argument("--repeats", type=int, default=1, metavar="R", help="independent runs of the protocol (default 1)")
     h.add_argument("--trials", type=int, default=20, metavar="N", help="trials per target (default 20)")
     h.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
-    h.add_argument("--search", default="auto", metavar="METHOD", help="search method (default auto)")
+    h.add_argument("--search", default="auto", metavar="METHOD", help=search_help("auto"))
     h.add_argument("--out", default="results/horizon", metavar="DIR", help="output folder (default results/horizon)")
     h.add_argument("--quiet", action="store_true", help="no progress on stderr")
     add_executor_args(h)
@@ -76,9 +85,8 @@ def cmd_study_horizon(args) -> int:
     if args.search not in SEARCH_METHODS:
         raise ConfigError("--search", args.search, f"must be one of {', '.join(SEARCH_METHODS)}")
     check_executor_args(args)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", args.out, "exists and is not a folder")
+    outputs = Outputs()
+    out = outputs.folder("--out", args.out)
     horizons = sorted(args.horizons)
     # Fail early (before any trial) if a method cannot run at some horizon.
     for H in horizons:
@@ -87,6 +95,8 @@ def cmd_study_horizon(args) -> int:
     t0 = time.perf_counter()
     specs = horizon_specs(horizons, args.repeats, args.seed, args.trials, args.search)
     store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    if not args.quiet and store.done:
+        print(reuse_message("study horizon", store), file=sys.stderr)
     try:
         results = run_specs(
             specs,
@@ -104,14 +114,14 @@ def cmd_study_horizon(args) -> int:
     latencies = {(task, H): measure_latency(task, H, args.search, args.seed) for task in ("tilt", "2d") for H in horizons}
     doc = horizon_summary(results, horizons, args.repeats, args.seed, args.trials, latencies)
     doc["search"] = args.search
+    doc["provenance"] = provenance(args, {"tilt": paper_trial_config("tilt", horizons[0], args.search),
+                                          "2d": paper_trial_config("2d", horizons[0], args.search)})
     md = horizon_study_markdown(doc)
-    files = {
-        "horizon_study.json": json.dumps(doc, indent=2) + "\n",
-        "horizon_study.md": md,
-        "horizon_study.png": horizon_study_png(doc),
-    }
-    for name, data in files.items():
-        write_atomic(out / name, data)
+    outputs.add(out / "horizon_study.json", json.dumps(doc, indent=2) + "\n")
+    outputs.add(out / "horizon_study.md", md)
+    outputs.add(out / "horizon_study.png", horizon_study_png(doc))
+    names = outputs.names
+    outputs.commit()
     print(md)
-    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(files)} and trials.jsonl to {out}/")
+    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} and trials.jsonl to {out}/")
     return 0

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cliutil import check_output_path, write_atomic
+from ..cliutil import Outputs, check_output_folder, check_output_path, write_atomic
 from ..errors import ConfigError
 
 EXAMPLES = {
@@ -119,10 +119,7 @@ def parse_address(text: str, field: str = "--send") -> tuple[str, int]:
 
 
 def _new_dir(field: str, path: str) -> Path:
-    p = Path(path)
-    if p.exists() and (not p.is_dir() or any(p.iterdir())):
-        raise ConfigError(field, path, "must be a new or empty folder")
-    return p
+    return check_output_folder(field, path, empty=True)
 
 
 def _publish_dir(tmp: Path, out: Path) -> None:
@@ -141,13 +138,13 @@ def cmd_track(args) -> int:
     from ..vision.markers import need_cv2
     from ..vision.tracker import MarkerTracker
 
-    cv2 = need_cv2("track")
     if args.send is None and args.out is None:
         raise ConfigError("--send", None, "give --send HOST:PORT and/or --out FILE.jsonl")
     address = parse_address(args.send) if args.send is not None else None
     out = check_output_path("--out", args.out, ".jsonl")
     preview = check_output_path("--preview", args.preview, ".png")
     zero_path = check_output_path("--zero", args.zero, ".toml")
+    cv2 = need_cv2("track")
     intr = Intrinsics.load(args.intrinsics)
     layout = _layout(args.layout)
     zero = MarkerTracker.load_zero(zero_path) if zero_path is not None and zero_path.exists() else None
@@ -256,9 +253,10 @@ def cmd_camera_board(args) -> int:
     from ..vision.camera import BoardSpec
     from ..vision.markers import need_cv2
 
+    outputs = Outputs()
+    out = outputs.file("--out", args.out, ".png")
+    mk = outputs.file("--markers", args.markers or str(out.with_name(out.stem + "-markers.png")), ".png")
     cv2 = need_cv2("camera board")
-    out = check_output_path("--out", args.out, ".png")
-    mk = check_output_path("--markers", args.markers or str(out.with_name(out.stem + "-markers.png")), ".png")
     if not 72 <= args.dpi <= 1200:
         raise ConfigError("--dpi", args.dpi, "must be in 72..1200")
     board = BoardSpec.parse(args.board)
@@ -266,8 +264,9 @@ def cmd_camera_board(args) -> int:
     px_m = args.dpi / 0.0254
     board_png = cv2.imencode(".png", board.image(int(round(board.square * px_m)), 0.5))[1].tobytes()
     sheet = markers_sheet(cv2, layout, px_m)
-    write_atomic(out, board_png)
-    write_atomic(mk, cv2.imencode(".png", sheet)[1].tobytes())
+    outputs.add(out, board_png)
+    outputs.add(mk, cv2.imencode(".png", sheet)[1].tobytes())
+    outputs.commit()
     w, h = board.size_m()
     print(f"wrote {out}: {board}, {w * 1000:.0f} x {h * 1000:.0f} mm at {args.dpi} dpi (print at 100 %, "
           f"then measure a square: the --board spec must hold the printed size)")
@@ -324,8 +323,8 @@ def render_frames(args) -> int:
     from ..vision.camera import BoardSpec
     from ..vision.markers import DEFAULT_LAYOUT, need_cv2
 
-    cv2 = need_cv2("render")
     out = _new_dir("--out", args.out)
+    cv2 = need_cv2("render")
     if not 1 <= args.poses <= 100000:
         raise ConfigError("--poses", args.poses, "must be >= 1")
     if args.seed < 0:

@@ -28,6 +28,18 @@ __all__ = ["MujocoPlant", "PlantState", "AXES3"]
 AXES3 = ("tilt", "rotation", "twist")
 _AXIS_INDEX = {"tilt": 0, "rotation": 2, "twist": 1}  # world axis of each angle
 
+#: MuJoCo's warnings in this process, the latest last (at most 100 kept).  MuJoCo's default handler prints
+#: each one and appends it to MUJOCO_LOG.TXT in the working directory; the plant installs
+#: :func:`keep_warning` instead and detects an unstable simulation itself (:meth:`MujocoPlant.apply`).
+WARNINGS: list[str] = []
+
+
+def keep_warning(message: str) -> None:
+    """MuJoCo's user warning handler: keep the message (no print, no MUJOCO_LOG.TXT)."""
+    WARNINGS.append(str(message).strip())
+    del WARNINGS[:-100]
+
+
 #: A finger is "in contact" when its normal force on the object exceeds this (N).
 CONTACT_FORCE = 0.02
 
@@ -89,6 +101,7 @@ class MujocoPlant:
     ):
         import mujoco
 
+        mujoco.set_mju_user_warning(keep_warning)
         self._mj = mujoco
         self.params = params if params is not None else HandParams()
         self.refs0 = np.asarray(initial_refs, dtype=float).reshape(5)
