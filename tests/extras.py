@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import pytest
 
 #: The module each pip extra provides.
-MODULES = {"dynamixel": "dynamixel_sdk", "mcap": "mcap", "mujoco": "mujoco", "ray": "ray"}
+MODULES = {"dynamixel": "dynamixel_sdk", "mcap": "mcap", "mujoco": "mujoco", "ray": "ray", "vision": "cv2"}
 
 
 def missing(extra: str) -> bool:
@@ -32,3 +32,39 @@ def require(extra: str) -> None:
 
 #: ``needs.<extra>``: a skip mark for tests that need that extra.
 needs = SimpleNamespace(**{e: pytest.mark.skipif(missing(e), reason=_reason(e)) for e in MODULES})
+
+
+#: The Debian package that provides each offscreen GL back-end MuJoCo can render with.
+GL_PACKAGES = {"egl": "libegl1", "osmesa": "libosmesa6"}
+
+
+def gl_problem() -> str | None:
+    """Why MuJoCo cannot render offscreen here (no GL back-end loads), else None; checked in a subprocess."""
+    import subprocess
+    import sys
+
+    code = ("from postgrasp.plants.mujoco.render import choose_gl; choose_gl(); import mujoco; "
+            "ctx = mujoco.GLContext(16, 16); ctx.make_current(); ctx.free()")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    if p.returncode == 0:
+        return None
+    import os
+
+    chosen = os.environ.get("MUJOCO_GL")
+    package = GL_PACKAGES.get(chosen, "libegl1")
+    return (f"no offscreen GL back-end loads{f' (MUJOCO_GL={chosen})' if chosen else ''}: "
+            f"apt-get install {package} (EGL: libegl1, OSMesa: libosmesa6) to run the rendering tests")
+
+
+def require_gl() -> None:
+    """Skip the calling test, with one line naming the apt package, when MuJoCo cannot render offscreen."""
+    require("mujoco")
+    global _GL
+    if _GL is _UNKNOWN:
+        _GL = gl_problem()
+    if _GL is not None:
+        pytest.skip(_GL)
+
+
+_UNKNOWN = object()
+_GL: object = _UNKNOWN

@@ -101,6 +101,11 @@ def test_run_reaches_target_and_log_commands_work(rig, tmp_path):
     f = cli("log", "plot", str(log), "--out", str(png))
     assert f.returncode == 0, f.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from postgrasp.commands.hardware import servo_series
+
+    servos = servo_series(L)  # the figure's (E) and (F) panels: commanded vs measured positions, currents
+    assert servos is not None and servos["measured"].shape == servos["commanded"].shape == (len(L.observations), 5)
+    assert abs(servos["measured"] - servos["commanded"]).max() < 1.0 and servos["currents"] is not None
 
 
 def test_dry_run_commands_nothing(rig, tmp_path):

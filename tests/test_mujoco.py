@@ -236,6 +236,9 @@ def test_cli_calibrate_mujoco_writes_a_config(tmp_path):
 
 @pytest.mark.slow
 def test_cli_render_writes_a_png(tmp_path):
+    from extras import require_gl
+
+    require_gl()  # one skip line naming the apt package when no GL back-end loads
     out = tmp_path / "g.png"
     r = subprocess.run([sys.executable, "-m", "postgrasp", "render", "--out", str(out), "--size", "120", "160",
                         "--actions", "a1"], capture_output=True, text=True, timeout=120)

@@ -31,6 +31,9 @@ def cli(*args, timeout=300):
 
 
 def _render(out, *args):
+    from extras import require_gl
+
+    require_gl()  # one skip line naming the apt package when no GL back-end loads
     r = cli("render", *args, "--out", out)
     if r.returncode != 0 and ("EGL or OSMesa" in r.stderr or "offscreen rendering failed" in r.stderr):
         pytest.skip("needs an offscreen GL back-end: apt-get install libegl1 (or libosmesa6)")

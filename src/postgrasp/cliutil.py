@@ -120,7 +120,7 @@ def _check_writable_parent(field: str, path: Path) -> None:
     try:
         fd, probe = tempfile.mkstemp(prefix=".postgrasp-probe.", dir=anc)
     except OSError as exc:
-        raise ConfigError(field, str(path), f"cannot be written in {anc} ({exc.strerror})") from None
+        raise ConfigError(field, str(path), f"cannot be written: no file can be created in {anc} ({exc.strerror})") from None
     os.close(fd)
     os.unlink(probe)
 
@@ -326,6 +326,11 @@ def check_executor_args(args) -> None:
         raise ConfigError("--executor", args.executor, f"must be one of {', '.join(EXECUTORS)}")
     if args.address and args.executor != "ray":
         raise ConfigError("--address", args.address, "is for --executor ray")
+    if args.executor == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:  # before the trial store is created
+            raise ConfigError("--executor", "ray", extra_message("ray"))
 
 
 def interrupted_message(command: str, store) -> str:

@@ -49,6 +49,11 @@ def _pad(ax, values, frac: float = 0.12) -> None:
     ax.set_ylim(lo - pad, hi + pad)
 
 
+def _steps_xlim(ax, last: int) -> None:
+    """Steps 0..last with matplotlib's default 5 % margins, the same in every panel."""
+    ax.set_xlim(-0.05 * max(last, 1), last + 0.05 * max(last, 1))
+
+
 def _same_as(motors: np.ndarray, names) -> dict[int, list[str]]:
     """For each motor, the earlier motors whose references are identical over the episode."""
     same: dict[int, list[str]] = {}
@@ -60,7 +65,7 @@ def _same_as(motors: np.ndarray, names) -> dict[int, list[str]]:
 def _motors_panel(ax, ep: Episode, cfg: Config) -> None:
     """Motor references per decision step, held until the next one (the last one held past the last step)."""
     n = ep.motors.shape[0]
-    k = np.arange(n + 1)  # one more edge: the last references are held after the last decision
+    k = np.append(np.arange(n), n - 0.5)  # one more edge: the last references, held after the last decision
     same = _same_as(ep.motors, cfg.actions.motors)
     groups = {j: [i for i in range(ep.motors.shape[1]) if np.array_equal(ep.motors[:, i], ep.motors[:, j])]
               for j in range(ep.motors.shape[1])}
@@ -77,7 +82,7 @@ def _motors_panel(ax, ep: Episode, cfg: Config) -> None:
         y = np.append(ep.motors[:, j], ep.motors[-1, j])
         # a marker of its own shape per motor (at each decision step), hollow so that overlaps stay readable
         ax.plot(k, y, drawstyle="steps-post", ls=ls, lw=1.5, marker=MARKERS[j % len(MARKERS)], ms=4.5,
-                mfc="none", mew=1.0, markevery=list(range(n)), label=label)
+                mfc="none", mew=1.0, markevery=list(range(n)), label=label, color=f"C{j}")
     lo, hi = cfg.motors.lower, cfg.motors.upper
     ax.axhline(lo, color="k", lw=1.2, ls="-")
     ax.axhline(hi, color="k", lw=1.2, ls="-", label=f"range [{lo:g}, {hi:g}]°")
@@ -86,11 +91,11 @@ def _motors_panel(ax, ep: Episode, cfg: Config) -> None:
     ax.axhspan(hi - c, hi, color="r", alpha=0.12)
     span = hi - lo
     ax.set_ylim(lo - 0.05 * span, hi + 0.05 * span)
-    ax.set_xlim(-0.5, n + 0.5)
+    _steps_xlim(ax, n - 1)
     ax.set_xlabel("decision step k")
     ax.set_ylabel("motor reference (°)")
     # below the axes: the legend never hides a line or a tick
-    ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
 
 
 def _error_panel(ax, ep: Episode, label: str) -> None:
@@ -122,32 +127,33 @@ def _actions_panel(ax, ep: Episode, cfg: Config) -> None:
     ax.set_yticks(range(A))
     ax.set_yticklabels([action_label(cfg, a) for a in range(A)], fontsize=7)
     ax.set_ylim(-0.6, A - 0.4)
-    ax.set_xlim(-0.5, ep.steps + 0.5)
+    _steps_xlim(ax, ep.steps)
     ax.set_xlabel("decision step k")
     ax.set_ylabel(f"selected action (σ: motors moved by ±δ = {cfg.actions.step:g}°)", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
 
 
 def _servo_panels(axes, servos: dict) -> None:
-    """(E) commanded vs measured servo positions, (F) servo currents, per observation."""
+    """(E) commanded vs measured servo positions, (F) servo currents, per observation (colours as in the motors panel)."""
     e, f = axes
     k = servos["k"]
+    currents = servos.get("currents")
     for j, name in enumerate(servos["motors"]):
-        line = e.plot(k, servos["commanded"][:, j], drawstyle="steps-post", lw=1.2, label=f"{name} commanded")[0]
-        e.plot(k, servos["measured"][:, j], ls="none", marker=MARKERS[j % len(MARKERS)], ms=4, mfc="none",
-               mec=line.get_color(), label=f"{name} measured")
-        if servos.get("currents") is not None:
-            f.plot(k, servos["currents"][:, j], marker=MARKERS[j % len(MARKERS)], ms=3, lw=1, color=line.get_color(),
-                   label=name)
+        colour, marker = f"C{j}", MARKERS[j % len(MARKERS)]
+        e.plot(k, servos["commanded"][:, j], drawstyle="steps-post", lw=1.2, color=colour, marker=marker, ms=4.5,
+               mfc="none", markevery=[], label=name)
+        e.plot(k, servos["measured"][:, j], ls="none", marker=marker, ms=4.5, mfc="none", mec=colour)
+        if currents is not None:
+            f.plot(k, currents[:, j], marker=marker, ms=4, mfc="none", lw=1, color=colour, label=name)
     e.set_xlabel("decision step k")
     e.set_ylabel("servo position (°)")
-    e.set_title("(E) Servo positions: commanded (lines) and measured (markers)", fontsize=10)
-    e.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+    e.set_title("(E) Servo positions: commanded (lines), measured (markers)", fontsize=10)
+    e.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
     f.set_xlabel("decision step k")
     f.set_ylabel("servo current (mA)")
-    f.set_title("(F) Servo currents" + ("" if servos.get("currents") is not None else ": not logged"), fontsize=10)
-    if servos.get("currents") is not None:
-        f.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+    f.set_title("(F) Servo currents" + ("" if currents is not None else ": not logged"), fontsize=10)
+    if currents is not None:
+        f.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
 
 
 def episode_figure(ep: Episode, cfg: Config, title: str | None = None, servos: dict | None = None):

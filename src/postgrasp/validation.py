@@ -68,6 +68,8 @@ def number(
     out = int(value) if integer else float(value)  # type: ignore[arg-type]
     if not integer and not math.isfinite(out):
         raise error(name, value, "must be finite")
+    if not integer:
+        out += 0.0  # -0.0 is 0.0 (numpy's samplers take a negative zero scale for a negative one)
     if positive and out <= 0:
         raise error(name, value, "must be > 0")
     if nonneg and out < 0:
