@@ -147,6 +147,7 @@ COMMAND_MODULES = (
     "postgrasp.commands.reach",
     "postgrasp.commands.hardware",
     "postgrasp.commands.vision",
+    "postgrasp.commands.twin",
 )
 
 

@@ -148,17 +148,29 @@ class ReferenceFollower:
         with self.lock:
             return [float(v) for v in self._pose]
 
+    def action_for(self, refs) -> int | None:
+        """The action that moves from the current references to ``refs`` (None: no change).
+
+        Raises
+        ------
+        PlantError
+            The change is not one action's increment (nothing is moved).
+        """
+        delta = np.asarray(refs, dtype=float) - self.refs
+        if np.max(np.abs(delta)) < self.tol:
+            return None
+        dev = np.max(np.abs(self.incr - delta), axis=1)
+        a = int(np.argmin(dev))
+        if dev[a] > self.tol or not np.any(self.incr[a]):
+            raise PlantError(f"reference change {np.round(delta, 3).tolist()} is not one action's increment")
+        return a
+
     def set_references(self, refs) -> int | None:
         """Move to ``refs`` (degrees); return the executed action, or None if nothing moved."""
-        refs = np.asarray(refs, dtype=float)
         with self.lock:
-            delta = refs - self.refs
-            if np.max(np.abs(delta)) < self.tol:
+            a = self.action_for(refs)
+            if a is None:
                 return None
-            dev = np.max(np.abs(self.incr - delta), axis=1)
-            a = int(np.argmin(dev))
-            if dev[a] > self.tol or not np.any(self.incr[a]):
-                raise PlantError(f"reference change {np.round(delta, 3).tolist()} is not one action's increment")
             obs = self.plant.apply(a)
             self._pose = np.asarray(obs.pose, dtype=float)
             self.refs = np.asarray(obs.motors, dtype=float)
