@@ -25,6 +25,7 @@ importable from here).
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -38,10 +39,83 @@ from .errors import ConfigError, InputError, PlantError
 from .plants.base import Plant, StatefulPlant
 from .problem import Config, EffectTable, GraspFloor
 
-__all__ = ["CalibrationResult", "calibrate", "OnlineEffectTable", "MAD_SCALE"]
+__all__ = ["CalibrationResult", "EffectStatistics", "effect_statistics", "median_interval", "start_walks", "calibrate",
+           "OnlineEffectTable", "MAD_SCALE", "CONFIDENCE"]
 
 #: Median absolute deviation × this = standard deviation for normal data.
 MAD_SCALE = 1.4826
+#: Coverage of the confidence interval of each table entry.
+CONFIDENCE = 0.95
+
+
+def median_interval(values, level: float = CONFIDENCE) -> tuple[float, float]:
+    """A distribution-free confidence interval of the median: two order statistics.
+
+    With the n finite values sorted, ``(x_(j), x_(n+1-j))`` for the largest j with
+    P(B ≤ j − 1) ≤ (1 − level)/2, B ~ Binomial(n, 1/2): it covers the true median with
+    probability ≥ ``level`` whatever the distribution (10 values: x_(2)..x_(9), 97.9 %).
+    Fewer than 6 values cannot reach 95 %: ``(-inf, inf)``.
+    """
+    x = np.sort(np.asarray(values, dtype=float)[np.isfinite(values)])
+    n = x.size
+    alpha = (1.0 - level) / 2
+    j, tail = 0, 0.0
+    while n and j < n // 2:
+        nxt = tail + math.comb(n, j) / 2.0 ** n  # P(B <= j)
+        if nxt > alpha:
+            break
+        tail, j = nxt, j + 1
+    if j == 0:
+        return -math.inf, math.inf
+    return float(x[j - 1]), float(x[n - j])
+
+
+@dataclass(frozen=True, eq=False)
+class EffectStatistics:
+    """Per-entry statistics of probe samples (N, A, D): median, spread, confidence interval, count."""
+
+    mu: np.ndarray
+    spread: np.ndarray
+    ci_low: np.ndarray
+    ci_high: np.ndarray
+    n: np.ndarray
+
+
+def effect_statistics(samples: np.ndarray, level: float = CONFIDENCE) -> EffectStatistics:
+    """The table from samples of shape (N, A, D), NaN where a probe is missing or rejected.
+
+    ``mu`` the median (0 where an entry has no sample), ``spread`` the scaled median absolute
+    deviation, ``ci_low``/``ci_high`` the median's interval (:func:`median_interval`), ``n`` the
+    samples per entry.  Both calibrations (a simulated plant, a hand) use it.
+    """
+    samples = np.asarray(samples, dtype=float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns (never kept) become 0 below
+        mu = np.nanmedian(samples, axis=0)
+        spread = MAD_SCALE * np.nanmedian(np.abs(samples - mu[None]), axis=0)
+    lo = np.full(mu.shape, -np.inf)
+    hi = np.full(mu.shape, np.inf)
+    for idx in np.ndindex(mu.shape):
+        lo[idx], hi[idx] = median_interval(samples[(slice(None), *idx)], level)
+    return EffectStatistics(np.where(np.isfinite(mu), mu, 0.0), np.where(np.isfinite(spread), spread, 0.0), lo, hi,
+                            np.sum(np.isfinite(samples), axis=0))
+
+
+def start_walks(cfg: Config, motors0, starts: int, walk: int, seed: int) -> list[list[int]]:
+    """The random walks from ``motors0`` to start states 1..N−1 of a calibration (start 0: none).
+
+    The same walks :func:`calibrate` takes on a plant that keeps its grasp on the way (same
+    ``seed``), so a calibration on a hand starts from the same references.
+    """
+    rng = _walk_rng(seed)
+    incr = cfg.actions.increments
+    m0 = np.asarray(motors0, dtype=float)
+    return [[]] + [_walk(rng, m0, incr, cfg.motors.lower, cfg.motors.upper, walk) for _ in range(starts - 1)]
+
+
+def _walk_rng(seed: int) -> np.random.Generator:
+    """The walks' generator of a calibration seed (the first child of ``SeedSequence(seed)``)."""
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +146,8 @@ class CalibrationResult:
         Wall time of the calibration.
     timeouts : ndarray of int, shape (A,)
         Probes whose settle timed out (plants that report ``settle_timeout``).
+    ci_low, ci_high : ndarray, shape (A, D)
+        The confidence interval of each entry's median (:data:`CONFIDENCE`, :func:`median_interval`).
     """
 
     mu: np.ndarray
@@ -86,6 +162,44 @@ class CalibrationResult:
     starts: int
     seconds: float
     timeouts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    ci_low: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    ci_high: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @classmethod
+    def from_samples(cls, samples, kept, probes, axes, names, starts: int, seconds: float,
+                     **extra) -> "CalibrationResult":
+        """A result from probe samples (N, A, D) with the shared statistics (:func:`effect_statistics`)."""
+        st = effect_statistics(samples)
+        A = st.mu.shape[0]
+        extra.setdefault("margin_effect", np.full(A, np.nan))
+        extra.setdefault("margin_start", np.full(starts, np.nan))
+        extra.setdefault("timeouts", np.zeros(A, dtype=int))
+        return cls(mu=st.mu, spread=st.spread, kept=np.asarray(kept), probes=np.asarray(probes),
+                   samples=np.asarray(samples, dtype=float), axes=tuple(axes), names=tuple(names), starts=starts,
+                   seconds=seconds, ci_low=st.ci_low, ci_high=st.ci_high, **extra)
+
+    def wide(self, moving=None) -> list[tuple[int, int]]:
+        """Entries (action, axis) whose confidence interval is wider than their value.
+
+        ``moving``: a bool per action (default all); the null action's entries are 0 by
+        construction and never warned about.
+        """
+        width = self.ci_high - self.ci_low
+        out = []
+        for a, d in zip(*np.nonzero(~(width <= np.abs(self.mu)))):
+            if moving is None or moving[a]:
+                out.append((int(a), int(d)))
+        return out
+
+    def warning(self, moving=None) -> str | None:
+        """One line naming the entries whose interval is wider than their value (None: there are none)."""
+        wide = self.wide(moving)
+        if not wide:
+            return None
+        items = ", ".join(f"{self.names[a]} {self.axes[d]} {self.mu[a, d]:+.3f} [{self.ci_low[a, d]:+.3f}, "
+                          f"{self.ci_high[a, d]:+.3f}]" for a, d in wide)
+        return (f"warning: {len(wide)} entr{'y has' if len(wide) == 1 else 'ies have'} a {CONFIDENCE:.0%} confidence "
+                f"interval wider than the value (probe more starts): {items}")
 
     def table(self) -> EffectTable:
         """The identified :class:`~postgrasp.problem.EffectTable`."""
@@ -181,8 +295,7 @@ def calibrate(
     incr = cfg.actions.increments
     A, D = cfg.actions.n_actions, cfg.n_axes
     lo, hi = cfg.motors.lower, cfg.motors.upper
-    ss = np.random.SeedSequence(seed)
-    walk_rng, plant_seeds = np.random.default_rng(ss.spawn(1)[0]), ss.spawn(1)[0]
+    walk_rng, plant_seeds = _walk_rng(seed), np.random.SeedSequence(seed).spawn(2)[1]
     samples = np.full((starts, A, D), np.nan)
     dmargin: list[list] = [[None] * A for _ in range(starts)]
     mstart = np.full(starts, np.nan)
@@ -243,9 +356,7 @@ def calibrate(
         if progress is not None:
             progress(n, starts)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns (never kept) become 0 below
-        mu = np.nanmedian(samples, axis=0)
-        spread = MAD_SCALE * np.nanmedian(np.abs(samples - mu[None]), axis=0)
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN margin columns
         K = next((len(v) for row in dmargin for v in row if v is not None), 1)
         dm = np.full((starts, A, K), np.nan)
         for i, row in enumerate(dmargin):
@@ -254,19 +365,6 @@ def calibrate(
                     dm[i, a] = v
         meff = np.nanmedian(dm, axis=0)  # (A, K)
         meff = meff[:, 0] if K == 1 else meff
-    mu = np.where(np.isfinite(mu), mu, 0.0)
-    spread = np.where(np.isfinite(spread), spread, 0.0)
-    return CalibrationResult(
-        mu=mu,
-        spread=spread,
-        kept=kept,
-        probes=probes,
-        samples=samples,
-        margin_effect=meff,
-        margin_start=mstart,
-        axes=tuple(cfg.effects.axes),
-        names=tuple(cfg.actions.names),
-        starts=starts,
-        seconds=time.perf_counter() - t0,
-        timeouts=timeouts,
-    )
+    return CalibrationResult.from_samples(samples, kept, probes, cfg.effects.axes, cfg.actions.names, starts,
+                                          time.perf_counter() - t0, margin_effect=meff, margin_start=mstart,
+                                          timeouts=timeouts)

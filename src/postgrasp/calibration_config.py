@@ -14,12 +14,37 @@ import numpy as np
 from .errors import ConfigError
 from .problem import Config, GraspFloor
 
-__all__ = ["to_config", "margin_sensitivity", "grasp_floor", "margin_model"]
+__all__ = ["to_config", "config_text", "margin_sensitivity", "grasp_floor", "margin_model"]
 
 
 def to_config(res, cfg: Config, name: str | None = None) -> Config:
     """``cfg`` with its effect table replaced by the identified one."""
     return cfg.replace(effects=res.table(), name=name or f"{cfg.name}-calibrated")
+
+
+def config_text(res, new: Config, command: str) -> str:
+    """The calibrated config ``new`` as a planner config file, with the identification in comments.
+
+    The header names the ``command`` that made it; a comment block gives, per entry, the median,
+    spread, confidence interval and the probes kept, and the warning for entries whose interval is
+    wider than their value.  Usable as a config file and as ``[planner] file = ...`` of a hand config.
+    """
+    from .calibration import CONFIDENCE
+    from .calibration_report import interval
+    from .io.config import dump_config
+
+    moving = np.any(new.actions.increments != 0, axis=1)
+    lines = [f"# Effect table calibrated by: {command}",
+             f"# per entry: median ± spread (scaled MAD), {CONFIDENCE:.0%} confidence interval of the median; "
+             "probes kept / attempted"]
+    for a, name in enumerate(res.names):
+        cells = "; ".join(f"{ax} {res.mu[a, d]:+.3f} ± {res.spread[a, d]:.3f} {interval(res, a, d)}"
+                          for d, ax in enumerate(res.axes))
+        lines.append(f"#   {name}: {cells}; kept {int(res.kept[a])}/{int(res.probes[a])}")
+    warn = res.warning(moving)
+    if warn is not None:
+        lines.append(f"# {warn}")
+    return "\n".join(lines) + "\n" + dump_config(new)
 
 
 def margin_sensitivity(res, cfg: Config) -> np.ndarray:

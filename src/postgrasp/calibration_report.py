@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["as_dict", "markdown"]
+__all__ = ["as_dict", "markdown", "interval"]
 
 
 def as_dict(res) -> dict:
@@ -20,6 +20,8 @@ def as_dict(res) -> dict:
         "starts": res.starts,
         "mu": np.round(res.mu, 4).tolist(),
         "spread": np.round(res.spread, 4).tolist(),
+        "ci_low": _jsonable(res.ci_low),
+        "ci_high": _jsonable(res.ci_high),
         "kept": res.kept.tolist(),
         "probes": res.probes.tolist(),
         "timeouts": res.timeouts.tolist(),
@@ -30,7 +32,7 @@ def as_dict(res) -> dict:
 
 def markdown(res, reference: np.ndarray | None = None, reference_name: str = "Table 1") -> str:
     """The table as Markdown, optionally next to a reference table (e.g. the paper's)."""
-    head = ["action"] + [f"{a} (median ± spread)" for a in res.axes]
+    head = ["action"] + [f"{a} (median ± spread)" for a in res.axes] + [f"{a} 95 % CI" for a in res.axes]
     if reference is not None:
         head += [f"{a} ({reference_name})" for a in res.axes]
     head += ["grasp kept"]
@@ -40,6 +42,7 @@ def markdown(res, reference: np.ndarray | None = None, reference_name: str = "Ta
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for a, name in enumerate(res.names):
         row = [name] + [f"{res.mu[a, d]:+.3f} ± {res.spread[a, d]:.3f}" for d in range(len(res.axes))]
+        row += [interval(res, a, d) for d in range(len(res.axes))]
         if reference is not None:
             row += [f"{reference[a, d]:+.1f}" for d in range(len(res.axes))]
         row += [f"{res.kept[a]}/{res.probes[a]}"]
@@ -47,6 +50,12 @@ def markdown(res, reference: np.ndarray | None = None, reference_name: str = "Ta
             row += [f"{res.margin_effect[a]:+.3f}"]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
+
+
+def interval(res, a: int, d: int) -> str:
+    """Entry (a, d)'s confidence interval as text (``—`` for too few samples)."""
+    lo, hi = res.ci_low[a, d], res.ci_high[a, d]
+    return "—" if not (np.isfinite(lo) and np.isfinite(hi)) else f"[{lo:+.3f}, {hi:+.3f}]"
 
 
 def _jsonable(arr: np.ndarray):

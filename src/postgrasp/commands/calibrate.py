@@ -52,8 +52,10 @@ def register(sub, parser_class, formatter_class) -> None:
 
 
 def cmd_calibrate(args) -> int:
+    import numpy as np
+
     from ..calibration import calibrate
-    from ..io.config import dump_config
+    from ..calibration_config import config_text
     from ..plants import make_plant
 
     out = check_output_path("--out", args.out, ".toml")
@@ -95,11 +97,13 @@ def cmd_calibrate(args) -> int:
     lost = int(res.probes.sum() - res.kept.sum())
     print(f"# grasp kept in {int(res.kept.sum())}/{int(res.probes.sum())} probes ({lost} lost); "
           f"settle timeouts {int(res.timeouts.sum())}")
+    warn = res.warning(np.any(cfg.actions.increments != 0, axis=1))
+    if warn is not None:
+        print(f"# {warn}")
     if out is not None:
-        text = dump_config(new)
-        header = (f"# Effect table calibrated by: postgrasp calibrate --plant {cfg.plant.kind} --starts {args.starts} "
-                  f"--walk {args.walk} --seed {args.seed}\n")
-        write_atomic(out, header + text)
+        command = (f"postgrasp calibrate --plant {cfg.plant.kind} --starts {args.starts} --walk {args.walk} "
+                   f"--seed {args.seed}")
+        write_atomic(out, config_text(res, new, command))
         print(f"wrote {out}")
     if js is not None:
         write_atomic(js, json.dumps(res.as_dict(), indent=2) + "\n")

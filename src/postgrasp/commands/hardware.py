@@ -59,7 +59,7 @@ def register(sub, parser_class, formatter_class) -> None:
 
     h = sub.add_parser(
         "hand",
-        help="check a hand before running it: servos, transmission, pose stream (nothing moves)",
+        help="check a hand (servos, transmission, pose stream; nothing moves) or calibrate its effect table",
         description="Check a hand config against the hardware without moving anything.",
         epilog=EXAMPLES_HAND,
         formatter_class=formatter_class,
@@ -70,6 +70,9 @@ def register(sub, parser_class, formatter_class) -> None:
     hc.add_argument("--config", required=True, metavar="FILE", help="the hand config (TOML)")
     hc.add_argument("--listen", type=float, default=1.0, metavar="S", help="seconds to listen for poses (default 1)")
     h.set_defaults(func=cmd_hand)
+    from .hand_calibrate import register as register_calibrate
+
+    register_calibrate(hsub, formatter_class)
 
     lg = sub.add_parser(
         "log",
@@ -140,7 +143,7 @@ def cmd_hand(args) -> int:
     from ..hardware.runtime import make_io
 
     if getattr(args, "hand_action", None) != "check":
-        raise ConfigError("hand", getattr(args, "hand_action", None), "needs an action: check")
+        raise ConfigError("hand", getattr(args, "hand_action", None), "needs an action: check or calibrate")
     if not args.listen > 0:
         raise ConfigError("--listen", args.listen, "must be > 0")
     hand = load_hand_config(args.config)

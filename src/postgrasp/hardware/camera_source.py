@@ -25,7 +25,9 @@ class CameraPoseSource:
 
     Parameters
     ----------
-    frames : iterable of Frame
+    frames : iterable of Frame, or a callable returning one
+        A callable is called by :meth:`open` (a camera opened with the source; its errors are
+        raised there).
     tracker : MarkerTracker
     validator : PoseValidator
     """
@@ -42,6 +44,8 @@ class CameraPoseSource:
         self.processed = 0
 
     def open(self) -> None:
+        if callable(self.frames):
+            self.frames = self.frames()
         self._thread = threading.Thread(target=self._serve, name="pose-camera", daemon=True)
         self._thread.start()
 

@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 BACKENDS = ("dynamixel", "plant")
-POSE_SOURCES = ("udp", "plant")
+POSE_SOURCES = ("udp", "plant", "camera")
 OPERATING_MODES = {"current_position": 5, "position": 3}
 #: Position range of X-series servos in (single-turn) position and current-based position modes.
 SERVO_TICK_RANGE = (0, 4095)
@@ -136,9 +136,12 @@ class PoseSourceSpec:
     """Where poses come from and how they are checked.
 
     ``kind``: ``"udp"`` (JSON datagrams ``{"pose": [...], "stamp": unix_seconds}``
-    on ``host:port``) or ``"plant"`` (the simulated plant, with ``backend = "plant"``).
-    A reading older than ``max_age_ms`` or farther than ``max_jump_deg`` (any axis)
-    from the last accepted one is rejected, as is any non-finite value and any
+    on ``host:port``), ``"plant"`` (the simulated plant, with ``backend = "plant"``) or
+    ``"camera"`` (frames of ``camera``: a camera index, a video file or a folder of images,
+    through the marker tracker with the ``intrinsics`` file, the marker ``layout`` file (empty:
+    the default layout) and the bound ``max_reprojection_px``; paths relative to the hand config;
+    pip extra ``vision``).  A reading older than ``max_age_ms`` or farther than ``max_jump_deg``
+    (any axis) from the last accepted one is rejected, as is any non-finite value and any
     angle beyond ``max_abs_deg``.
     """
 
@@ -148,6 +151,10 @@ class PoseSourceSpec:
     max_age_ms: float = 250.0
     max_jump_deg: float = 10.0
     max_abs_deg: float = 180.0
+    camera: str = "0"
+    intrinsics: str = ""
+    layout: str = ""
+    max_reprojection_px: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -368,6 +375,29 @@ def _servos(raw: Any, cfg: Config) -> tuple[ServoSpec, ...]:
     return tuple(by_name[n] for n in names)
 
 
+def _camera_keys(v: _Section, kind: str, base: Path) -> dict:
+    """The camera keys of ``[pose_source]``, paths resolved against ``base``; the files read (and checked)
+    now, before any port is opened, when ``kind = "camera"``."""
+    out = {"camera": v.string("camera"), "intrinsics": v.string("intrinsics"), "layout": v.string("layout"),
+           "max_reprojection_px": v("max_reprojection_px", positive=True)}
+    for key in ("intrinsics", "layout"):
+        if out[key] and not Path(out[key]).is_absolute():
+            out[key] = str(base / out[key])
+    cam = out["camera"]
+    if cam and not cam.isdigit() and not Path(cam).is_absolute():
+        out["camera"] = str(base / cam)
+    if kind == "camera":
+        if not out["intrinsics"]:
+            raise ConfigError("pose_source.intrinsics", None, 'is required with kind = "camera" (postgrasp camera calibrate)')
+        from ..vision.camera import Intrinsics
+        from ..vision.markers import MarkerLayout
+
+        Intrinsics.load(out["intrinsics"], "pose_source.intrinsics")
+        if out["layout"]:
+            MarkerLayout.load(out["layout"])
+    return out
+
+
 def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path = ".") -> HandConfig:
     """Build a validated :class:`HandConfig` from a parsed TOML document.
 
@@ -420,6 +450,7 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
         max_age_ms=v("max_age_ms", positive=True),
         max_jump_deg=v("max_jump_deg", positive=True),
         max_abs_deg=v("max_abs_deg", positive=True),
+        **_camera_keys(v, kind, base),
     )
     if kind == "plant" and backend != "plant":
         raise ConfigError("pose_source.kind", kind, 'a plant pose source needs motors.backend = "plant"')

@@ -46,9 +46,27 @@ def make_io(hand: HandConfig):
         backend = DynamixelBackend(hand.motors)
     if ps.kind == "plant":
         source = PlantPoseSource(follower, validator)
+    elif ps.kind == "camera":
+        source = _camera_source(hand, validator)
     else:
         source = UdpPoseSource(ps.host, ps.port, validator)
     return backend, source, follower
+
+
+def _camera_source(hand: HandConfig, validator):
+    """``kind = "camera"``: the marker tracker on the configured frames (the camera opens with the source)."""
+    from ..vision.camera import Intrinsics
+    from ..vision.frames import FrameSource
+    from ..vision.markers import DEFAULT_LAYOUT, MarkerLayout
+    from ..vision.tracker import MarkerTracker
+    from .camera_source import CameraPoseSource
+
+    ps = hand.pose_source
+    intr = Intrinsics.load(ps.intrinsics, "pose_source.intrinsics")
+    layout = MarkerLayout.load(ps.layout) if ps.layout else DEFAULT_LAYOUT
+    tracker = MarkerTracker(intr, layout, axes=hand.planner.effects.axes, max_reprojection_px=ps.max_reprojection_px,
+                            max_jump_deg=ps.max_jump_deg)
+    return CameraPoseSource(lambda: FrameSource(ps.camera, "pose_source.camera"), tracker, validator)
 
 
 class Link:

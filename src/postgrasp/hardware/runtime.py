@@ -144,11 +144,16 @@ class Runtime:
         Default: the task's threshold and ``runtime.max_steps``, infeasible plans stop
         the run; ``StopRules(None, n, infeasible=True)`` for a probing run without a
         success rule.
+    moves : ndarray, shape (K, M), optional
+        The increments a scripted policy's action indices stand for (default: the action
+        set's); read at every step, so a policy may rewrite a row (a move toward given
+        references).  Each command is still clamped to one action's increment per motor
+        and to the motor range.
     """
 
     def __init__(self, hand: HandConfig, backend, source, target=None, logger=None, dry_run: bool = False,
                  signals: bool = True, planner: Planner | None = None, on_step=None, policy=None, learner=None,
-                 rules: StopRules | None = None):
+                 rules: StopRules | None = None, moves=None):
         from ..problem import check_pose
 
         self.hand = hand
@@ -168,7 +173,7 @@ class Runtime:
         self.threshold = self.cfg.task.threshold
         self.max_steps = hand.runtime.max_steps if hand.runtime.max_steps is not None else self.cfg.task.max_steps
         incr = self.cfg.actions.increments
-        self.incr = incr
+        self.incr = incr if moves is None else moves
         self.max_step = np.max(np.abs(incr), axis=0)  # one action's increment, per motor
         self.lo, self.hi = self.cfg.motors.lower, self.cfg.motors.upper
         self._stop_request: tuple[str, str] | None = None

@@ -27,7 +27,17 @@ def summary_text(log: RunLog) -> str:
         lines.append(f"stop: {log.stop['reason']}: {log.stop.get('message', '')}")
     else:
         lines.append("stop: none (the log was cut short: the process was killed or crashed)")
+    if log.probes:
+        kept = sum(1 for p in log.probes if p.get("kept"))
+        why: dict[str, int] = {}
+        for p in log.probes:
+            if not p.get("kept"):
+                why[p.get("reason")] = why.get(p.get("reason"), 0) + 1
+        lines.append(f"probes: {len(log.probes)} ({kept} kept; rejected: "
+                     + (", ".join(f"{k} x{n}" for k, n in sorted(why.items())) or "none") + ")")
     try:
+        if log.probes:  # a calibration's steps are probes, not a planned episode
+            raise LogError(f"steps {len(log.observations)} (probing moves)")
         ep, _cfg = log_episode(log)
     except LogError as exc:
         lines.append(str(exc))

@@ -22,7 +22,8 @@ class RunLog:
     ``observations``, ``plans``, ``commands``, ``timings`` are lists of the JSON
     messages in file order (the last message wins for a repeated k);
     ``stop`` is None for a log cut short (killed process), then ``complete`` is False.
-    ``logs`` are the ``foxglove.Log`` messages of ``/postgrasp/log``.
+    ``logs`` are the ``foxglove.Log`` messages of ``/postgrasp/log``, ``probes`` the
+    ``/postgrasp/probe`` messages of a hand calibration.
     """
 
     path: str
@@ -35,6 +36,7 @@ class RunLog:
     stop: dict | None = None
     truncated: bool = False
     logs: list[dict] = field(default_factory=list)
+    probes: list[dict] = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
@@ -56,7 +58,7 @@ def read_log(path) -> RunLog:
     if not p.is_file():
         raise ConfigError("log", str(p), "no such file")
     lists = {"/postgrasp/observation": [], "/postgrasp/plan": [], "/postgrasp/command": [],
-             "/postgrasp/timing": [], "/postgrasp/fault": [], "/postgrasp/log": []}
+             "/postgrasp/timing": [], "/postgrasp/fault": [], "/postgrasp/log": [], "/postgrasp/probe": []}
     meta = None
     stop = None
     truncated = False
@@ -87,7 +89,7 @@ def read_log(path) -> RunLog:
         raise LogError(f"{p}: no /postgrasp/meta message: not a postgrasp log")
     return RunLog(str(p), meta, lists["/postgrasp/observation"], lists["/postgrasp/plan"],
                   lists["/postgrasp/command"], lists["/postgrasp/timing"], lists["/postgrasp/fault"], stop, truncated,
-                  lists["/postgrasp/log"])
+                  lists["/postgrasp/log"], lists["/postgrasp/probe"])
 
 
 def log_steps(log: RunLog) -> list[Step]:

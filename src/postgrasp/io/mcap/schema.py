@@ -10,6 +10,7 @@
 ``/postgrasp/timing``    per step: read, pose_wait, plan, command, sleep, log, step, overhead (ms)
 ``/postgrasp/fault``     when one happens: kind and message
 ``/postgrasp/log``       faults and the stop as ``foxglove.Log`` messages (Foxglove's Log panel)
+``/postgrasp/probe``     hand calibrate, per probe: start, action, poses before/after/restored, kept or why not
 ``/postgrasp/stop``      once: reason, message, metrics, held references, torque on exit
 ======================== ================================================================
 
@@ -122,6 +123,18 @@ TOPICS: dict[str, dict] = {
             "line": {"type": "integer", "minimum": 0},
         },
         "required": ["timestamp", "level", "message", "name", "file", "line"],
+    },
+    "/postgrasp/probe": {
+        "title": "postgrasp.Probe",
+        "description": "hand calibrate: one action probed from one start state",
+        "type": "object",
+        "properties": {
+            "start": {"type": "integer"}, "action": {"type": "integer"}, "k": {"type": "integer"},
+            "before": _NUMS, "after": _NUMS, "restored": _NUMS,
+            "change": {**_NUMS, "description": "after − before, degrees"},
+            "hysteresis": {**_NUMS, "description": "restored − before, degrees"},
+            "kept": {"type": "boolean"}, "reason": {"type": ["string", "null"]}, "detail": {"type": "string"},
+        },
     },
     "/postgrasp/stop": {
         "title": "postgrasp.Stop",
