@@ -166,3 +166,55 @@ try:  # importing ``hang_guard`` into a test module makes it autouse there
     hang_guard = _hang_guard_fixture()
 except ImportError:  # pragma: no cover - standalone use without pytest
     pass
+
+
+class TwinProcess:
+    """``postgrasp twin`` in its own process, for tests: started on a hand config dict, stopped by SIGTERM.
+
+    ``hand_path`` is the hand config pointed at the twin's pty (write it, then run commands on it).
+    """
+
+    def __init__(self, folder, hand: dict, *args: str, timeout: float = 60.0):
+        import json
+        import subprocess
+        import sys
+        import time
+
+        self.folder = folder
+        self.hand = hand
+        src = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
+        env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        self.hand_path = os.path.join(str(folder), "hand.toml")
+        with open(self.hand_path, "w") as fh:
+            fh.write(toml_dumps(hand))
+        self.proc = subprocess.Popen([sys.executable, "-m", "postgrasp", "twin", "--hand", self.hand_path, *args],
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, env=env)
+        line = self.proc.stdout.readline()
+        if not line:
+            err = self.proc.stderr.read()
+            raise RuntimeError(f"the twin did not start: {err}")
+        self.info = json.loads(line)
+        self.port = self.info["port"]
+        hand = {**hand, "motors": {**hand["motors"], "port": self.port}}
+        self.hand = hand
+        with open(self.hand_path, "w") as fh:
+            fh.write(toml_dumps(hand))
+        self.t0 = time.monotonic()
+
+    def stop(self, sig=None) -> int:
+        import signal
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig or signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout=10)
+        except Exception:
+            self.proc.kill()
+            return self.proc.wait()
+
+    def __enter__(self) -> "TwinProcess":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

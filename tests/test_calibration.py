@@ -94,3 +94,48 @@ def test_cli_calibrate_bad_input_exits_2(tmp_path, capsys):
 def test_cli_grasp_floor_needs_a_plant_margin(capsys):
     assert main(["calibrate", "--plant", "table", "--starts", "2", "--grasp-floor", "1.0", "--quiet"]) == 2
     assert "--grasp-floor" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- the shared statistics
+
+
+def test_the_median_interval_is_the_order_statistic_interval_of_the_binomial():
+    """Against an enumeration: the widest-coverage-first j with 1 - 2 P(B <= j-1) >= 95 %, B ~ Bin(n, 1/2)."""
+    import itertools
+    import math
+
+    from postgrasp.calibration import median_interval
+
+    for n in range(1, 26):
+        x = np.arange(1.0, n + 1)
+        # brute force: P(B <= j-1) by enumerating the 2^n sign patterns (n <= 14), else the binomial sum
+        def tail(j):
+            if n <= 14:
+                return sum(sum(p) <= j - 1 for p in itertools.product((0, 1), repeat=n)) / 2 ** n
+            return sum(math.comb(n, i) for i in range(j)) / 2 ** n
+        ok = [j for j in range(1, n // 2 + 1) if tail(j) <= 0.025]
+        lo, hi = median_interval(x)
+        if not ok:
+            assert (lo, hi) == (-np.inf, np.inf), n
+        else:
+            j = max(ok)
+            assert (lo, hi) == (x[j - 1], x[n - j]), n
+    assert median_interval([3.0, np.nan, 1.0, 2.0, 5.0, 4.0, 6.0]) == (1.0, 6.0)  # NaN ignored: n = 6
+
+
+def test_effect_statistics_and_the_wide_interval_warning():
+    from postgrasp.calibration import CalibrationResult
+
+    rng = np.random.default_rng(0)
+    samples = np.stack([np.array([[0.0, 0.0], [1.0, -1.0], [0.05, 2.0]]) + rng.normal(0, 0.1, (3, 2))
+                        for _ in range(10)])
+    samples[:7, 2, 1] = np.nan  # three samples only: no 95 % interval
+    res = CalibrationResult.from_samples(samples, [10, 10, 10], [10, 10, 10], ("tilt", "rotation"), ("z", "a", "b"),
+                                         10, 0.0)
+    np.testing.assert_allclose(res.mu[1], np.median(samples[:, 1], axis=0))
+    assert np.all(res.ci_low[:2] <= res.mu[:2]) and np.all(res.mu[:2] <= res.ci_high[:2])
+    assert res.ci_low[2, 1] == -np.inf
+    wide = res.wide(moving=[False, True, True])
+    assert (2, 0) in wide and (2, 1) in wide and (1, 0) not in wide and all(a != 0 for a, _ in wide)
+    warn = res.warning(moving=[False, True, True])
+    assert warn.startswith("warning: 2 entries have a 95% confidence interval wider than the value") and "b rotation" in warn

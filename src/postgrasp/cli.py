@@ -330,7 +330,8 @@ COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "config": cmd_
 #: reported with the flag (library errors never name flags).
 FLAGS = {"store": "--out", "executor": "--executor", "workers": "--workers", "log": "--log", "csv": "--csv"}
 #: Phrases of library messages that refer to a call parameter, and the flag to say instead.
-PHRASES = {"another folder, or fresh=True": "another --out, or --fresh", "the target argument": "--target"}
+PHRASES = {"another folder, or fresh=True": "another --out, or --fresh", "the target argument": "--target",
+           "another log, or fresh=True": "another --log, or --fresh"}
 
 
 def as_flags(exc: PostgraspError) -> str:

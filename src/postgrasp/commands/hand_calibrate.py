@@ -19,8 +19,9 @@ EXAMPLES = """examples:
   postgrasp hand calibrate --config hand.toml --starts 10 --out table.toml --log calib.mcap   # again: resumes
 
 From the grasp the hand holds, random walks to N start states inside the motor range; every action
-probed once from each start and the start restored; probes whose pose jumped or was lost, whose motion
-did not settle, or whose start did not come back within --restore-tol are rejected and counted. The
+probed once from each start and the start restored (a start whose pose does not come back within
+--restore-tol is established again); probes whose pose jumped or was lost or whose motion did not
+settle are rejected and counted. The
 table (median), its spread, a 95 % confidence interval per entry and the probes kept go to --out, a
 planner config for [planner] file = "table.toml". Every probe goes to --log as it happens: a stopped
 calibration (Ctrl-C, a watchdog, a kill) rerun with the same command resumes from the log without
@@ -44,7 +45,8 @@ def register(hsub, formatter_class) -> None:
     c.add_argument("--log", metavar="MCAP", help="log every step and probe here; rerun to resume from it")
     c.add_argument("--fresh", action="store_true", help="replace --log instead of resuming from it")
     c.add_argument("--restore-tol", type=float, default=1.0, metavar="DEG",
-                   help="largest |restored − before| pose of a kept probe, any axis (default 1)")
+                   help="largest |restored − before| pose, any axis, before the start is established again "
+                   "(default 1)")
     c.add_argument("--dry-run", action="store_true", help="list the probe plan (reads the servos), move nothing")
     c.add_argument("--quiet", action="store_true", help="no line per probe")
     c.set_defaults(func=cmd_hand_calibrate)

@@ -291,6 +291,15 @@ class ServoEmulator:
             s.table[ADDR_TORQUE] = 0
             s._sync_present()
 
+    def place(self, positions: dict[int, int]) -> None:
+        """Put servos at positions (ticks, present and goal), as if moved there by hand."""
+        with self.lock:
+            for sid, t in positions.items():
+                s = self.servos[sid]
+                s._put(ADDR_GOAL_POSITION, 4, t)
+                s.position = float(t)
+                s._sync_present()
+
     def freeze(self, frozen: bool = True) -> None:
         """Hold every servo at its present position (``True``) or let it move on to its goal.
 

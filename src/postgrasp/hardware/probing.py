@@ -10,13 +10,14 @@ watchdogs, servo-error checks, signals and torque policy:
 - to reach start i: back to the grasp, then walk i;
 - probe a: execute a, observe; restore the start's references (the opposite action when the set has
   one, else a clamped move), observe again: the probe's change is ``after − before``, its hysteresis
-  ``restored − before``;
+  ``restored − before``; a restored pose farther than ``restore_tol`` from the pose before (on any
+  axis) is counted, and the start is established again (back to the grasp, walk i) before the next
+  probe, so that every probe starts from the start state its walk reaches;
 - at the end, back to the grasp.
 
 A probe is rejected, counted and logged with its reason when a pose reading was rejected while it
-ran (``pose_jump``, ``pose_marker_missing``, ... : the pose jumped or was lost), the motion did not
-settle or a command was clamped or lost (``settle_timeout``, ``clamped``, ``goal_lost``), or the
-restored pose is farther than ``restore_tol`` from the pose before it (``not_restored``).  Every probe
+ran (``pose_jump``, ``pose_marker_missing``, ... : the pose jumped or was lost), or the motion did
+not settle or a command was clamped or lost (``settle_timeout``, ``clamped``, ``goal_lost``).  Every probe
 is a ``/postgrasp/probe`` message of the MCAP log, flushed at once; :func:`logged_probes` reads them
 back, so a rerun skips what the log holds.
 """
@@ -29,11 +30,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..calibration import CalibrationResult, start_walks
-from ..errors import ConfigError
+from ..errors import InputError
 from ..loop import Stop
 
 __all__ = ["ProbePlan", "ProbePolicy", "ProbeRecord", "HandCalibration", "check_log", "logged_probes", "log_home", "REJECT_FAULTS"]
 
+_AGAIN = "another log, or fresh=True to replace it"
 #: Faults during a probe that reject it (besides every ``pose_*`` rejection).
 REJECT_FAULTS = ("settle_timeout", "clamped", "goal_lost")
 
@@ -88,7 +90,9 @@ class ProbePlan:
 
 @dataclass
 class ProbeRecord:
-    """One probe: action ``action`` from start ``start``, observed at steps ``k`` (before) .. restored."""
+    """One probe: action ``action`` from start ``start``, observed at step ``k`` (before), then after and
+    restored; ``reason`` why it was rejected (None: kept); ``missed``: the restored pose was farther than
+    the restore tolerance from the pose before (the start was established again)."""
 
     start: int
     action: int
@@ -98,6 +102,7 @@ class ProbeRecord:
     restored: np.ndarray
     reason: str | None = None
     detail: str = ""
+    missed: bool = False
 
     @property
     def kept(self) -> bool:
@@ -109,7 +114,7 @@ class ProbeRecord:
         return {"start": self.start, "action": self.action, "k": self.k, "before": num_list(self.before),
                 "after": num_list(self.after), "restored": num_list(self.restored),
                 "change": num_list(self.after - self.before), "hysteresis": num_list(self.restored - self.before),
-                "kept": self.kept, "reason": self.reason, "detail": self.detail}
+                "kept": self.kept, "reason": self.reason, "detail": self.detail, "restore_missed": self.missed}
 
     @classmethod
     def from_message(cls, m: dict) -> "ProbeRecord":
@@ -117,7 +122,7 @@ class ProbeRecord:
             return np.array([np.nan if x is None else x for x in v], dtype=float)
 
         return cls(int(m["start"]), int(m["action"]), int(m["k"]), arr(m["before"]), arr(m["after"]),
-                   arr(m["restored"]), m.get("reason"), m.get("detail", ""))
+                   arr(m["restored"]), m.get("reason"), m.get("detail", ""), bool(m.get("restore_missed")))
 
 
 def check_log(log, cfg, starts: int, walk: int, seed: int) -> None:
@@ -125,7 +130,7 @@ def check_log(log, cfg, starts: int, walk: int, seed: int) -> None:
 
     Raises
     ------
-    ConfigError
+    InputError
         The log is not a hand calibration, or one with another plan or planner config.
     """
     from ..io.config import config_to_dict
@@ -133,16 +138,16 @@ def check_log(log, cfg, starts: int, walk: int, seed: int) -> None:
 
     meta = log.meta
     if meta.get("source") != "hand calibrate":
-        raise ConfigError("--log", log.path, f"is a log of {meta.get('source')!r}, not of hand calibrate "
-                          "(another --log, or --fresh to replace it)")
+        raise InputError("log", log.path, f"is a log of {meta.get('source')!r}, not of hand calibrate "
+                         f"({_AGAIN})")
     mine = {"starts": starts, "walk": walk, "seed": seed}
     theirs = meta.get("calibration") or {}
     for key in ("starts", "walk", "seed"):
         if theirs.get(key) != mine[key]:
-            raise ConfigError("--log", log.path, f"holds a calibration with {key} = {theirs.get(key)!r}, not "
-                              f"{mine[key]!r} (the same command resumes; another --log, or --fresh)")
+            raise InputError("log", log.path, f"holds a calibration with {key} = {theirs.get(key)!r}, not "
+                             f"{mine[key]!r} (the same settings resume; {_AGAIN})")
     if meta.get("config") != plain(config_to_dict(cfg)):
-        raise ConfigError("--log", log.path, "holds a calibration of another planner config (another --log, or --fresh)")
+        raise InputError("log", log.path, f"holds a calibration of another planner config ({_AGAIN})")
 
 
 def logged_probes(log, plan: ProbePlan) -> list[ProbeRecord]:
@@ -175,7 +180,7 @@ class ProbePolicy:
         ``begin(policy) -> probes already done`` at the first decision, once :attr:`plan` is known
         (open the log there: set :attr:`logger`); those probes are not probed again.
     restore_tol : float
-        Largest |restored − before| (degrees, any axis) of a kept probe.
+        Largest |restored − before| (degrees, any axis) before the start is established again.
     faults : list
         The runtime's fault list ``(k, kind, message)`` (read to reject probes).
     on_probe : callable, optional
@@ -264,12 +269,16 @@ class ProbePolicy:
             for a in plan.walks[i]:
                 obs = yield a
             start = obs.refs.copy()
-            for a in todo:
+            for n, a in enumerate(todo):
                 before = obs
                 obs = yield a
                 after = obs
                 obs = yield from self._goto(obs, start)
-                self._record(i, a, before, after, obs)
+                rec = self._record(i, a, before, after, obs)
+                if rec.missed and n + 1 < len(todo):  # the start did not come back: establish it again
+                    obs = yield from self._goto(obs, plan.home)
+                    for w in plan.walks[i]:
+                        obs = yield w
         yield from self._goto(obs, plan.home)
 
     def _goto(self, obs, goal):
@@ -298,18 +307,13 @@ class ProbePolicy:
         self.moves[self.A] = np.clip(delta, -self.max_step, self.max_step)
         return self.A
 
-    def _record(self, i: int, a: int, before, after, restored) -> None:
+    def _record(self, i: int, a: int, before, after, restored) -> "ProbeRecord":
         rec = ProbeRecord(i, a, before.k, before.pose.copy(), after.pose.copy(), restored.pose.copy())
         bad = [(kind, msg) for k, kind, msg in self.faults
                if before.k <= k < restored.k and (kind.startswith("pose_") or kind in REJECT_FAULTS)]
         if bad:
             rec.reason, rec.detail = bad[0][0], bad[0][1]
-        else:
-            miss = float(np.max(np.abs(rec.restored - rec.before)))
-            if miss > self.restore_tol:
-                rec.reason = "not_restored"
-                rec.detail = (f"restored pose {_fmt(rec.restored)} is {miss:.2f}° from the pose before "
-                              f"{_fmt(rec.before)} (restore tolerance {self.restore_tol:g}°)")
+        rec.missed = float(np.max(np.abs(rec.restored - rec.before))) > self.restore_tol
         self.records.append(rec)
         self.new.append(rec)
         self.done.add((i, a))
@@ -318,6 +322,7 @@ class ProbePolicy:
             self.logger.flush()
         if self.on_probe is not None:
             self.on_probe(rec)
+        return rec
 
 
 class HandCalibration:
@@ -342,6 +347,7 @@ class HandCalibration:
         kept = np.zeros(A, dtype=int)
         probes = np.zeros(A, dtype=int)
         self.rejected: dict[str, int] = {}
+        self.missed = sum(r.missed for r in records)
         for r in records:
             probes[r.action] += 1
             if r.kept:
@@ -363,7 +369,8 @@ class HandCalibration:
         res = self.result
         rej = ", ".join(f"{k} x{v}" for k, v in sorted(self.rejected.items())) or "none"
         worst = np.unravel_index(int(np.argmax(self.hysteresis)), self.hysteresis.shape)
-        return (f"# probes kept {int(res.kept.sum())}/{int(res.probes.sum())}; rejected: {rej}\n"
+        return (f"# probes kept {int(res.kept.sum())}/{int(res.probes.sum())}; rejected: {rej}; restored beyond the "
+                f"tolerance (start established again): {self.missed}\n"
                 f"# hysteresis |restored − before|: median over probes and axes {float(np.median(self.hysteresis)):.3f}°, "
                 f"largest median {res.names[worst[0]]} {res.axes[worst[1]]} {self.hysteresis[worst]:.3f}°, "
                 f"max {self.hysteresis_max:.3f}°\n")

@@ -134,6 +134,7 @@ TOPICS: dict[str, dict] = {
             "change": {**_NUMS, "description": "after − before, degrees"},
             "hysteresis": {**_NUMS, "description": "restored − before, degrees"},
             "kept": {"type": "boolean"}, "reason": {"type": ["string", "null"]}, "detail": {"type": "string"},
+            "restore_missed": {"type": "boolean", "description": "restored beyond the tolerance: start walked again"},
         },
     },
     "/postgrasp/stop": {

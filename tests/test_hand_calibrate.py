@@ -1,0 +1,187 @@
+"""``postgrasp hand calibrate`` on a twin (a real ``postgrasp twin`` subprocess over a pty, real UDP).
+
+The bars: on the table twin whose true table differs from the config's (noise 0.1°), 10 starts recover
+every entry within 0.15°, and ``run`` with the result converges on every target tried; a calibration
+stopped mid-way and rerun resumes from its log and probes nothing twice.  Also: the dry run moves
+nothing, bad input is one line and exit 2 with nothing moved and nothing written.
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dynamixel_sdk")
+pytest.importorskip("mcap")
+
+from servo_emulator import (  # noqa: E402
+    Rig,
+    ServoEmulator,
+    TwinProcess,
+    example_hand_dict,
+    free_udp_port,
+    hang_guard,  # noqa: F401 (autouse)
+    start_positions,
+    toml_dumps,
+)
+
+from postgrasp.cli import main  # noqa: E402
+from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
+from postgrasp.io.config import load_config  # noqa: E402
+from postgrasp.io.mcap import read_log  # noqa: E402
+from postgrasp.plants import TablePlant  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TRUTH = ROOT / "examples" / "twin-table-truth.toml"
+
+
+def cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "postgrasp", *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def twin(tmp_path):
+    """The table twin with its own true table, on the example hand."""
+    with TwinProcess(tmp_path, example_hand_dict("/dev/null", free_udp_port()), "--config", str(TRUTH)) as t:
+        yield t
+
+
+def test_ten_starts_recover_the_true_table_and_run_converges_with_it(tmp_path, twin):
+    out, log = tmp_path / "table.toml", tmp_path / "calib.mcap"
+    r = cli("hand", "calibrate", "--config", twin.hand_path, "--starts", "10", "--out", str(out), "--log", str(log),
+            "--quiet")
+    assert r.returncode == 0, r.stderr
+    truth = np.array(load_config(TRUTH).plant.options["effects"])
+    cfg = load_config(out)
+    err = np.abs(cfg.effects.mu - truth)
+    assert err.max() <= 0.15, (err.max(), np.round(cfg.effects.mu, 3).tolist())
+    assert not np.allclose(load_config(TRUTH).effects.mu, truth)  # the config's table is not the truth
+    text = out.read_text()
+    assert "95% confidence interval" in text and "kept 10/10" in text
+    assert re.search(r"# probes kept 1[01]\d/110; rejected: ", r.stdout)
+    lg = read_log(log)
+    assert lg.complete and len(lg.probes) == 110 and lg.meta["calibration"]["starts"] == 10
+    # run with the calibrated table: [planner] file = "table.toml"
+    hand = dict(twin.hand, planner={"file": str(out)})
+    path = tmp_path / "hand-calibrated.toml"
+    path.write_text(toml_dumps(hand))
+    for target in (["15", "-8"], ["-10", "8"], ["10", "5"]):
+        r = cli("run", "--config", str(path), "--target", *target, "--quiet")
+        assert r.returncode == 0 and "success" in r.stdout, (target, r.stdout, r.stderr)
+
+
+def _wait_probes(log: Path, n: int, proc, timeout: float = 60.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and proc.poll() is None:
+        if log.exists():
+            try:
+                if len(read_log(log).probes) >= n:
+                    return
+            except Exception:
+                pass
+        time.sleep(0.2)
+    raise AssertionError(f"no {n} probes in {log}")
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGKILL, -9)])
+def test_stopped_mid_way_it_resumes_and_probes_nothing_twice(tmp_path, twin, sig, code):
+    out, log = tmp_path / "table.toml", tmp_path / "calib.mcap"
+    args = ["hand", "calibrate", "--config", twin.hand_path, "--starts", "4", "--out", str(out), "--log", str(log),
+            "--quiet"]
+    p = subprocess.Popen([sys.executable, "-m", "postgrasp", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    _wait_probes(log, 12, p)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == code, err
+    assert not out.exists()  # nothing half-written
+    held = len(read_log(log).probes)
+    assert 12 <= held < 44
+    if sig == signal.SIGINT:
+        assert f"{held} of 44 probes in {log}: rerun the same command to resume" in err
+    r = cli(*args)
+    assert r.returncode == 0, r.stderr
+    assert f"# {44 - held} probes now, {held} from the log" in r.stdout
+    keys = [(m["start"], m["action"]) for m in read_log(log).probes]
+    assert len(keys) == 44 and len(set(keys)) == 44  # every probe once
+    assert load_config(out).effects.mu.shape == (11, 2)
+
+
+# ----------------------------------------------------------------------------- in-process bus: nothing moves
+
+
+@pytest.fixture
+def bench(tmp_path):
+    """An emulator and a synchronous rig in this process (its goal and torque logs are visible)."""
+    udp = free_udp_port()
+    emu = ServoEmulator([1, 2, 3, 4, 5])
+    data = example_hand_dict(emu.port, udp)
+    hand = hand_config_from_dict(data)
+    emu.place(start_positions(hand))
+    emu.start()
+    rig = Rig(hand, emu, TablePlant(hand.planner, seed=1), udp).start()
+    path = tmp_path / "hand.toml"
+    path.write_text(toml_dumps(data))
+    yield emu, path, data, udp
+    rig.stop()
+    emu.stop()
+
+
+def test_dry_run_lists_the_plan_and_moves_nothing(bench, capsys):
+    emu, path, _, _ = bench
+    assert main(["hand", "calibrate", "--config", str(path), "--starts", "3", "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "3 start states (walks of 4, seed 0) from the grasp [45, 45, 45, 45, 45]°; 33 probes" in text
+    assert "start   0: walk (the grasp)" in text and "probe a0 a1 a2 a3 a4 a5 a6 a7 a8 a9 a10" in text
+    assert emu.goal_log == [] and emu.torque_log == []
+
+
+def test_bad_input_is_one_line_exit_2_nothing_moves_nothing_written(bench, tmp_path, capsys):
+    emu, path, data, udp = bench
+    out, log = tmp_path / "t.toml", tmp_path / "c.mcap"
+    base = ["hand", "calibrate", "--config", str(path), "--out", str(out)]
+
+    def refused(args, needle):
+        capsys.readouterr()
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+        assert emu.goal_log == [] and emu.torque_log == [] and not out.exists()
+
+    refused(base + ["--starts", "0"], "--starts = 0: must be >= 1")
+    refused(["hand", "calibrate", "--config", str(path)], "--out")
+    refused(base + ["--restore-tol", "0"], "--restore-tol")
+    # the planner's motor range outside what the servos allow (the "target range outside the motors")
+    from postgrasp.io.config import dump_config
+    from postgrasp.presets import preset
+
+    (tmp_path / "wide.toml").write_text(dump_config(preset("paper-2d")).replace("upper = 90.0", "upper = 120.0"))
+    bad = dict(data, planner={"file": str(tmp_path / "wide.toml")})
+    p2 = tmp_path / "bad.toml"
+    p2.write_text(toml_dumps(bad))
+    rx = emu.counts["rx"]
+    refused(["hand", "calibrate", "--config", str(p2), "--out", str(out)], "planner.motors.upper = 120.0")
+    assert emu.counts["rx"] == rx  # not one byte to the bus
+    # a log of something else is refused and left as it was
+    log.write_bytes(b"")
+    refused(base + ["--log", str(log)], "c.mcap")
+    assert log.read_bytes() == b""
+    # the pose port is taken: found before the bus is touched, and no log is written
+    import socket
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", udp))
+    try:
+        log.unlink()
+        rx = emu.counts["rx"]
+        refused(base + ["--log", str(log)], f"pose_source.port = {udp}: cannot listen")
+        assert emu.counts["rx"] == rx and not log.exists()
+    finally:
+        taken.close()
