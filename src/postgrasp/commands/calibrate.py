@@ -50,8 +50,10 @@ def register(sub, parser_class, formatter_class) -> None:
 
 
 def cmd_calibrate(args) -> int:
+    import numpy as np
+
     from ..calibration import calibrate
-    from ..io.config import dump_config
+    from ..calibration_config import config_text
     from ..plants import make_plant
 
     outputs = Outputs()
@@ -94,12 +96,14 @@ def cmd_calibrate(args) -> int:
     lost = int(res.probes.sum() - res.kept.sum())
     print(f"# grasp kept in {int(res.kept.sum())}/{int(res.probes.sum())} probes ({lost} lost); "
           f"settle timeouts {int(res.timeouts.sum())}")
+    warn = res.warning(np.any(cfg.actions.increments != 0, axis=1))
+    if warn is not None:
+        print(f"# {warn}")
     if out is not None:
         from .. import __version__
 
-        header = (f"# Effect table calibrated by postgrasp {__version__} on the {cfg.plant.kind} plant:\n"
-                  f"#   {command_line(args)}\n")
-        outputs.add(out, header + dump_config(new))
+        outputs.add(out, config_text(res, new, f"postgrasp {__version__} on the {cfg.plant.kind} plant: "
+                                                f"{command_line(args)}"))
     if js is not None:
         outputs.add(js, json.dumps({**res.as_dict(), "provenance": provenance(args, cfg)}, indent=2) + "\n")
     for path in outputs.commit():
