@@ -110,7 +110,7 @@ def start_walks(cfg: Config, motors0, starts: int, walk: int, seed: int) -> list
     rng = _walk_rng(seed)
     incr = cfg.actions.increments
     m0 = np.asarray(motors0, dtype=float)
-    return [[]] + [_walk(rng, m0, incr, cfg.motors.lower, cfg.motors.upper, walk) for _ in range(starts - 1)]
+    return [[]] + [_walk(rng, m0, incr, cfg.motors, walk) for _ in range(starts - 1)]
 
 
 def _walk_rng(seed: int) -> np.random.Generator:

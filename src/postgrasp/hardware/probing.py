@@ -54,15 +54,13 @@ class ProbePlan:
     """
 
     def __init__(self, cfg, home, starts: int, walk: int, seed: int):
-        from ..calibration import _feasible
-
         self.cfg = cfg
         self.home = np.asarray(home, dtype=float)
         self.starts, self.walk, self.seed = int(starts), int(walk), int(seed)
         incr = cfg.actions.increments
         self.walks = start_walks(cfg, self.home, starts, walk, seed)
         self.refs = [self.home + incr[w].sum(axis=0) if w else self.home.copy() for w in self.walks]
-        self.actions = [[int(a) for a in np.flatnonzero(_feasible(r, incr, cfg.motors.lower, cfg.motors.upper))]
+        self.actions = [[int(a) for a in np.flatnonzero(cfg.motors.contains(r[None, :] + incr))]
                         for r in self.refs]
 
     @property
@@ -211,7 +209,7 @@ class ProbePolicy:
         self.A = self.incr.shape[0]
         self.moves = np.vstack([self.incr, np.zeros((1, self.incr.shape[1]))])
         self.max_step = np.max(np.abs(self.incr), axis=0)
-        self.lo, self.hi = cfg.motors.lower, cfg.motors.upper
+        self.motors = cfg.motors
         self.tol = 0.25 * cfg.actions.step
         self.restore_tol = float(restore_tol)
         self.records: list[ProbeRecord] = []
@@ -298,7 +296,7 @@ class ProbePolicy:
         if exact.size:
             return int(exact[0])
         nxt = refs[None, :] + self.incr
-        inside = np.all((nxt >= self.lo - 1e-9) & (nxt <= self.hi + 1e-9), axis=1) & moving
+        inside = self.motors.contains(nxt) & moving
         dist = np.linalg.norm(goal[None, :] - nxt, axis=1)
         dist[~inside] = np.inf
         a = int(np.argmin(dist))
