@@ -6,6 +6,8 @@ of the naive loop's median to each method's median.
 
     python benchmarks/bench_planner.py                     # H = 1..10, every method, naive baseline at H <= 3
     python benchmarks/bench_planner.py --horizons 3 --json out.json
+    python benchmarks/bench_planner.py --random-states --anytime 20 --horizons 6 10 --states 120
+        # the anytime table: every state with deadline_ms = 20 and without, finished / flagged / gap
 
 Against a previous revision of the code (no slowdown): ``benchmarks/compare.py --baseline-ref REV``.
 """
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -87,10 +90,14 @@ def main(argv=None):
     ap.add_argument("--max-seconds", type=float, default=20.0, help="skip a method/horizon whose first call takes longer")
     ap.add_argument("--random-states", action="store_true",
                     help="time uniformly drawn hard states instead of closed-loop ones")
+    ap.add_argument("--anytime", type=float, metavar="MS",
+                    help="instead: time the auto planner on every state without and with deadline_ms = MS")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
 
     states = random_states(args.states) if args.random_states else episode_states(args.states)
+    if args.anytime is not None:
+        return anytime(args, states)
     rows = []
     for H in args.horizons:
         cfg = pg.paper_config("2d", horizon=H)
@@ -145,6 +152,72 @@ def main(argv=None):
         peak = f"{r['peak_mb']:.2f}" if r["peak_mb"] is not None else "–"
         n = f"{r['n']}" + (f" (+{r['refused']} refused: frontier limit)" if r.get("refused") else "")
         print(f"| {r['H']} | {r['method']} | {r['median_us']:.0f} | {r['p99_us']:.0f} | {ratio} | {peak} | {n} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+
+
+def anytime(args, states) -> None:
+    """Per horizon: the exact decision (no deadline) and the decision with ``deadline_ms``, on every state."""
+    ms = args.anytime
+    rows = []
+    for H in args.horizons:
+        planner = pg.Planner(pg.paper_config("2d", horizon=H))
+        for st in states[:3]:
+            planner.plan(*st)
+        exact_t, exact_cpu, exact = [], [], []
+        for st in states:  # the exact answer, every state to the end (best of 3 where fast)
+            best = cpu = float("inf")
+            for _ in range(3):
+                t0, c0 = time.perf_counter(), time.process_time()
+                plan = planner.plan(*st)
+                dt = time.perf_counter() - t0
+                best, cpu = min(best, dt), min(cpu, time.process_time() - c0)
+                if dt > 0.01:
+                    break
+            exact_t.append(best)
+            exact_cpu.append(cpu)
+            exact.append(plan)
+        timed, over, gaps, missed = [], [], [], 0
+        for st, ref in zip(states, exact):
+            t0 = time.perf_counter()
+            plan = planner.plan(*st, deadline_ms=ms)
+            dt = time.perf_counter() - t0
+            timed.append(dt)
+            if plan.optimal:
+                assert plan.actions == ref.actions and plan.cost == ref.cost, "a finished plan differs from the exact one"
+            else:
+                missed += 1
+                assert plan.cost >= ref.cost - 1e-9 * max(1.0, ref.cost) and plan.cost - plan.gap <= ref.cost + 1e-6
+                over.append(dt * 1e3 - ms)
+                gaps.append(plan.gap / max(plan.cost, 1e-12))
+        e, t, cpu = np.array(exact_t) * 1e3, np.array(timed) * 1e3, np.array(exact_cpu) * 1e3
+        rows.append(dict(H=H, method=planner.search.name, states=len(states), exact_p50_ms=float(np.median(e)),
+                         exact_p99_ms=float(np.percentile(e, 99)), exact_max_ms=float(e.max()),
+                         exact_cpu_p50_ms=float(np.median(cpu)), exact_cpu_p99_ms=float(np.percentile(cpu, 99)),
+                         exact_within_ms=float(np.mean(e <= ms)), deadline_ms=ms, p50_ms=float(np.median(t)),
+                         p99_ms=float(np.percentile(t, 99)), max_ms=float(t.max()),
+                         optimal=float(1 - missed / len(states)), flagged=missed,
+                         max_overrun_ms=max(over) if over else None, max_rel_gap=max(gaps) if gaps else None))
+        sys.stderr.write(f"H = {H} done\n")
+    kind = "uniformly drawn hard states" if args.random_states else "states from closed-loop episodes"
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"# anytime decisions, paper 2-D task, {kind}, search auto, deadline {ms:g} ms "
+          f"({platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average {load:.1f} at the end, "
+          f"numpy {np.__version__})\n")
+    print("Exact: every state searched to the end (wall time, and CPU time of this process: what the search "
+          "costs without the waits for a busy core).  With deadline: the same states with `deadline_ms`; "
+          "a finished plan is checked equal to the exact one, a flagged one to bracket the exact cost.\n")
+    print("| H | method | states | exact p50 (ms) | exact p99 (ms) | exact max (ms) | exact CPU p50 / p99 (ms) "
+          "| exact within deadline | with deadline: p50 (ms) | p99 (ms) | max (ms) | proven optimal | flagged "
+          "| max overrun (ms) | max gap / cost |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        over = "–" if r["max_overrun_ms"] is None else f"{r['max_overrun_ms']:.2f}"
+        gap = "–" if r["max_rel_gap"] is None else f"{r['max_rel_gap']:.2%}"
+        print(f"| {r['H']} | {r['method']} | {r['states']} | {r['exact_p50_ms']:.2f} | {r['exact_p99_ms']:.2f} "
+              f"| {r['exact_max_ms']:.1f} | {r['exact_cpu_p50_ms']:.2f} / {r['exact_cpu_p99_ms']:.2f} "
+              f"| {r['exact_within_ms']:.1%} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} "
+              f"| {r['max_ms']:.2f} | {r['optimal']:.1%} | {r['flagged']} | {over} | {gap} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
 

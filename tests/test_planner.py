@@ -153,3 +153,46 @@ def test_no_planned_command_leaves_the_motor_range(problem):
     assert np.all(nxt >= lo) and np.all(nxt <= hi)
     ref = brute_plan(cfg, pose, motors.tolist(), target, None)
     assert plan.actions == ref[0]
+
+
+def test_deadline_and_warm_start_in_the_planner(monkeypatch):
+    cfg = pg.paper_config("2d", horizon=8)
+    planner = pg.Planner(cfg)
+    hard = ([0.0, 0.0], [45.0] * 5, [0.3, -0.2], 1)
+    exact = planner.plan(*hard)
+    assert exact.optimal and exact.gap == 0.0
+    # finished in time: exactly the answer without a deadline, whatever the warm start
+    for warm in (None, exact.actions[1:], (10,) * 8, ()):
+        got = planner.plan(*hard, deadline_ms=10_000, warm=warm)
+        assert (got.actions, got.cost, got.optimal, got.gap) == (exact.actions, exact.cost, True, 0.0)
+    # a deadline too short for even the greedy sequence: DeadlineError
+    with pytest.raises(pg.DeadlineError):
+        planner.plan(*hard, deadline_ms=1e-6)
+    # a deadline passing just after the greedy sequence: an answer anyway, flagged, bounded
+    incumbent = planner.model.incumbent
+    monkeypatch.setattr(planner.model, "incumbent", lambda *a, **k: incumbent(*a[:6]))
+    late = planner.plan(*hard, deadline_ms=1e-6)
+    assert not late.optimal and late.gap > 0 and len(late.actions) == 8
+    assert late.cost >= exact.cost and late.cost - late.gap <= exact.cost + 1e-9
+    assert late.cost == pytest.approx(sum(late.terms.values()))
+    # the batch: one deadline for all; finished plans equal the single ones
+    plans = planner.plan_batch([[0, 0], [1, 1]], [[45] * 5] * 2, [[0.3, -0.2], [10, 5]], [1, None],
+                               deadline_ms=10_000, warm=[exact.actions[1:], None])
+    assert plans[0].actions == exact.actions and plans[1].actions == planner.plan([1, 1], [45] * 5, [10, 5]).actions
+    assert all(p.optimal for p in plans)
+    assert not any(p.optimal for p in planner.plan_batch([[0, 0]] * 2, [[45] * 5] * 2, [[0.3, -0.2]] * 2, [1, 1],
+                                                          deadline_ms=1e-6))
+
+
+@pytest.mark.parametrize("bad", [0, -5, float("nan"), "20", True])
+def test_a_bad_deadline_is_a_config_error(bad):
+    with pytest.raises(pg.ConfigError) as err:
+        pg.Planner(pg.paper_config("2d")).plan([0, 0], [45] * 5, [10, 5], deadline_ms=bad)
+    assert err.value.field == "deadline_ms"
+
+
+@pytest.mark.parametrize("bad", [[11], [0, -1], "ab", 3, [1.5]])
+def test_a_bad_warm_start_is_a_config_error(bad):
+    with pytest.raises(pg.ConfigError) as err:
+        pg.Planner(pg.paper_config("2d")).plan([0, 0], [45] * 5, [10, 5], warm=bad)
+    assert err.value.field == "warm"

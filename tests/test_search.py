@@ -8,9 +8,15 @@ from postgrasp.search import make_search
 from postgrasp.search.base import Model
 from postgrasp.search.dp import action_codes
 from postgrasp.search.exhaustive import Exhaustive, LevelExhaustive
+from postgrasp.search.hybrid import Hybrid
 from postgrasp.search.registry import choose
 
-METHODS = ("branch_and_bound", "dp")
+METHODS = ("branch_and_bound", "dp", "depth_first", "hybrid")
+
+
+def every_method(model):
+    """Every registered method, plus the hybrid search handing over to depth-first at once and after a level."""
+    return [make_search(model, name) for name in METHODS] + [Hybrid(model, switch_at=0), Hybrid(model, switch_at=3)]
 N_STATES = 500
 
 
@@ -57,7 +63,7 @@ def user_config(rng, opposites: bool, A: int = 7, M: int = 3, D: int = 2):
 def check_all_methods(cfg, H, states):
     model = Model(cfg, horizon=H)
     ref = Exhaustive(model)
-    others = [make_search(model, name) for name in METHODS]
+    others = every_method(model)
     for pose, motors, target, previous in states:
         try:
             want = ref.solve(pose, motors, target, previous)
@@ -124,9 +130,13 @@ def episode_states(H, n):
 def test_long_horizons_methods_agree_on_closed_loop_states(H):
     model = Model(pg.paper_config("2d"), horizon=H)
     bnb, dp = make_search(model, "branch_and_bound"), make_search(model, "dp")
+    others = [make_search(model, "depth_first"), make_search(model, "hybrid"), Hybrid(model, switch_at=0)]
     for st in episode_states(H, 60):
         a, b = bnb.solve(*st), dp.solve(*st)
         assert a.sequence == b.sequence and a.cost == pytest.approx(b.cost, rel=1e-9)
+        for method in others:
+            c = method.solve(*st)
+            assert c.sequence == b.sequence and c.cost == b.cost and c.optimal and c.gap == 0.0
 
 
 def test_dp_codes_merge_exact_opposites():
@@ -141,7 +151,7 @@ def test_dp_codes_merge_exact_opposites():
 def test_auto_and_errors():
     cfg = pg.paper_config("2d")
     assert choose(Model(cfg, horizon=3)) is Exhaustive
-    assert pg.Planner(cfg, horizon=8).search.name == "dp"
+    assert pg.Planner(cfg, horizon=8).search.name == "hybrid"
     with pytest.raises(pg.SearchError, match="exhaustive search at H = 7"):
         pg.Planner(cfg, search="exhaustive", horizon=7)
     with pytest.raises(pg.ConfigError) as err:
@@ -172,7 +182,8 @@ def test_state_dependent_effects_are_planned_exactly(H):
     cfg = state_dependent_config(rng, H)
     model = Model(cfg)
     assert not model.constant_table
-    searches = [make_search(model, "exhaustive"), make_search(model, "branch_and_bound"), make_search(model, "auto")]
+    searches = [make_search(model, "exhaustive"), make_search(model, "branch_and_bound"), make_search(model, "auto"),
+                make_search(model, "depth_first"), Hybrid(model, switch_at=0), Hybrid(model, switch_at=3)]
     assert searches[0].name == "exhaustive" and isinstance(searches[0], LevelExhaustive)
     for st in random_states(cfg, 60 if H < 3 else 25, rng):
         ref = brute_plan(cfg, st[0].tolist(), st[1].tolist(), st[2].tolist(), st[3])
@@ -233,7 +244,7 @@ def test_predictive_margin_all_methods_equal_brute_force(H, K):
     rng = np.random.default_rng(10 * H + K)
     cfg = margin_config(rng, H, K)
     model = Model(cfg)
-    methods = [make_search(model, name) for name in ("exhaustive", "branch_and_bound", "dp")]
+    methods = [make_search(model, "exhaustive")] + every_method(model)
     n = {1: 60, 2: 60, 3: 30, 4: 8}[H]
     for st in random_states(cfg, n, rng):
         g = rng.uniform(-0.5, 1.5, K)
@@ -417,7 +428,7 @@ def brute_with_terms(cfg, extra, pose, motors, target, previous, margin=None):
 
 def check_against_brute(cfg, extra, states, margins=None):
     model = Model(cfg, terms=build_terms(cfg) + tuple(extra))
-    methods = [Exhaustive(model), LevelExhaustive(model)] + [make_search(model, n) for n in METHODS]
+    methods = [Exhaustive(model), LevelExhaustive(model)] + every_method(model)
     assert [p.name for p in model.terms][-len(extra):] == [t.name for t in extra]
     for i, st in enumerate(states):
         g = None if margins is None else margins[i]
@@ -496,3 +507,171 @@ def test_remaining_bound_is_admissible_and_uses_the_per_stage_floors():
     best = LevelExhaustive(model).solve(np.zeros(2), np.full(5, 45.0), np.zeros(2), 0)
     assert best.sequence == (0, 0, 0) and best.cost == pytest.approx(1.5)
     assert model.remaining_lower_bound(np.zeros(2), np.zeros((1, 2)), 3)[0] == pytest.approx(1.5)
+
+
+# ----------------------------------------------------------------------------- anytime search and its bounds
+
+import time  # noqa: E402
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as hst  # noqa: E402
+
+from postgrasp.search.bounds import RemainingBound  # noqa: E402
+from postgrasp.search.dfs import DepthFirst  # noqa: E402
+
+
+def hard_states(n, rng, A=11):
+    """Targets within a degree or a few of the pose: thousands of nearly tied sequences."""
+    for i in range(n):
+        pose = rng.uniform(-20, 20, 2)
+        yield pose, rng.uniform(0, 90, 5), pose + rng.normal(0, [0.5, 3.0, 10.0][i % 3], 2), int(rng.integers(A))
+
+
+@pytest.mark.parametrize("H", [6, 7])
+def test_hard_states_every_long_horizon_method_agrees_to_the_bit(H):
+    model = Model(pg.paper_config("2d"), horizon=H)
+    dp = make_search(model, "dp")
+    others = [make_search(model, "depth_first"), make_search(model, "hybrid"), Hybrid(model, switch_at=0)]
+    for st in hard_states(12 if H == 6 else 6, np.random.default_rng(H)):
+        want = dp.solve(*st)
+        for method in others:
+            got = method.solve(*st)
+            assert (got.sequence, got.cost, got.optimal, got.gap) == (want.sequence, want.cost, True, 0.0), method.name
+
+
+def test_warm_start_never_changes_the_answer():
+    rng = np.random.default_rng(11)
+    model = Model(pg.paper_config("2d"), horizon=5)
+    ref = Exhaustive(model)
+    methods = every_method(model)
+    for st in hard_states(15, rng):
+        want = ref.solve(*st)
+        for warm in [want.sequence[1:], tuple(rng.integers(0, 11, 4)), want.sequence, (10,) * 9]:
+            for method in methods:
+                got = method.solve(*st, warm=warm)
+                assert got.sequence == want.sequence and got.cost == pytest.approx(want.cost, rel=1e-9)
+
+
+def test_rollout_follows_the_prefix_and_costs_like_the_searches():
+    cfg = pg.paper_config("2d", horizon=4)
+    model = Model(cfg)
+    pose, motors, target = np.zeros(2), np.full(5, 45.0), np.array([3.0, -1.0])
+    cost, seq = model.rollout(pose, motors, target, 2, prefix=(9, 9))
+    assert seq[:2] == (9, 9) and len(seq) == 4
+    assert cost == pytest.approx(pg.costs.evaluate_sequence(cfg, model.terms, pose, motors, target, seq, 2).total)
+    assert model.rollout(pose, np.full(5, 89.0), target, 2, prefix=(1,) * 4)[0] == np.inf  # leaves the range
+
+
+@pytest.mark.parametrize("extra", [False, True])
+def test_remaining_bound_is_admissible(extra):
+    rng = np.random.default_rng(20 + extra)
+    cfg = pg.paper_config("2d")
+    more = tuple(toy_terms(cfg, rng)) if extra else ()
+    for r in (1, 2, 3):
+        model = Model(cfg, horizon=r, terms=build_terms(cfg) + more)
+        ref, bound = LevelExhaustive(model), RemainingBound(model)
+        states = list(random_states(cfg, 40, rng)) + list(hard_states(20, rng))
+        for pose, motors, target, previous in states:
+            try:
+                best = ref.solve(pose, motors, target, previous).cost
+            except pg.InfeasibleError:
+                continue
+            last = np.array([model.previous_index(previous)])
+            b = bound.at(target, motors)(pose[None, :], motors[None, :], last, r)[0]
+            assert b <= best + 1e-9 * max(1.0, best), (r, pose, motors, target, previous)
+            assert b >= model.remaining_lower_bound(target, pose[None, :], r)[0] - 1e-9 or previous is None
+
+
+def test_remaining_bound_counts_the_floors_of_every_stage():
+    cfg = pg.paper_config("2d")
+    model = Model(cfg, horizon=4)
+    bound = RemainingBound(model)
+    # at the target with the grasp motors below their floor: every stage pays the floor penalty (no action moves them)
+    motors = np.array([45.0, 45.0, 45.0, 30.0, 45.0])
+    floor = 10.0 * ((45.0 - 30.0) / 3.0) ** 2
+    b = bound.at(np.zeros(2), motors)(np.zeros((1, 2)), motors[None, :], np.array([0]), 4)[0]
+    assert b == pytest.approx(4 * floor)
+    assert LevelExhaustive(model).solve(np.zeros(2), motors, np.zeros(2), 0).cost == pytest.approx(4 * floor)
+    # a target out of reach along the error direction: more than the pose-only bound
+    t = np.array([12.0, 0.0])
+    old = model.remaining_lower_bound(t, np.zeros((1, 2)), 4)[0]
+    new = bound.at(t, np.full(5, 45.0))(np.zeros((1, 2)), np.full((1, 5), 45.0), np.array([0]), 4)[0]
+    assert new > old
+
+
+_MODELS: dict = {}
+
+
+def deadline_setup(H):
+    """One model, its exhaustive search and every method per horizon (built once for the property test)."""
+    if H not in _MODELS:
+        model = Model(pg.paper_config("2d"), horizon=H)
+        _MODELS[H] = model, Exhaustive(model), {name: make_search(model, name) for name in METHODS}
+    return _MODELS[H]
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=hst.integers(0, 10**6), budget_us=hst.floats(0.0, 3000.0), method=hst.sampled_from(METHODS),
+       H=hst.integers(4, 5), switch=hst.integers(0, 64))
+def test_a_deadline_returns_a_bounded_answer(seed, budget_us, method, H, switch):
+    rng = np.random.default_rng(seed)
+    model, exhaustive, searches = deadline_setup(H)
+    search = searches[method] if method != "hybrid" else Hybrid(model, switch_at=switch, tight_above=switch)
+    st = next(hard_states(1, rng)) if seed % 2 else next(random_states(model.cfg, 1, rng))
+    try:
+        want = exhaustive.solve(*st)
+        best = want.cost
+    except pg.InfeasibleError:
+        with pytest.raises((pg.InfeasibleError, pg.DeadlineError)):
+            search.solve(*st, deadline=time.perf_counter() + budget_us * 1e-6)
+        return
+    t0 = time.perf_counter()
+    try:
+        got = search.solve(*st, deadline=t0 + budget_us * 1e-6)
+    except pg.DeadlineError:  # not even the greedy sequence in time
+        assert time.perf_counter() - t0 > budget_us * 1e-6
+        return
+    tol = 1e-9 * max(1.0, best)
+    assert got.cost >= best - tol
+    assert got.cost - got.gap <= best + tol
+    assert got.gap >= 0.0 and len(got.sequence) == H
+    assert got.optimal == (got.gap == 0.0) or got.optimal is False
+    if got.optimal:
+        assert got.sequence == want.sequence
+
+
+@pytest.mark.parametrize("method", ["dp", "branch_and_bound", "depth_first", "hybrid"])
+def test_a_deadline_after_the_greedy_sequence_still_answers_flagged(method, monkeypatch):
+    model = Model(pg.paper_config("2d"), horizon=8)
+    search = make_search(model, method)
+    st = (np.zeros(2), np.full(5, 45.0), np.array([0.3, -0.2]), 1)
+    with pytest.raises(pg.DeadlineError, match="before any feasible"):  # not even the greedy sequence in time
+        search.solve(*st, deadline=time.perf_counter() - 1.0)
+    incumbent = model.incumbent
+    # as if the deadline passed just after the greedy sequence was found
+    monkeypatch.setattr(model, "incumbent", lambda *a, **k: incumbent(*a[:6]))
+    got = search.solve(*st, deadline=time.perf_counter() - 1.0)
+    want = make_search(model, "dp").solve(*st)
+    assert not got.optimal and got.gap > 0 and got.cost >= want.cost and got.cost - got.gap <= want.cost + 1e-9
+
+
+def test_no_feasible_sequence_by_the_deadline_is_a_deadline_error(monkeypatch):
+    model = Model(pg.paper_config("2d"), horizon=8)
+    monkeypatch.setattr(model, "incumbent", lambda *a, **k: (float("inf"), ()))  # as if no rollout were feasible
+    for method in ("dp", "depth_first", "hybrid"):
+        with pytest.raises(pg.DeadlineError, match="deadline"):
+            make_search(model, method).solve(np.zeros(2), np.full(5, 45.0), np.array([0.3, -0.2]), 1,
+                                             deadline=time.perf_counter() - 1.0)
+
+
+def test_depth_first_memory_is_bounded_where_the_frontier_explodes(monkeypatch):
+    import postgrasp.search.frontier as fr
+
+    model = Model(pg.paper_config("2d"), horizon=6)
+    st = (np.zeros(2), np.full(5, 45.0), np.array([0.3, -0.2]), 1)
+    want = make_search(model, "dp").solve(*st)
+    monkeypatch.setattr(fr, "MAX_CHILDREN", 50)
+    with pytest.raises(pg.SearchError, match="too many near-optimal sequences"):
+        make_search(model, "dp").solve(*st)
+    got = DepthFirst(model).solve(*st)
+    assert got.optimal and (got.sequence, got.cost) == (want.sequence, want.cost)

@@ -5,7 +5,7 @@ Finite-action-set receding-horizon planning of motor references (Hu & Li).
 
 from .costs import TERM_NAMES
 from .episode import Episode, run_episode, run_episodes
-from .errors import ConfigError, InfeasibleError, InputError, PlantError, PostgraspError, SearchError
+from .errors import ConfigError, DeadlineError, InfeasibleError, InputError, PlantError, PostgraspError, SearchError
 from .metrics import Metrics, episode_metrics
 from .planner import Plan, Planner
 from .plants import Observation, Plant, TablePlant
@@ -35,6 +35,7 @@ __all__ = [
     "PlantSpec",
     "PostgraspError",
     "SearchError",
+    "DeadlineError",
     "TERM_NAMES",
     "TablePlant",
     "Task",

@@ -36,7 +36,10 @@ test it in tests/test_costs.py.  :data:`TERM_NAMES`, :func:`build_terms`, every
 search, a plan's per-term breakdown and the log's term columns pick it up.  A
 weight from the config needs a field of :class:`~postgrasp.problem.CostWeights`.
 
-All terms must be non-negative, which makes branch-and-bound exact.
+All terms must be non-negative, which makes branch-and-bound exact.  For the bounds of the searches a
+part may also declare what any stage must pay: :meth:`Part.stage_lower_bound` (a constant),
+:meth:`Part.transition_lower_bound` (per previous and action; the action and pair tables declare
+theirs), and, for a separable penalty, ``monotone`` (least value at the point nearest its quiet interval).
 
 This module is longer than most on purpose: it is the whole definition of the cost (the part
 kinds, the terms, their grouping for the searches and the evaluation of one sequence), so that a
@@ -120,6 +123,19 @@ class Part:
         """A constant lower bound on this part's cost of any stage after the first (default 0)."""
         return 0.0
 
+    def transition_lower_bound(self, n_actions: int) -> np.ndarray:
+        """A lower bound on this part's stage cost per (previous, action), shape (A+1, A); row −1 = none.
+
+        The default is :meth:`stage_lower_bound` on every row but the last (the first stage).
+        """
+        return _transition_default(self.stage_lower_bound(), n_actions)
+
+
+def _transition_default(bound: float, n_actions: int) -> np.ndarray:
+    out = np.full((n_actions + 1, n_actions), float(bound))
+    out[-1] = 0.0
+    return out
+
 
 class PoseQuadratic(Part):
     """``weight · ‖s_d − ŝ_{h+1}‖²_Q``.
@@ -181,6 +197,9 @@ class ActionCost(Part):
     def stage_lower_bound(self) -> float:
         return float(self.table.min())
 
+    def transition_lower_bound(self, n_actions: int) -> np.ndarray:
+        return np.broadcast_to(self.table, (n_actions + 1, n_actions)).copy()
+
 
 class PairCost(Part):
     """``table[a_{h−1}, a_h]``: a weighted cost per (previous, action), shape (A+1, A).
@@ -198,6 +217,9 @@ class PairCost(Part):
     def stage_lower_bound(self) -> float:
         return float(self.table[:-1].min())  # every stage after the first has a previous action
 
+    def transition_lower_bound(self, n_actions: int) -> np.ndarray:
+        return self.table.copy()
+
 
 class SeparablePenalty(Part):
     """``weight Σ_i f_i(x_i)`` over some columns of one predicted quantity, f ≥ 0.
@@ -207,20 +229,28 @@ class SeparablePenalty(Part):
     weight : float
     penalty : callable
         ``penalty(x, k)``: the unweighted, elementwise, non-negative f of the
-        columns at positions ``k`` of ``columns`` (an int, or ``slice(None)``
-        for all of them with ``x``'s last axis in their order).
+        columns at positions ``k`` of ``columns`` (an int, an int array of
+        positions, or ``slice(None)`` for all of them, with ``x``'s last axis
+        in that order).
     columns : sequence of int, optional
         The columns it depends on; None = all of them (then ``k`` is the column index).
     quiet : (array_like, array_like), optional
         ``(lo, hi)``, scalars or one per column: f is exactly zero on
         ``[lo, hi]``, so a search may skip a column whose reachable range stays
         inside.  Default ``(inf, -inf)``: never known to be zero, always evaluated.
+    monotone : bool, optional
+        True declares that each f_i is non-increasing below its quiet interval
+        and non-decreasing above it, so that its least value over an interval is
+        at the point nearest the quiet interval: the searches' bounds then count
+        what every remaining stage must pay (default False: only columns no
+        action moves are counted).
     """
 
     source = ""  # "motors" or "margin": which predicted quantity
 
-    def __init__(self, weight: float, penalty: Callable, columns=None, quiet=(np.inf, -np.inf)):
+    def __init__(self, weight: float, penalty: Callable, columns=None, quiet=(np.inf, -np.inf), monotone=False):
         self.weight = float(weight)
+        self.monotone = bool(monotone)
         self.penalty = penalty
         self.columns = None if columns is None else np.asarray(columns, dtype=int).reshape(-1)
         self.quiet_lower = np.asarray(quiet[0], dtype=float)
@@ -326,6 +356,13 @@ class CostTerm:
         """A constant lower bound (>= 0) on the term's cost of any stage after the first; default 0."""
         return 0.0
 
+    def transition_lower_bound(self, n_actions: int) -> np.ndarray:
+        """A lower bound on the term's stage cost per (previous, action), shape (A+1, A); row −1 = none.
+
+        Only used for terms with ``parts = None``; default :meth:`stage_lower_bound` (row −1: 0).
+        """
+        return _transition_default(self.stage_lower_bound(), n_actions)
+
 
 #: The term classes of eq. (4), in order; :func:`default_term` appends to it.
 DEFAULT_TERMS: list[type[CostTerm]] = []
@@ -380,7 +417,7 @@ class MotorLimitMargin(CostTerm):
         self.low = lower + margin
         self.high = upper - margin
         self.margin = margin
-        self.parts = (MotorPenalty(weight, self.penalty, quiet=(self.low, self.high)),)
+        self.parts = (MotorPenalty(weight, self.penalty, quiet=(self.low, self.high), monotone=True),)
 
     def penalty(self, x, k):
         under = np.maximum(0.0, self.low - x) / self.margin
@@ -409,9 +446,10 @@ class GraspMargin(CostTerm):
         self.margin_scale = None if margin_scale is None else np.asarray(margin_scale, dtype=float)
         parts: list[Part] = []
         if self.support.size:
-            parts.append(MotorPenalty(weight, self.floor_penalty, self.support, quiet=(self.floor, np.inf)))
+            parts.append(MotorPenalty(weight, self.floor_penalty, self.support, quiet=(self.floor, np.inf),
+                                      monotone=True))
         if self.margin_min is not None:
-            parts.append(MarginPenalty(weight, self.margin_penalty, quiet=(self.margin_min, np.inf)))
+            parts.append(MarginPenalty(weight, self.margin_penalty, quiet=(self.margin_min, np.inf), monotone=True))
         self.parts = tuple(parts)
 
     def floor_penalty(self, x, k):

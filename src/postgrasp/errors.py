@@ -18,6 +18,7 @@ __all__ = [
     "InputError",
     "InfeasibleError",
     "SearchError",
+    "DeadlineError",
     "PlantError",
     "LogError",
 ]
@@ -62,6 +63,10 @@ class InfeasibleError(PostgraspError):
 
 class SearchError(PostgraspError, ValueError):
     """A search method was asked for a problem on which it is not exact."""
+
+
+class DeadlineError(SearchError):
+    """The decision deadline passed before the search found any feasible sequence."""
 
 
 class PlantError(PostgraspError):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Callable
@@ -37,6 +38,13 @@ class Plan:
         Predicted poses ŝ_0..ŝ_H (ŝ_0 is the observed pose), on first access.
     motors : ndarray, shape (H+1, M)
         Predicted motor references m̂_0..m̂_H, on first access.
+    optimal : bool
+        True when the search finished: ``actions`` is the exact optimum.  False
+        when it stopped at ``deadline_ms``: ``actions`` is the best sequence it
+        had found.
+    gap : float
+        ``cost`` minus the largest lower bound on the optimum the search had
+        proven: the optimum lies in ``[cost − gap, cost]`` (0 when optimal).
     """
 
     actions: tuple[int, ...]
@@ -44,6 +52,8 @@ class Plan:
     method: str
     nodes: int
     _breakdown: Callable[[], SequenceCost] = field(repr=False, compare=False)
+    optimal: bool = True
+    gap: float = 0.0
 
     @property
     def first(self) -> int:
@@ -76,7 +86,7 @@ class Planner:
         The problem (see :func:`postgrasp.paper_config`).
     search : str, optional
         ``"auto"`` (default: ``cfg.search``), ``"exhaustive"``,
-        ``"branch_and_bound"`` or ``"dp"``.
+        ``"branch_and_bound"``, ``"dp"``, ``"depth_first"`` or ``"hybrid"``.
     horizon : int, optional
         Overrides ``cfg.horizon``.
 
@@ -118,7 +128,8 @@ class Planner:
         """The prediction horizon H."""
         return self.model.horizon
 
-    def plan(self, pose, motors, target, previous: int | None = None, margin=None) -> Plan:
+    def plan(self, pose, motors, target, previous: int | None = None, margin=None, *,
+             deadline_ms: float | None = None, warm=None) -> Plan:
         """Plan from the observed pose and motor references.
 
         Parameters
@@ -134,6 +145,16 @@ class Planner:
         margin : float or array_like, shape (K,), optional
             The observed grasp margins; required when the config has a
             predictive margin model (``[grasp] margin_effect``), refused otherwise.
+        deadline_ms : float, optional
+            Time budget of the decision, from the call.  A search that has not
+            finished by then returns the best sequence it has found
+            (``plan.optimal = False``, with ``plan.gap``); there is one from the
+            start (the greedy sequence, or ``warm`` completed greedily).  None
+            (default): search to the end.
+        warm : sequence of int, optional
+            A starting incumbent, typically the previous plan's actions shifted
+            by one (``previous_plan.actions[1:]``); it can only speed the search
+            up, the answer of a finished search does not depend on it.
 
         Returns
         -------
@@ -142,10 +163,14 @@ class Planner:
         Raises
         ------
         postgrasp.errors.ConfigError
-            An input of the wrong length, non-finite, or a bad ``previous``.
+            An input of the wrong length, non-finite, a bad ``previous``,
+            ``deadline_ms`` or ``warm``.
         postgrasp.errors.InfeasibleError
             No sequence keeps every motor inside its range.
+        postgrasp.errors.DeadlineError
+            The deadline passed before any feasible sequence was found.
         """
+        deadline = _deadline(deadline_ms)
         D, M, A = self.model.n_axes, self.model.n_motors, self.model.n_actions
         s = _vector("pose", pose, D, "one per pose axis")
         t = _vector("target", target, D, "one per pose axis")
@@ -155,7 +180,7 @@ class Planner:
                 raise ConfigError("previous", previous, f"must be None or an action index in 0..{A - 1}")
             previous = int(previous)
         g = self._margin(margin)
-        result = self.search.solve(s, m, t, previous, g)
+        result = self.search.solve(s, m, t, previous, g, deadline=deadline, warm=self._warm(warm))
         cfg, terms, seq = self.cfg, self.model.terms, result.sequence
         return Plan(
             actions=seq,
@@ -163,7 +188,22 @@ class Planner:
             method=self.search.name,
             nodes=result.nodes,
             _breakdown=lambda: evaluate_sequence(cfg, terms, s, m, t, seq, previous, g),
+            optimal=result.optimal,
+            gap=result.gap,
         )
+
+    def _warm(self, warm) -> tuple[int, ...] | None:
+        if warm is None:
+            return None
+        A = self.model.n_actions
+        try:
+            seq = tuple(warm)
+        except TypeError:
+            raise ConfigError("warm", warm, "must be a sequence of action indices") from None
+        for a in seq:
+            if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or not 0 <= a < A:
+                raise ConfigError("warm", list(seq), f"must hold action indices in 0..{A - 1}")
+        return tuple(int(a) for a in seq)
 
     def _margin(self, margin) -> np.ndarray | None:
         K = self.cfg.grasp.n_margins
@@ -175,7 +215,8 @@ class Planner:
             raise ConfigError("margin", None, "is required: the config has a predictive margin model ([grasp] margin_effect)")
         return _vector("margin", margin, K, "one per margin quantity")
 
-    def plan_batch(self, poses, motors, targets, previous, margins=None) -> list[Plan]:
+    def plan_batch(self, poses, motors, targets, previous, margins=None, *, deadline_ms: float | None = None,
+                   warm=None) -> list[Plan]:
         """Plan B independent decisions at once (faster where the search supports it).
 
         Parameters
@@ -186,12 +227,18 @@ class Planner:
         previous : sequence of (int or None), length B
         margins : sequence, length B, optional
             Observed grasp margins, with a predictive margin model.
+        deadline_ms : float, optional
+            Time budget of the whole batch, from the call (see :meth:`plan`):
+            every plan is returned by then, flagged where it is not optimal.
+        warm : sequence, length B, optional
+            A starting incumbent per decision (each None or a sequence).
 
         Returns
         -------
         list of Plan
-            Plan b equals ``plan(poses[b], motors[b], targets[b], previous[b])``.
+            Plan b equals ``plan(poses[b], motors[b], targets[b], previous[b])`` when it is optimal.
         """
+        deadline = _deadline(deadline_ms)
         D, M, A = self.model.n_axes, self.model.n_motors, self.model.n_actions
         P = _batch("poses", poses, D)
         Mo = _batch("motors", motors, M)
@@ -206,7 +253,12 @@ class Planner:
         if self.cfg.grasp.predictive or margins is not None:
             ms = [None] * len(prev) if margins is None else list(margins)
             G = [self._margin(g) for g in ms]
-        results = self.search.solve_batch(P, Mo, T, prev, G)
+        W = None
+        if warm is not None:
+            W = [self._warm(w) for w in warm]
+            if len(W) != len(prev):
+                raise ConfigError("warm", len(W), "batch inputs must all have the same length B")
+        results = self.search.solve_batch(P, Mo, T, prev, G, deadline=deadline, warm=W)
         cfg, terms, name = self.cfg, self.model.terms, self.search.name
         return [
             Plan(
@@ -216,9 +268,22 @@ class Planner:
                 nodes=r.nodes,
                 _breakdown=(lambda b=b, r=r: evaluate_sequence(
                     cfg, terms, P[b], Mo[b], T[b], r.sequence, prev[b], None if G is None else G[b])),
+                optimal=r.optimal,
+                gap=r.gap,
             )
             for b, r in enumerate(results)
         ]
+
+
+def _deadline(deadline_ms) -> float | None:
+    """The :func:`time.perf_counter` time ``deadline_ms`` from now, or None."""
+    t0 = time.perf_counter()
+    if deadline_ms is None:
+        return None
+    if isinstance(deadline_ms, bool) or not isinstance(deadline_ms, (int, float, np.integer, np.floating)) \
+            or not (np.isfinite(deadline_ms) and deadline_ms > 0):
+        raise ConfigError("deadline_ms", deadline_ms, "must be a number > 0 (milliseconds), or None")
+    return t0 + float(deadline_ms) / 1000.0
 
 
 def _batch(name: str, value, width: int) -> np.ndarray:

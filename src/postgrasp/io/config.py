@@ -189,7 +189,7 @@ _COMMENTS = {
     "grasp": "Grasp-margin penalty: closure floor (degrees) of each support motor; optionally a predictive margin (margin_effect per action, margin_min, margin_scale).",
     "weights": "Cost weights of eq. (4): pose error, action magnitude, motor limits, grasp margin, switching.",
     "task": "Start pose, stop threshold (degrees), step limit and pose-error weight Q.",
-    "planner": "Prediction horizon H and search method (auto, exhaustive, branch_and_bound, dp).",
+    "planner": "Prediction horizon H and search method (auto, exhaustive, branch_and_bound, dp, depth_first, hybrid).",
     "plant": "Simulated plant of eq. (3): kind, max proportional effect error, pose noise s.d. (degrees).",
     "online": "Online learning of the effect table: method off, median, bayes or thompson; the joint model's prior scales, noise, forgetting, surprise and exploration (docs/method.md).",
 }

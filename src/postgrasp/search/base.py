@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
 from ..costs import NO_ACTION, CostTerm, StageCost, build_terms
-from ..errors import InfeasibleError
+from ..errors import DeadlineError, InfeasibleError
 from ..problem import Config
 
 __all__ = ["TIE_RTOL", "tie_tolerance", "Model", "SearchResult", "SearchMethod", "pick_first_min"]
@@ -113,29 +114,64 @@ class Model:
 
     def greedy_bound(self, pose, motors, target, previous: int | None, margin=None) -> float:
         """Cost of the greedy feasible sequence (an upper bound on the optimum), or inf."""
+        return self.rollout(pose, motors, target, previous, margin)[0]
+
+    def rollout(self, pose, motors, target, previous: int | None, margin=None, prefix=()) -> tuple[float, tuple]:
+        """Follow ``prefix`` (at most H actions), then the greedy action; ``(cost, sequence)`` or ``(inf, ())``.
+
+        The greedy action is the cheapest feasible stage (lowest index among
+        equals).  The cost is accumulated stage by stage with the same
+        floating-point operations as the level and depth-first searches, so it
+        equals the cost they compute for the same sequence, to the bit.
+        """
         A = self.n_actions
         acts = np.arange(A)
         s = np.asarray(pose, dtype=float)
         m = np.asarray(motors, dtype=float)
         csum = np.zeros(self.n_motors)
-        gsum = None if self.nu is None else np.zeros(self.nu.shape[1])
+        gsum = None if (self.nu is None or margin is None) else np.zeros(self.nu.shape[1])
         prev = self.previous_index(previous)
         total = 0.0
-        for _ in range(self.horizon):
-            sn = s[None, :] + self.delta(np.broadcast_to(m + self.step * csum, (A, self.n_motors)), acts)
-            cn = csum[None, :] + self.sigma
+        seq = []
+        fixed = [int(a) for a in prefix][: self.horizon]
+        for h in range(self.horizon):
+            cand = acts if h >= len(fixed) else np.array([fixed[h]])
+            if cand[0] < 0 or cand[0] >= A:
+                return float("inf"), ()
+            n = cand.shape[0]
+            sn = s[None, :] + self.delta(np.broadcast_to(m + self.step * csum, (n, self.n_motors)), cand)
+            cn = csum[None, :] + self.sigma[cand]
             mn = m + self.step * cn
-            gn = None if gsum is None else gsum[None, :] + self.nu
-            c = self.stage_cost(target, sn, mn, acts, np.full(A, prev), None if gn is None else margin + gn)
+            gn = None if gsum is None else gsum[None, :] + self.nu[cand]
+            c = self.stage_cost(target, sn, mn, cand, np.full(n, prev), None if gn is None else margin + gn)
             c = np.where(self.feasible(mn), c, np.inf)
-            a = int(np.argmin(c))
-            if not np.isfinite(c[a]):
-                return float("inf")
-            total += float(c[a])
-            s, csum, prev = sn[a], cn[a], a
+            i = int(np.argmin(c))
+            if not np.isfinite(c[i]):
+                return float("inf"), ()
+            total += float(c[i])
+            a = int(cand[i])
+            seq.append(a)
+            s, csum, prev = sn[i], cn[i], a
             if gn is not None:
-                gsum = gn[a]
-        return total
+                gsum = gn[i]
+        return total, tuple(seq)
+
+    def incumbent(self, pose, motors, target, previous, margin=None, warm=None, deadline=None) -> tuple[float, tuple]:
+        """The better of the greedy sequence and ``warm`` completed greedily: ``(cost, sequence)``, maybe ``(inf, ())``.
+
+        Raises
+        ------
+        postgrasp.errors.DeadlineError
+            When ``deadline`` (a :func:`time.perf_counter` time) passed before it was found.
+        """
+        best = self.rollout(pose, motors, target, previous, margin)
+        if warm is not None and len(warm):
+            other = self.rollout(pose, motors, target, previous, margin, warm)
+            if other[0] < best[0] or (other[0] == best[0] and other[1] < best[1]):
+                best = other
+        if deadline is not None and time.perf_counter() > deadline:
+            raise DeadlineError("the decision deadline passed before any feasible action sequence was found")
+        return best
 
 
 @dataclass(frozen=True)
@@ -150,18 +186,30 @@ class SearchResult:
         Its cost as the search computed it.
     nodes : int
         Work done: candidate prefixes or states the search evaluated.
+    optimal : bool
+        False when the search stopped at its deadline: then ``sequence`` is the
+        best one found so far.
+    gap : float
+        ``cost`` minus the largest lower bound on the optimum the search had
+        proven (0 when optimal): the optimum lies in ``[cost − gap, cost]``.
     """
 
     sequence: tuple[int, ...]
     cost: float
     nodes: int
+    optimal: bool = True
+    gap: float = 0.0
 
 
 class SearchMethod:
     """Base class of the searches: ``solve(pose, motors, target, previous)``.
 
     Inputs are validated float64 arrays: pose (D,), motors (M,), target (D,);
-    ``previous`` is an action index or None.
+    ``previous`` is an action index or None.  Keywords: ``deadline`` (a
+    :func:`time.perf_counter` value; a method that can stop early returns its
+    best sequence then, with ``optimal = False``, others ignore it) and
+    ``warm`` (a sequence of actions, e.g. the previous plan shifted by one,
+    used only as a starting incumbent; the answer does not depend on it).
     """
 
     name = ""
@@ -170,7 +218,8 @@ class SearchMethod:
         self.model = model
 
     def solve(
-        self, pose: np.ndarray, motors: np.ndarray, target: np.ndarray, previous: int | None, margin=None
+        self, pose: np.ndarray, motors: np.ndarray, target: np.ndarray, previous: int | None, margin=None,
+        *, deadline: float | None = None, warm=None,
     ) -> SearchResult:
         """Find the optimal sequence from one state (``margin``: observed margins (K,) with a margin model).
 
@@ -178,14 +227,20 @@ class SearchMethod:
         ------
         postgrasp.errors.InfeasibleError
             When no sequence keeps the motors in range.
+        postgrasp.errors.DeadlineError
+            When the deadline passed before any feasible sequence was found.
         """
         raise NotImplementedError
 
-    def solve_batch(self, poses, motors, targets, previous, margins=None) -> list[SearchResult]:
-        """Solve B independent decisions; ``previous`` is a list (None allowed).
+    def solve_batch(self, poses, motors, targets, previous, margins=None, *, deadline=None, warm=None
+                    ) -> list[SearchResult]:
+        """Solve B independent decisions; ``previous`` is a list (None allowed), ``warm`` a list or None.
 
-        The default solves them one by one; methods that can do better override it.
-        Each result equals the single-state :meth:`solve` on the same inputs.
+        The default solves them one by one (``deadline`` is for the whole batch);
+        methods that can do better override it.  Each result equals the
+        single-state :meth:`solve` on the same inputs when it is optimal.
         """
         g = [None] * len(poses) if margins is None else margins
-        return [self.solve(poses[b], motors[b], targets[b], previous[b], g[b]) for b in range(len(poses))]
+        w = [None] * len(poses) if warm is None else warm
+        return [self.solve(poses[b], motors[b], targets[b], previous[b], g[b], deadline=deadline, warm=w[b])
+                for b in range(len(poses))]

@@ -19,5 +19,5 @@ class BranchAndBound(SearchMethod):
 
     name = "branch_and_bound"
 
-    def solve(self, pose, motors, target, previous, margin=None):
-        return level_search(self.model, pose, motors, target, previous, margin)
+    def solve(self, pose, motors, target, previous, margin=None, *, deadline=None, warm=None):
+        return level_search(self.model, pose, motors, target, previous, margin, deadline=deadline, warm=warm)

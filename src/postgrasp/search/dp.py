@@ -86,5 +86,5 @@ class DynamicProgramming(SearchMethod):
             )
         self.codes, self.classes = action_codes(model)
 
-    def solve(self, pose, motors, target, previous, margin=None):
-        return level_search(self.model, pose, motors, target, previous, margin, codes=self.codes)
+    def solve(self, pose, motors, target, previous, margin=None, *, deadline=None, warm=None):
+        return level_search(self.model, pose, motors, target, previous, margin, codes=self.codes, deadline=deadline, warm=warm)

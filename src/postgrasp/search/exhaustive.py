@@ -242,10 +242,11 @@ class Exhaustive(SearchMethod):
         seq = tuple(int((idx // A ** (H - 1 - h)) % A) for h in range(H))
         return SearchResult(seq, float(cost[idx]), int(cost.size))
 
-    def solve(self, pose, motors, target, previous, margin=None):
+    def solve(self, pose, motors, target, previous, margin=None, *, deadline=None, warm=None):
+        # One vectorised pass of bounded size (MAX_SEQUENCES): it always finishes, so the deadline is not checked.
         return self._result(self._cost_single(pose, motors, target, previous, margin))
 
-    def solve_batch(self, poses, motors, targets, previous, margins=None):
+    def solve_batch(self, poses, motors, targets, previous, margins=None, *, deadline=None, warm=None):
         cost = self._cost_batch(np.asarray(poses), np.asarray(motors), np.asarray(targets), list(previous), margins)
         return [self._result(row) for row in cost]
 
@@ -264,7 +265,7 @@ class LevelExhaustive(SearchMethod):
         super().__init__(model)
         _check_size(model, 'search = "branch_and_bound" or "auto"')
 
-    def solve(self, pose, motors, target, previous, margin=None):
+    def solve(self, pose, motors, target, previous, margin=None, *, deadline=None, warm=None):
         m = self.model
         A, H = m.n_actions, m.horizon
         actions = np.arange(A)

@@ -9,13 +9,20 @@ Pruning: a child whose prefix cost plus an admissible bound on its remaining
 cost exceeds an upper bound U on the optimum (plus the tie tolerance) cannot be
 optimal or tied with the optimum, and is dropped.  All cost terms are
 non-negative, so the bound of :meth:`Model.remaining_lower_bound` is admissible.
+
+With a deadline, the clock is read before each level; once it has passed (or
+when the frontier limit is reached), the incumbent is returned with
+``optimal = False`` and the gap to the least bound of the frontier.
 """
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..errors import SearchError
+from ..errors import DeadlineError, SearchError
 from .base import TIE_RTOL, Model, SearchResult, pick_first_min, tie_tolerance
 
 #: Largest frontier expansion (prefixes x actions) a level may create: about 80 bytes each.
@@ -34,7 +41,12 @@ def level_search(
     margin: np.ndarray | None = None,
     *,
     codes: np.ndarray | None = None,
-) -> SearchResult:
+    deadline: float | None = None,
+    warm=None,
+    switch_at: int | None = None,
+    lower=None,
+    lower_above: int = 0,
+) -> "SearchResult | Frontier":
     """Search all sequences of length ``model.horizon``.
 
     Parameters
@@ -43,11 +55,23 @@ def level_search(
         When given, prefixes whose summed codes and last action agree are merged
         (dynamic programming over net action counts); the codes must encode
         the action's net effect exactly (see :mod:`postgrasp.search.dp`).
+    deadline : float, optional
+        A :func:`time.perf_counter` time: stop then with the incumbent.
+    warm : sequence of int, optional
+        A sequence to start the incumbent from (see :meth:`Model.incumbent`).
+    switch_at : int, optional
+        When a level's frontier holds more entries than this, stop and return
+        it as a :class:`Frontier` (for a depth-first search to continue from).
+    lower : callable, optional
+        ``lower()`` makes (on first need) ``bound(poses, motors, last, remaining, margins)``
+        (a :class:`~postgrasp.search.bounds.StateBound`): a level whose children
+        are pruned with :meth:`Model.remaining_lower_bound` to more than
+        ``lower_above`` survivors is pruned again with it.
     """
     m = model
     A, H = m.n_actions, m.horizon
     acts = np.arange(A)
-    upper = m.greedy_bound(pose, motors, target, previous, margin)
+    upper, incumbent = m.incumbent(pose, motors, target, previous, margin, warm, deadline)
     limit = upper + tie_tolerance(upper) if np.isfinite(upper) else np.inf
 
     s = pose[None, :]
@@ -60,8 +84,20 @@ def level_search(
     parents: list[np.ndarray] = []
     actions: list[np.ndarray] = []
     nodes = 0
+    track = deadline is not None and np.isfinite(limit)  # keep the frontier's bounds for the gap
+
+    def weak(poses, mot, la, remaining, gm):
+        return m.remaining_lower_bound(target, poses, remaining)
+
+    tight = None
+    bound = weak(s, motors[None, :], last, H, None) if track else np.zeros(1)
     for h in range(H):
         S = G.shape[0]
+        if deadline is not None and (time.perf_counter() > deadline or S * A > MAX_CHILDREN):
+            return _stopped(upper, incumbent, G + bound, nodes)
+        if switch_at is not None and S > switch_at and np.isfinite(limit):
+            return Frontier(h, s, c, g if use_margin else None, G, last, key, _prefixes(parents, actions, S),
+                            upper, tuple(incumbent), nodes)
         if S * A > MAX_CHILDREN:
             raise SearchError(
                 f"the search frontier at depth {h + 1} of {H} would hold {S * A:,} prefixes "
@@ -79,8 +115,18 @@ def level_search(
         Gn = G[par] + m.stage_cost(target, sn, qn, act, last[par], margin + gn if use_margin else None)
         nodes += Gn.shape[0]
         if np.isfinite(limit):
-            keep = Gn + m.remaining_lower_bound(target, sn, H - h - 1) <= limit
-            par, act, sn, cn, Gn, gn = par[keep], act[keep], sn[keep], cn[keep], Gn[keep], gn[keep]
+            lb = weak(sn, qn, act, H - h - 1, None)
+            keep = Gn + lb <= limit
+            par, act, sn, cn, qn, Gn, gn = par[keep], act[keep], sn[keep], cn[keep], qn[keep], Gn[keep], gn[keep]
+            if track:
+                lb = lb[keep]
+            if lower is not None and Gn.shape[0] > lower_above:  # the weak bound pruned too little
+                tight = tight or lower()
+                lt = tight(sn, qn, act, H - h - 1, margin + gn if use_margin else None)
+                keep = Gn + lt <= limit
+                par, act, sn, cn, Gn, gn = par[keep], act[keep], sn[keep], cn[keep], Gn[keep], gn[keep]
+                if track:
+                    lb = np.maximum(lb, lt)[keep]
         if Gn.shape[0] == 0:
             # Every child is infeasible (with a finite bound the optimum always survives).
             _infeasible()
@@ -90,8 +136,12 @@ def level_search(
                 chosen = _merge(kn * A + act, Gn)
                 par, act, sn, cn, Gn, kn = par[chosen], act[chosen], sn[chosen], cn[chosen], Gn[chosen], kn[chosen]
                 gn = gn[chosen]
+                if track:
+                    lb = lb[chosen]
             key = kn
         s, c, G, last, g = sn, cn, Gn, act, gn
+        if track:
+            bound = lb
         parents.append(par)
         actions.append(act)
     best = idx = pick_first_min(G)
@@ -100,6 +150,41 @@ def level_search(
         seq.append(int(actions[h][idx]))
         idx = int(parents[h][idx])
     return SearchResult(tuple(reversed(seq)), float(G[best]), nodes)
+
+
+@dataclass(frozen=True)
+class Frontier:
+    """A level of the search handed over to another search: S entries at depth ``depth``."""
+
+    depth: int
+    poses: np.ndarray  # (S, D)
+    csum: np.ndarray  # (S, M): Σσ
+    gsum: np.ndarray | None  # (S, K): Σν, with a margin model
+    cost: np.ndarray  # (S,): prefix costs
+    last: np.ndarray  # (S,)
+    key: np.ndarray  # (S,): summed action codes (0 without merging)
+    prefixes: np.ndarray  # (S, depth)
+    upper: float
+    incumbent: tuple
+    nodes: int
+
+
+def _prefixes(parents: list, actions: list, S: int) -> np.ndarray:
+    """The prefix of each of the S frontier entries, shape (S, depth)."""
+    out = np.empty((S, len(actions)), dtype=np.int64)
+    idx = np.arange(S)
+    for h in range(len(actions) - 1, -1, -1):
+        out[:, h] = actions[h][idx]
+        idx = parents[h][idx]
+    return out
+
+
+def _stopped(upper: float, incumbent: tuple, open_bounds: np.ndarray, nodes: int) -> SearchResult:
+    """The anytime answer at a deadline: the incumbent, its gap to the least bound still open."""
+    if not np.isfinite(upper):
+        raise DeadlineError("the decision deadline passed before any feasible action sequence was found")
+    lower = min(upper, float(open_bounds.min())) if open_bounds.size else upper
+    return SearchResult(tuple(incumbent), float(upper), nodes, optimal=False, gap=upper - lower)
 
 
 def _merge(group: np.ndarray, cost: np.ndarray) -> np.ndarray:

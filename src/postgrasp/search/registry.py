@@ -5,13 +5,17 @@ from __future__ import annotations
 from ..validation import choice, register_choices
 from .base import Model, SearchMethod
 from .bnb import BranchAndBound
+from .dfs import DepthFirst
 from .dp import DynamicProgramming
 from .exhaustive import Exhaustive, LevelExhaustive
+from .hybrid import Hybrid
 
 METHODS: dict[str, type[SearchMethod]] = {
     "exhaustive": Exhaustive,
     "branch_and_bound": BranchAndBound,
     "dp": DynamicProgramming,
+    "depth_first": DepthFirst,
+    "hybrid": Hybrid,
 }
 
 #: The values of ``planner.search``: ``"auto"`` and every method of :data:`METHODS`.
@@ -23,11 +27,9 @@ AUTO_EXHAUSTIVE_MAX = 20_000
 
 def choose(model: Model) -> type[SearchMethod]:
     """The method ``"auto"`` uses for a model."""
-    if not model.constant_table:
-        return BranchAndBound if model.n_actions**model.horizon > AUTO_EXHAUSTIVE_MAX else LevelExhaustive
     if model.n_actions**model.horizon <= AUTO_EXHAUSTIVE_MAX:
-        return Exhaustive
-    return DynamicProgramming
+        return Exhaustive if model.constant_table else LevelExhaustive
+    return Hybrid
 
 
 def make(model: Model, method: str) -> SearchMethod:
