@@ -342,6 +342,22 @@ def test_decision_deadline(bench):
     assert b.rig.follower.actions == []  # a late plan is never executed
 
 
+def test_a_plan_stopped_at_the_deadline_is_executed_and_counted(bench, monkeypatch):
+    import postgrasp as pg
+
+    b = bench(safety={"decision_deadline_ms": 1e-6, "max_deadline_misses": 2})
+    planner = pg.Planner(b.hand.planner, horizon=6)  # an anytime search (hybrid)
+    incumbent = planner.model.incumbent
+    # as if every deadline passed just after the greedy sequence was found: each search stops there
+    monkeypatch.setattr(planner.model, "incumbent", lambda *a, **k: incumbent(*a[:6]))
+    res = b.run(planner=planner)
+    assert res.reason in ("success", "max_steps"), res.message
+    assert res.steps > 0 and len(b.rig.follower.actions) == res.steps
+    assert res.deadline_hits == res.steps and not any(kind == "deadline_miss" for _, kind, _ in res.faults)
+    assert all(not r.plan.optimal and r.plan.gap >= 0 for r in res.records if r.plan is not None)
+    assert any("gap" in msg for _, kind, msg in res.faults if kind == "deadline_hit")
+
+
 def test_sigint_in_process_holds_and_exits(bench):
     import os
     import signal

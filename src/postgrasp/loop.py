@@ -42,7 +42,7 @@ from typing import Any, Callable, Protocol, Sequence
 import numpy as np
 
 from .costs import TERM_NAMES
-from .errors import InfeasibleError, PlantError
+from .errors import DeadlineError, InfeasibleError, PlantError
 from .planner import Plan, Planner
 from .plants.base import Observation
 
@@ -255,18 +255,32 @@ class PlannerPolicy:
     margins : bool
         Read the observed grasp margins when the config predicts them (the
         hardware runtime has no margin sensor: False).
+    deadline_ms : float, optional
+        Plan one track with this deadline, warm-started from its previous plan
+        shifted by one (see :meth:`Planner.plan`); when not even a feasible
+        sequence was found in time the decision is ``(None, None)``.
     """
 
-    def __init__(self, planner: Planner, margins: bool = True):
+    def __init__(self, planner: Planner, margins: bool = True, deadline_ms: float | None = None):
         self.planner = planner
         g = planner.cfg.grasp
         self.margin_key = g.margin_key if (margins and g.predictive) else None
+        self.deadline_ms = deadline_ms
 
     def decide(self, tracks):
         if len(tracks) == 1:
             tr = tracks[0]
             s = tr.steps[-1]
-            plan = self.planner.plan(s.pose, s.refs, tr.target, tr.previous, s.margin)
+            if self.deadline_ms is None:
+                plan = self.planner.plan(s.pose, s.refs, tr.target, tr.previous, s.margin)
+                return [(plan.first, plan)]
+            last = tr.steps[-2] if len(tr.steps) > 1 else None
+            warm = last.plan.actions[1:] if last is not None and last.executed and last.plan is not None else None
+            try:
+                plan = self.planner.plan(s.pose, s.refs, tr.target, tr.previous, s.margin,
+                                         deadline_ms=self.deadline_ms, warm=warm)
+            except DeadlineError:
+                return [(None, None)]
             return [(plan.first, plan)]
         steps = [tr.steps[-1] for tr in tracks]
         plans = self.planner.plan_batch(

@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 
 from .costs import SequenceCost, evaluate_sequence
-from .errors import ConfigError
+from .errors import ConfigError, InputError
 from .problem import Config
 from .search import Model, make_search
 
@@ -199,10 +199,10 @@ class Planner:
         try:
             seq = tuple(warm)
         except TypeError:
-            raise ConfigError("warm", warm, "must be a sequence of action indices") from None
+            raise InputError("warm", warm, "must be a sequence of action indices") from None
         for a in seq:
             if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or not 0 <= a < A:
-                raise ConfigError("warm", list(seq), f"must hold action indices in 0..{A - 1}")
+                raise InputError("warm", list(seq), f"must hold action indices in 0..{A - 1}")
         return tuple(int(a) for a in seq)
 
     def _margin(self, margin) -> np.ndarray | None:
@@ -257,7 +257,7 @@ class Planner:
         if warm is not None:
             W = [self._warm(w) for w in warm]
             if len(W) != len(prev):
-                raise ConfigError("warm", len(W), "batch inputs must all have the same length B")
+                raise InputError("warm", len(W), "batch inputs must all have the same length B")
         results = self.search.solve_batch(P, Mo, T, prev, G, deadline=deadline, warm=W)
         cfg, terms, name = self.cfg, self.model.terms, self.search.name
         return [
@@ -282,7 +282,7 @@ def _deadline(deadline_ms) -> float | None:
         return None
     if isinstance(deadline_ms, bool) or not isinstance(deadline_ms, (int, float, np.integer, np.floating)) \
             or not (np.isfinite(deadline_ms) and deadline_ms > 0):
-        raise ConfigError("deadline_ms", deadline_ms, "must be a number > 0 (milliseconds), or None")
+        raise InputError("deadline_ms", deadline_ms, "must be a number > 0 (milliseconds), or None")
     return t0 + float(deadline_ms) / 1000.0
 
 

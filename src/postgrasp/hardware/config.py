@@ -162,8 +162,10 @@ class SafetySpec:
     """Safety limits; none of them can be switched off.
 
     ``watchdog_ms``: stop when no valid pose or no servo status arrived for this
-    long.  ``decision_deadline_ms``: a plan that takes longer is not executed;
-    ``max_deadline_misses`` consecutive misses stop the loop.  ``torque_on_exit``:
+    long.  ``decision_deadline_ms``: the planner's deadline; a search stopped by
+    it returns its best sequence, which is executed (logged with its gap);
+    ``max_deadline_misses`` consecutive misses (no feasible sequence in time,
+    or a late plan from a search that cannot stop) stop the loop.  ``torque_on_exit``:
     ``"hold"`` (keep torque on, holding the last safe references) or ``"off"``.
     ``settle_tolerance_deg``: the motion is settled when every servo is this close
     to its goal.  ``max_goal_resends``: goals not seen on the servo are sent again

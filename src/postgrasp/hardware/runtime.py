@@ -16,9 +16,10 @@ Each step k:
    and a servo status (positions, goals, currents, hardware errors);
 2. stop with success when ``‖s_d − s_k‖ < threshold``, with ``max_steps`` when
    k reaches the step limit (the shared :class:`~postgrasp.loop.StopRules`);
-3. plan from (s_k, m_k) (or take the policy's action: a scripted probe); a
-   plan that took longer than the decision deadline is not executed
-   (``max_deadline_misses`` in a row stop the loop);
+3. plan from (s_k, m_k) (or take the policy's action: a scripted probe) with
+   the decision deadline: a search stopped by it returns its best sequence,
+   executed and logged with its gap (``deadline_hit``); a miss (no feasible
+   sequence in time) is not executed (``max_deadline_misses`` in a row stop the loop);
 4. command m_{k+1} = m_k + δσ_a, clamped to one action's increment per motor
    and to the motor range (the backend clamps the ticks again to each servo's
    range, and the servos hold the same range as position limits);
@@ -97,6 +98,11 @@ class RunResult:
     @property
     def success(self) -> bool:
         return self.reason == "success"
+
+    @property
+    def deadline_hits(self) -> int:
+        """Plans the search stopped at the decision deadline (executed, with their gap)."""
+        return sum(1 for _, kind, _ in self.faults if kind == "deadline_hit")
 
     @property
     def steps(self) -> int:
@@ -190,7 +196,8 @@ class Runtime:
             if self.model is not None:
                 self.model.reset()
                 learner = EffectLearner(self.model, on_learn=self._log_model)
-        self.loop = Loop(PlannerPolicy(self.planner, margins=False) if policy is None else policy, self,
+        self.loop = Loop(PlannerPolicy(self.planner, margins=False, deadline_ms=hand.safety.decision_deadline_ms)
+                         if policy is None else policy, self,
                          rules or StopRules(self.threshold, self.max_steps, infeasible=True), learner=learner)
         self.refs: np.ndarray | None = None  # the last safe references (what the servos hold); never changed in place
         self._early: tuple[str, str] | None = None  # a stop before the first observation
@@ -250,18 +257,27 @@ class Runtime:
         return Observation(self.link.pose(-1.0, self._acc), self.refs, {STATUS_KEY: st})
 
     def admit(self, b: int, step: Step) -> bool:
-        """The decision deadline: a late plan is not executed (re-observe and plan again)."""
+        """The decision deadline: the planner stops at it with its best sequence, which is executed
+        (a ``deadline_hit`` fault with the gap); a miss — no feasible sequence in time, or a plan from a
+        search that does not stop (an exhaustive one) past the deadline — is not executed (re-observe
+        and plan again)."""
         sf = self.hand.safety
         ms = step.latency * 1000
         self._acc["plan"] = ms
-        if ms > sf.decision_deadline_ms:
+        plan = step.plan
+        found = plan is not None and not plan.optimal  # stopped at the deadline with a sequence
+        if step.action is None or (ms > sf.decision_deadline_ms and not found):
             self._misses += 1
-            self._fault("deadline_miss", f"plan took {ms:.1f} ms > deadline "
-                                         f"{sf.decision_deadline_ms:g} ms; not executed", step)
+            why = "no feasible sequence found" if step.action is None else f"plan took {ms:.1f} ms"
+            self._fault("deadline_miss", f"{why} by the {sf.decision_deadline_ms:g} ms deadline; not executed", step)
             if self._misses >= sf.max_deadline_misses:
                 raise Stop("deadline", f"{self._misses} consecutive plans missed the "
                                        f"{sf.decision_deadline_ms:g} ms deadline")
             return False
+        if found:
+            self._fault("deadline_hit", f"search stopped at the {sf.decision_deadline_ms:g} ms deadline "
+                                        f"({ms:.1f} ms): executing its best sequence, cost {plan.cost:.6g}, "
+                                        f"gap {plan.gap:.6g}", step)
         self._misses = 0
         return True
 
