@@ -8,7 +8,10 @@ from .dp import action_codes
 from .frontier import Frontier, level_search
 
 #: A frontier with more entries than this is handed to the depth-first search (benchmarks/bench_planner.py).
-SWITCH_AT = 2048
+SWITCH_AT = 16384
+
+#: The same with a deadline: smaller levels, so that the clock is read often enough.
+SWITCH_AT_DEADLINE = 2048
 
 #: A level with more survivors of the pose-only bound than this is pruned again with the tighter (costlier)
 #: bound of the depth-first search.
@@ -17,7 +20,8 @@ TIGHT_ABOVE = 128
 
 class Hybrid(SearchMethod):
     """Exact search that is level-synchronous (``dp``, or ``branch_and_bound`` for a state-dependent model)
-    while the frontier holds at most :data:`SWITCH_AT` entries, and depth-first beyond.
+    while the frontier holds at most :data:`SWITCH_AT` entries (:data:`SWITCH_AT_DEADLINE` with a
+    deadline), and depth-first beyond.
 
     On states with few near-optimal sequences (the closed loop) the frontier
     stays small and the search is exactly the level search, vectorised over the
@@ -32,8 +36,10 @@ class Hybrid(SearchMethod):
 
     name = "hybrid"
 
-    def __init__(self, model: Model, switch_at: int = SWITCH_AT, tight_above: int = TIGHT_ABOVE):
+    def __init__(self, model: Model, switch_at: int = SWITCH_AT, tight_above: int = TIGHT_ABOVE,
+                 switch_at_deadline: int = SWITCH_AT_DEADLINE):
         super().__init__(model)
+        self.switch_at_deadline = min(int(switch_at), int(switch_at_deadline))
         self.tight_above = int(tight_above)
         self.depth_first = DepthFirst(model)
         self.codes = action_codes(model)[0] if model.constant_table else None
@@ -44,7 +50,8 @@ class Hybrid(SearchMethod):
             return self.depth_first.bound.at(target, motors, margin)
 
         out = level_search(self.model, pose, motors, target, previous, margin, codes=self.codes, deadline=deadline,
-                           warm=warm, switch_at=self.switch_at, lower=lower, lower_above=self.tight_above)
+                           warm=warm, switch_at=self.switch_at if deadline is None else self.switch_at_deadline,
+                           lower=lower, lower_above=self.tight_above)
         if isinstance(out, Frontier):
             return self.depth_first.solve_from(out, motors, target, margin, deadline=deadline)
         return out
