@@ -51,8 +51,8 @@ STUDY_LEARNERS = ("off", "median", "bayes", "thompson", "oracle")
 #: The in-reach targets of the table-plant study (examples/online_updating.py's).
 TARGETS = ((4.0, 8.0), (5.0, -8.0), (-5.0, 8.0), (6.0, 0.0), (0.0, 12.0), (-12.0, 0.0), (10.0, 5.0), (-10.0, -8.0))
 
-#: Targets on the MuJoCo hand (in reach of the default hand, docs/mujoco.md).
-MUJOCO_TARGETS = ((4.0, 8.0), (5.0, -8.0), (-5.0, 8.0), (6.0, 0.0), (0.0, 12.0), (-12.0, 0.0))
+#: Targets on the MuJoCo hand, in reach of the default (v2) hand with its calibrated table (docs/mujoco.md).
+MUJOCO_TARGETS = ((15.0, -8.0), (-10.0, 8.0), (10.0, 0.0), (-10.0, 0.0), (5.0, -3.0), (-5.0, 3.0))
 
 DRIFT_STEP = 3
 

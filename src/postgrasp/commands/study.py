@@ -72,6 +72,8 @@ def register(sub, parser_class, formatter_class) -> None:
                    help="table-plant mismatches to run (default: all; listed in docs/method.md)")
     a.add_argument("--learners", nargs="+", metavar="NAME", default=None,
                    help="default: off median bayes thompson oracle (no oracle on the MuJoCo hand)")
+    a.add_argument("--targets", choices=("reach", "paper"), default="reach",
+                   help="reach: targets in reach of every table-plant mismatch (default); paper: Table 3's targets")
     a.add_argument("--repeats", type=int, default=1, metavar="R", help="independent repeats (default 1)")
     a.add_argument("--trials", type=int, default=10, metavar="N", help="trials per target (default 10)")
     a.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
@@ -96,7 +98,7 @@ def cmd_study_adapt(args) -> int:
     from ..executors import TrialStore, run_specs
     from ..io.results import adapt_study_markdown
     from ..plots import adapt_study_png
-    from ..presets import paper_config
+    from ..presets import TWO_DIM_TARGETS, paper_config
 
     for name in ("repeats", "trials"):
         if getattr(args, name) < 1:
@@ -109,7 +111,8 @@ def cmd_study_adapt(args) -> int:
         mismatches, targets = ["mujoco"], MUJOCO_TARGETS
         learners = args.learners or [n for n in STUDY_LEARNERS if n != "oracle"]
     else:
-        mismatches, targets = args.mismatches or list(MISMATCHES), TARGETS
+        mismatches = args.mismatches or list(MISMATCHES)
+        targets = TARGETS if args.targets == "reach" else TWO_DIM_TARGETS
         learners = args.learners or list(STUDY_LEARNERS)
         for m in mismatches:
             if m not in MISMATCHES:
@@ -124,12 +127,13 @@ def cmd_study_adapt(args) -> int:
         except ModuleNotFoundError:
             raise ConfigError("--plant", "mujoco", "needs the mujoco extra: pip install 'postgrasp[mujoco]'") from None
     check_executor_args(args)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", args.out, "exists and is not a folder")
+    outputs = Outputs()
+    out = outputs.folder("--out", args.out)
     t0 = time.perf_counter()
     specs = adapt_specs(paper_config("2d"), mismatches, learners, targets, args.trials, args.seed, args.repeats)
     store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    if not args.quiet and store.done:
+        print(reuse_message("study adapt", store), file=sys.stderr)
     try:
         results = run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
                             progress=Progress("study adapt", not args.quiet))
@@ -137,14 +141,16 @@ def cmd_study_adapt(args) -> int:
         print(interrupted_message("study adapt", store), file=sys.stderr)
         return 130
     doc = adapt_summary(results, args.repeats)
-    doc.update(plant=args.plant, trials=args.trials, seed=args.seed, targets=[list(t) for t in targets])
+    doc.update(plant=args.plant, trials=args.trials, seed=args.seed, targets=[list(t) for t in targets],
+               provenance=provenance(args, paper_config("2d")))
     md = adapt_study_markdown(doc)
-    files = {"adapt_study.json": json.dumps(doc, indent=2) + "\n", "adapt_study.md": md,
-             "adapt_study.png": adapt_study_png(doc)}
-    for name, data in files.items():
-        write_atomic(out / name, data)
+    outputs.add(out / "adapt_study.json", json.dumps(doc, indent=2) + "\n")
+    outputs.add(out / "adapt_study.md", md)
+    outputs.add(out / "adapt_study.png", adapt_study_png(doc))
+    names = outputs.names
+    outputs.commit()
     print(md)
-    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(files)} and trials.jsonl to {out}/")
+    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} and trials.jsonl to {out}/")
     return 0
 
 
