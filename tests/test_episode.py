@@ -64,3 +64,23 @@ def test_online_updating_learns_the_executed_actions_true_effects():
     assert ep.steps <= fixed.steps
     with pytest.raises(ValueError, match="one episode"):
         pg.run_episodes(pg.Planner(cfg), [pg.TablePlant(cfg), pg.TablePlant(cfg)], [[1, 1], [2, 2]], online=online)
+
+
+def test_a_plant_error_ends_the_episode_when_asked_and_raises_otherwise():
+    import pytest
+
+    from postgrasp.errors import PlantError
+
+    cfg = pg.paper_config("2d")
+
+    class Slips(pg.TablePlant):
+        def apply(self, action):
+            if self.steps == 3:
+                raise PlantError("grasp lost (test)")
+            return super().apply(action)
+
+    ep = pg.run_episode(pg.Planner(cfg), Slips(cfg), [10, 5], seed=0, stop_on_plant_error=True)
+    assert ep.reason == "error" and not ep.success and ep.steps == 3
+    assert ep.poses.shape == (4, 2) and ep.actions.shape == (3,)
+    with pytest.raises(PlantError):
+        pg.run_episode(pg.Planner(cfg), Slips(cfg), [10, 5], seed=0)

@@ -127,6 +127,7 @@ def run_episodes(
     record_terms: bool = True,
     on_step: Callable[[int, int, Plan, object], None] | None = None,
     online=None,
+    stop_on_plant_error: bool = False,
 ) -> list[Episode]:
     """Close B loops in lock step, planning the B decisions of each step in one batch.
 
@@ -157,6 +158,9 @@ def run_episodes(
         (:class:`postgrasp.loop.EffectLearner`).  Default: the config's
         ``[online] method`` (``"off"``: no learning).  With several plants and
         a method name, each episode gets its own learner and runs on its own.
+    stop_on_plant_error : bool
+        A plant that refuses an action (e.g. a lost grasp) ends that episode
+        with reason ``"error"`` instead of raising (studies).
     """
     if online is None:
         online = planner.cfg.online.method
@@ -168,6 +172,7 @@ def run_episodes(
         seeds = [None] * len(plants) if seeds is None else list(seeds)
         return [
             run_episodes(planner, [p], [t], [s], threshold=threshold, max_steps=max_steps, record_terms=record_terms,
+                         stop_on_plant_error=stop_on_plant_error,
                          on_step=None if on_step is None else (lambda _, k, plan, obs, b=b: on_step(b, k, plan, obs)),
                          online=online)[0]
             for b, (p, t, s) in enumerate(zip(plants, targets, seeds))
@@ -180,7 +185,7 @@ def run_episodes(
     targets = [check_pose("target", t, cfg.n_axes) for t in targets]
     seeds = [None] * len(targets) if seeds is None else list(seeds)
     rules = StopRules.of(cfg, threshold, max_steps)
-    plant_side = PlantActuator(plants, on_step)
+    plant_side = PlantActuator(plants, on_step, stop_on_plant_error)
     loop = Loop(PlannerPolicy(planner), plant_side, rules,
                 learner=None if online is None else EffectLearner(online), record_terms=record_terms)
     loop.begin(targets, plant_side.start(seeds))
@@ -199,6 +204,7 @@ def run_episode(
     max_steps: int | None = None,
     on_step: Callable[[int, Plan, object], None] | None = None,
     online=None,
+    stop_on_plant_error: bool = False,
 ) -> Episode:
     """Close the loop until success or ``max_steps`` actions.
 
@@ -216,6 +222,8 @@ def run_episode(
         Called as ``on_step(k, plan, observation)`` after each action.
     online : optional
         Online updating of the effect table (see :func:`run_episodes`).
+    stop_on_plant_error : bool
+        See :func:`run_episodes`.
 
     Returns
     -------
@@ -223,5 +231,6 @@ def run_episode(
     """
     hook = None if on_step is None else (lambda b, k, plan, obs: on_step(k, plan, obs))
     return run_episodes(
-        planner, [plant], [target], [seed], threshold=threshold, max_steps=max_steps, on_step=hook, online=online
+        planner, [plant], [target], [seed], threshold=threshold, max_steps=max_steps, on_step=hook, online=online,
+        stop_on_plant_error=stop_on_plant_error,
     )[0]

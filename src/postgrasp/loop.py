@@ -388,11 +388,17 @@ class PlantActuator:
     """Simulated plants as the loop's plant side (one per episode).
 
     ``on_step(b, k, plan, observation)`` is called after each executed action.
+    With ``stop_on_plant_error``, a plant that refuses an action (a
+    :class:`~postgrasp.errors.PlantError`, e.g. the MuJoCo hand losing its
+    grasp) ends that episode with reason ``"error"`` instead of raising (a
+    study's trial outcome, not a failure of the study).
     """
 
-    def __init__(self, plants: Sequence, on_step: Callable[[int, int, Plan | None, Observation], None] | None = None):
+    def __init__(self, plants: Sequence, on_step: Callable[[int, int, Plan | None, Observation], None] | None = None,
+                 stop_on_plant_error: bool = False):
         self.plants = list(plants)
         self.on_step = on_step
+        self.stop_on_plant_error = stop_on_plant_error
         self._outcome: list[Observation | None] = [None] * len(self.plants)
 
     def start(self, seeds: Sequence) -> list[Observation]:
@@ -406,7 +412,12 @@ class PlantActuator:
         return True
 
     def execute(self, b: int, step: Step) -> Observation:
-        obs = self.plants[b].apply(step.action)
+        try:
+            obs = self.plants[b].apply(step.action)
+        except PlantError as exc:
+            if not self.stop_on_plant_error:
+                raise
+            raise Stop("error", str(exc)) from None
         step.command = obs.motors
         step.executed = True
         self._outcome[b] = obs

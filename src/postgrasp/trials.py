@@ -240,14 +240,15 @@ def run_chunk(specs: Sequence[TrialSpec]) -> list[dict]:
         raise ConfigError("specs", len(specs), "a chunk must share task, horizon, search and config")
     planner = planner_for(specs[0].config)
     plants = [make_plant(planner.cfg) for _ in specs]
-    episodes = run_episodes(planner, plants, [s.target for s in specs], [_stream(s) for s in specs], record_terms=False)
+    episodes = run_episodes(planner, plants, [s.target for s in specs], [_stream(s) for s in specs], record_terms=False,
+                            stop_on_plant_error=True)
     return [_trial_metrics(ep) for ep in episodes]
 
 
 def run_trial(spec: TrialSpec) -> TrialResult:
     """Run one trial (with its episode if ``spec.keep_episode``)."""
     planner = planner_for(spec.config)
-    ep = run_episode(planner, make_plant(planner.cfg), spec.target, seed=_stream(spec))
+    ep = run_episode(planner, make_plant(planner.cfg), spec.target, seed=_stream(spec), stop_on_plant_error=True)
     return TrialResult(spec, _trial_metrics(ep), ep if spec.keep_episode else None)
 
 
