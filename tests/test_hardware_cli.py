@@ -115,6 +115,24 @@ def test_dry_run_commands_nothing(rig, tmp_path):
     assert emu.torque_log == [] and emu.goal_log == []
 
 
+def test_dry_run_shows_the_predicted_episode_and_exits_0(rig, tmp_path):
+    cfg, emu, hand = rig()
+    log = tmp_path / "d.mcap"
+    p = cli("run", "--config", str(cfg), "--dry-run", "--log", str(log))
+    assert p.returncode == 0, p.stderr
+    assert "dry run, the table's predicted episode (nothing moved): success: pose error" in p.stdout
+    assert emu.torque_log == [] and emu.goal_log == []
+    L = read_log(log)
+    assert L.stop["reason"] == "success" and all(not c["executed"] for c in L.commands)
+    poses = [o["pose"] for o in sorted(L.observations, key=lambda o: o["k"])]
+    mu = hand.planner.effects.mu
+    for k, plan in enumerate(sorted(L.plans, key=lambda q: q["k"])):  # every next pose is the table's prediction
+        assert max(abs(poses[k + 1][i] - poses[k][i] - mu[plan["first"]][i]) for i in range(2)) < 1e-9
+    s = cli("log", "summary", str(log))
+    assert "predicted episode (dry run: nothing moved)" in s.stdout and "action energy 0 (" in s.stdout
+    assert "stop: success: pose error" in s.stdout
+
+
 def _slow(rig):
     # A far target and a fixed 80 ms period: the episode lasts ~2 s.
     return rig(runtime={"wait": "period", "period_ms": 80.0, "target": [20.0, 0.0]})

@@ -212,3 +212,24 @@ def test_a_rerun_says_how_many_trials_it_reused(tmp_path, monkeypatch, capsys):
     cap = capsys.readouterr()
     assert "reusing 16 of 16 trials from" in cap.err and "--fresh starts over" in cap.err
     assert "16 trials (16 of them reused from" in cap.out
+
+
+def test_log_summary_of_a_0_step_log_has_no_warning_and_no_nan(tmp_path, capsys):
+    import warnings
+
+    pytest.importorskip("mcap")
+    from postgrasp.io.mcap import EpisodeLogger
+    from postgrasp.presets import paper_config
+
+    log = tmp_path / "zero.mcap"
+    cfg = paper_config("2d")
+    logger = EpisodeLogger(log, cfg, [5.0, 1.0], source="run")
+    logger.observation(0, [0.0, 0.0], [45.0] * 5)
+    logger.timing(0, {"read": 0.3, "overhead": 0.8})  # stopped before the first plan (a watchdog, say)
+    logger.finish("watchdog", "no valid pose for 200 ms")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        code, out, err = _main(["log", "summary", str(log)], capsys)
+    assert code == 0, err
+    assert "stop: watchdog: no valid pose" in out
+    assert "nan" not in out and "steps 0," in out and "plan median" not in out and "loop overhead median 0.80 ms" in out

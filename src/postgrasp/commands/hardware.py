@@ -48,7 +48,9 @@ def register(sub, parser_class, formatter_class) -> None:
     )
     r.add_argument("--config", required=True, metavar="FILE", help="the hand config (TOML; postgrasp hand check checks it)")
     r.add_argument("--target", type=float, nargs="+", metavar="DEG", help="target pose (default: runtime.target)")
-    r.add_argument("--dry-run", action="store_true", help="plan and log without enabling torque or commanding")
+    r.add_argument("--dry-run", action="store_true",
+                   help="never enable torque nor command: plan from the live pose, predict each next pose with the "
+                   "effect table, print and log the predicted episode (exit 0 when it reaches the threshold)")
     r.add_argument("--log", metavar="MCAP", help="write every step to this MCAP file")
     r.add_argument("--fsync", action="store_true", help="fsync the log after every step")
     r.add_argument("--quiet", action="store_true", help="print only the stop line")
@@ -138,7 +140,10 @@ def cmd_run(args) -> int:
               f"target {[float(v) for v in rt.target]}{' (dry run)' if args.dry_run else ''}", flush=True)
     res = rt.run()
     stream = sys.stdout if res.success else sys.stderr
-    print(f"postgrasp run: {res.reason}: {res.message}", file=stream, flush=True)
+    from ..io.mcap.export import stop_text
+
+    dry = "dry run, the table's predicted episode (nothing moved): " if args.dry_run else ""
+    print(f"postgrasp run: {dry}{stop_text(res.reason, res.message)}", file=stream, flush=True)
     if logp is not None:
         print(f"# log: {logp}", flush=True)
     if modelp is not None and rt.model is not None:

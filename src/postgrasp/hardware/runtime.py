@@ -133,7 +133,8 @@ class Runtime:
         Receives every observation, decision and fault, flushed per step
         (:class:`postgrasp.io.mcap.EpisodeLogger`).
     dry_run : bool
-        Plan and log, never enable torque nor write a goal.
+        Never enable torque nor write a goal: from the live pose and references, plan and
+        predict each next pose with the effect table, and log the predicted episode.
     signals : bool
         Install SIGINT/SIGTERM handlers while running (main thread only).
     planner : Planner, optional
@@ -301,15 +302,15 @@ class Runtime:
             step.executed = True
         step.ticks = ticks
         acc["command"] = (time.perf_counter() - t0) * 1000
-        if not self.dry_run:
-            self.refs = cmd
-            st = self.link.settle(ticks, cmd, acc, step)
-        else:
-            t0 = time.perf_counter()
-            self.link.sleep(self.hand.runtime.period_ms / 1000.0)
-            acc["sleep"] = (time.perf_counter() - t0) * 1000
+        if self.dry_run:
+            # Nothing moves: the servos are still read (an error bit still stops the run), and the next
+            # pose is the effect table's prediction from the last one, as if the command had been carried
+            # out, so that a dry run shows and logs the episode the loop would drive from the live pose.
             st = self.link.status(acc)
-            self.refs = np.clip(np.round(np.asarray(st.positions, dtype=float), 6), self.lo, self.hi)
+            self.refs = cmd
+            return Observation(np.asarray(step.pose, dtype=float) + self.cfg.effects.mu[a], cmd, {STATUS_KEY: st})
+        self.refs = cmd
+        st = self.link.settle(ticks, cmd, acc, step)
         pose = self.link.pose(time.monotonic(), acc)
         return Observation(pose, self.refs, {STATUS_KEY: st})
 

@@ -13,7 +13,13 @@ from ...errors import InputError, LogError
 from ...loop import TIMING_KEYS
 from .reader import RunLog, log_episode
 
-__all__ = ["summary_text", "export_csv"]
+__all__ = ["summary_text", "stop_text", "export_csv"]
+
+
+def stop_text(reason: str, message: str) -> str:
+    """``success after 10 steps, ...`` (a message that starts with its reason is not repeated), else
+    ``reason: message``."""
+    return message if message.startswith(reason) else f"{reason}: {message}"
 
 
 def summary_text(log: RunLog) -> str:
@@ -24,7 +30,7 @@ def summary_text(log: RunLog) -> str:
     lines = [f"{log.path}: {m.get('source', '?')} of {m.get('name', '?')}, target {m.get('target')}"
              + (" (dry run)" if m.get("dry_run") else "")]
     if log.stop is not None:
-        lines.append(f"stop: {log.stop['reason']}: {log.stop.get('message', '')}")
+        lines.append("stop: " + stop_text(log.stop["reason"], log.stop.get("message", "")))
     else:
         lines.append("stop: none (the log was cut short: the process was killed or crashed)")
     if log.probes:
@@ -43,8 +49,14 @@ def summary_text(log: RunLog) -> str:
         lines.append(str(exc))
         return "\n".join(lines) + "\n"
     mt = episode_metrics(ep)
-    lines.append(f"steps {mt.steps}, final error {mt.final_error:.3f}°, average error {mt.average_error:.3f}°, "
-                 f"action energy {mt.action_energy:g}, switches {mt.switches}, success {mt.success}")
+    # Action energy counts the executed actions (none in a dry run, whose poses are the table's predictions).
+    executed = {int(c["k"]) for c in log.commands if c.get("executed")}
+    sig = ep.sigma
+    energy = sum(float(sig[a] @ sig[a]) for k, a in enumerate(ep.actions) if k in executed)
+    head = "predicted episode (dry run: nothing moved): " if m.get("dry_run") else ""
+    planned = f" ({mt.action_energy:g} planned)" if energy != mt.action_energy else ""
+    lines.append(f"{head}steps {mt.steps}, final error {mt.final_error:.3f}°, average error {mt.average_error:.3f}°, "
+                 f"action energy {energy:g}{planned}, switches {mt.switches}, success {mt.success}")
     if log.faults:
         kinds: dict[str, int] = {}
         for f in log.faults:
@@ -55,9 +67,13 @@ def summary_text(log: RunLog) -> str:
         lines.append("faults: none")
     over = [t["overhead"] for t in log.timings if "overhead" in t]
     plan = [t["plan"] for t in log.timings if "plan" in t]
+    timing = []  # each part only when it has data: a 0-step log has no plan timing (and maybe none at all)
+    if plan:
+        timing.append(f"plan median {np.median(plan):.2f} ms")
     if over:
-        lines.append(f"timing per step: plan median {np.median(plan):.2f} ms, loop overhead median "
-                     f"{np.median(over):.2f} ms, p99 {np.percentile(over, 99):.2f} ms")
+        timing.append(f"loop overhead median {np.median(over):.2f} ms, p99 {np.percentile(over, 99):.2f} ms")
+    if timing:
+        lines.append("timing per step: " + ", ".join(timing))
     return "\n".join(lines) + "\n"
 
 
