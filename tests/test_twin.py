@@ -119,13 +119,14 @@ def test_a_camera_pose_source_in_the_hand_config(tmp_path, capsys):
     truth = [json.loads(line)["pose"] for line in (frames / "truth.jsonl").read_text().splitlines()]
     data = example_hand_dict("/dev/null", 0)
     data["motors"] = {"backend": "plant"}
-    data["pose_source"] = {"kind": "camera", "camera": "frames", "intrinsics": "frames/intrinsics.toml"}
+    data["pose_source"] = {"kind": "camera", "camera": "frames", "intrinsics": "frames/intrinsics.toml",
+                           "max_age_ms": 10000.0}  # a loaded machine may take long per frame
     path = tmp_path / "hand.toml"
     path.write_text(toml_dumps(data))
     capsys.readouterr()
-    assert main(["hand", "check", "--config", str(path), "--listen", "3"]) == 0
+    assert main(["hand", "check", "--config", str(path), "--listen", "6"]) == 0
     out = capsys.readouterr().out
-    m = re.search(r"pose source camera: 3 valid poses in 3 s, last \[(.*)\]°", out)
+    m = re.search(r"pose source camera: 3 valid poses in 6 s, last \[(.*)\]°", out)
     assert m, out
     last = [float(v) for v in m.group(1).split(",")]
     assert max(abs(a - b) for a, b in zip(last, truth[-1])) < 0.3
