@@ -12,7 +12,8 @@ from types import SimpleNamespace
 import pytest
 
 #: The module each pip extra provides.
-MODULES = {"dynamixel": "dynamixel_sdk", "mcap": "mcap", "mujoco": "mujoco", "ray": "ray", "vision": "cv2"}
+MODULES = {"dynamixel": "dynamixel_sdk", "mcap": "mcap", "mujoco": "mujoco", "ray": "ray", "vision": "cv2",
+           "gym": "gymnasium", "live": "foxglove"}
 
 
 def missing(extra: str) -> bool:

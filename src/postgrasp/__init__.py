@@ -15,6 +15,20 @@ from .problem import ActionSet, Config, CostWeights, EffectTable, GraspFloor, Mo
 #: The version, in this one place (pyproject.toml reads it from here).
 __version__ = "0.1.0"
 
+
+def __getattr__(name: str):
+    # ``pg.policies`` (policies over the loop and the Gymnasium environments) on first use.
+    if name == "policies":
+        import importlib
+
+        return importlib.import_module(f"{__name__}.policies")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+from ._gymhook import install as _install_gym  # noqa: E402  (registers the environments when Gymnasium is imported)
+
+_install_gym()
+
 __all__ = [
     "ActionSet",
     "Config",

@@ -64,6 +64,10 @@ PAPER_MU = np.array(
 #: Paper targets, Section 3.
 TILT_TARGETS = ((10.0,), (15.0,), (20.0,), (-10.0,), (-15.0,), (-20.0,))
 TWO_DIM_TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0), (-15.0, -10.0), (20.0, 0.0))
+#: Targets inside the MuJoCo hand's reach (docs/mujoco.md, "Closed loop on physics": every one converged in
+#: 20 of 20 trials with the calibrated tables of examples/mujoco-*-calibrated.toml).
+MUJOCO_TILT_TARGETS = ((3.0,), (5.0,), (-5.0,), (-10.0,))
+MUJOCO_2D_TARGETS = ((4.0, 8.0), (5.0, -8.0), (-5.0, 8.0), (6.0, 0.0), (0.0, 12.0), (-12.0, 0.0))
 
 #: Table 2: target -> (final error, average error, steps, action energy).
 PAPER_TABLE2 = {

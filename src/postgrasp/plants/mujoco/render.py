@@ -12,7 +12,7 @@ import numpy as np
 
 from ...errors import PlantError
 
-__all__ = ["choose_gl", "render_png"]
+__all__ = ["choose_gl", "render_png", "render_rgb"]
 
 
 def choose_gl() -> str:
@@ -44,8 +44,8 @@ def choose_gl() -> str:
     return backend
 
 
-def render_png(plant, cameras=("front", "side"), size=(480, 640)) -> bytes:
-    """A PNG (bytes) of the plant's current state, one panel per camera, rendered offscreen.
+def render_rgb(plant, cameras=("front", "side"), size=(480, 640)) -> np.ndarray:
+    """An RGB image (H, W·len(cameras), 3) uint8 of the plant's current state, one panel per camera, offscreen.
 
     Call :func:`choose_gl` before MuJoCo is first imported in the process.
     """
@@ -62,10 +62,17 @@ def render_png(plant, cameras=("front", "side"), size=(480, 640)) -> bytes:
             panels.append(renderer.render().copy())
     finally:
         renderer.close()
-    img = np.concatenate(panels, axis=1)
+    return np.concatenate(panels, axis=1)
+
+
+def render_png(plant, cameras=("front", "side"), size=(480, 640)) -> bytes:
+    """A PNG (bytes) of :func:`render_rgb`.
+
+    Call :func:`choose_gl` before MuJoCo is first imported in the process.
+    """
+    img = render_rgb(plant, cameras, size)
     from matplotlib.image import imsave  # no GUI back-end needed to encode a PNG
 
     buf = io.BytesIO()
     imsave(buf, img, format="png")
     return buf.getvalue()
-

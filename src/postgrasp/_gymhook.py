@@ -1,0 +1,65 @@
+"""Register the Gymnasium environments without importing Gymnasium (``import postgrasp`` stays light).
+
+Gymnasium 1.x has no plugin entry points, so :func:`install` registers
+:data:`postgrasp.envs.ENV_IDS` at once if Gymnasium is already imported, and
+otherwise puts a finder on ``sys.meta_path`` that registers them right after
+Gymnasium's own package has been imported (and then removes itself).  Nothing
+happens when Gymnasium is not installed.
+"""
+
+from __future__ import annotations
+
+import importlib.abc
+import importlib.util
+import sys
+
+__all__ = ["install"]
+
+
+def _register() -> None:
+    from .envs import register_envs
+
+    register_envs()
+
+
+class _Loader(importlib.abc.Loader):
+    """Gymnasium's own loader, then the registration."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def create_module(self, spec):
+        return self.inner.create_module(spec)
+
+    def exec_module(self, module) -> None:
+        self.inner.exec_module(module)
+        _register()
+
+
+class _Finder(importlib.abc.MetaPathFinder):
+    """Finds ``gymnasium`` the usual way and wraps its loader (once)."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        _remove()
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.loader is not None:
+            spec.loader = _Loader(spec.loader)
+        return spec
+
+
+_FINDER = _Finder()
+
+
+def _remove() -> None:
+    if _FINDER in sys.meta_path:
+        sys.meta_path.remove(_FINDER)
+
+
+def install() -> None:
+    """Register now if Gymnasium is imported, else when it is (no-op if it is not installed)."""
+    if "gymnasium" in sys.modules:
+        _register()
+    elif _FINDER not in sys.meta_path and importlib.util.find_spec("gymnasium") is not None:
+        sys.meta_path.insert(0, _FINDER)
