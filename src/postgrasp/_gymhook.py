@@ -3,7 +3,7 @@
 Gymnasium 1.x has no plugin entry points, so :func:`install` registers
 :data:`postgrasp.envs.ENV_IDS` at once if Gymnasium is already imported, and
 otherwise puts a finder on ``sys.meta_path`` that registers them right after
-Gymnasium's own package has been imported (and then removes itself).  Nothing
+Gymnasium's own package has been imported (removing itself when Gymnasium is imported).  Nothing
 happens when Gymnasium is not installed.
 """
 
@@ -32,18 +32,29 @@ class _Loader(importlib.abc.Loader):
         return self.inner.create_module(spec)
 
     def exec_module(self, module) -> None:
+        _remove()
         self.inner.exec_module(module)
         _register()
 
 
 class _Finder(importlib.abc.MetaPathFinder):
-    """Finds ``gymnasium`` the usual way and wraps its loader (once)."""
+    """Finds ``gymnasium`` the usual way and wraps its loader.
+
+    It stays on ``sys.meta_path`` until Gymnasium is actually imported: a
+    mere ``importlib.util.find_spec("gymnasium")`` (a probe for the extra)
+    must not use it up.
+    """
+
+    busy = False
 
     def find_spec(self, name, path=None, target=None):
-        if name != "gymnasium":
+        if name != "gymnasium" or self.busy:
             return None
-        _remove()
-        spec = importlib.util.find_spec(name)
+        self.busy = True
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            self.busy = False
         if spec is not None and spec.loader is not None:
             spec.loader = _Loader(spec.loader)
         return spec

@@ -52,10 +52,10 @@ from .costs import NO_ACTION, TERM_NAMES, build_terms
 from .errors import ConfigError, InputError, PlantError
 from .loop import StopRules
 from .plants import make_plant
-from .presets import MUJOCO_2D_TARGETS, MUJOCO_TILT_TARGETS, TILT_TARGETS, TWO_DIM_TARGETS, paper_config
+from .presets import default_targets, paper_config
 from .problem import Config, PlantSpec, check_pose
 
-__all__ = ["PoseAdjustEnv", "ENV_IDS", "POSE_BOUND", "default_targets", "register_envs", "stage_cost"]
+__all__ = ["PoseAdjustEnv", "ENV_IDS", "POSE_BOUND", "register_envs", "stage_cost"]
 
 #: Observation bound of the pose and target entries, degrees.
 POSE_BOUND = 180.0
@@ -325,16 +325,6 @@ def _check_target(field: str, value, cfg: Config) -> np.ndarray:
     return t
 
 
-def default_targets(cfg: Config) -> tuple:
-    """The targets an environment draws from by default: the paper's (table) or the hand's reachable ones."""
-    mujoco = cfg.plant.kind == "mujoco"
-    if cfg.n_axes == 1:
-        return MUJOCO_TILT_TARGETS if mujoco else TILT_TARGETS
-    if cfg.n_axes == 2:
-        return MUJOCO_2D_TARGETS if mujoco else TWO_DIM_TARGETS
-    raise ConfigError("target", None, f"is required: no default targets for {cfg.n_axes} pose axes")
-
-
 def _target_sampler(target, cfg: Config) -> Callable[[np.random.Generator], np.ndarray]:
     if callable(target):
         def sample(rng):
@@ -344,7 +334,7 @@ def _target_sampler(target, cfg: Config) -> Callable[[np.random.Generator], np.n
         if cfg.task.target is not None:
             target = cfg.task.target
         else:
-            target = default_targets(cfg)
+            target = default_targets(cfg.n_axes, cfg.plant.kind)
     arr = np.asarray(target, dtype=float) if not isinstance(target, np.ndarray) else target
     if arr.ndim == 2:
         choices = [_check_target(f"target[{i}]", row, cfg) for i, row in enumerate(arr)]

@@ -6,17 +6,48 @@ vector environment); through the environment it makes exactly the decisions
 :func:`postgrasp.run_episode` makes.
 
 The baselines of ``postgrasp study baselines`` are loop policies
-(:class:`postgrasp.loop.Policy`: ``decide(tracks)``) in :mod:`postgrasp.baseline_policies`.
+(:class:`postgrasp.loop.Policy`: ``decide(tracks)``), named in :data:`POLICIES`
+and run by :func:`run_policy_trials` (what :func:`postgrasp.trials.run_chunk`
+calls for a :class:`~postgrasp.trials.TrialSpec` with a ``policy``):
+
+- ``planner``: the config's receding-horizon planner (:class:`~postgrasp.loop.PlannerPolicy`;
+  greedy is the planner at H = 1);
+- ``random``: a uniformly random feasible action (:class:`RandomFeasible`);
+- ``resolved_rate``: the continuous resolved-rate controller (:class:`ResolvedRate`):
+  Δm = J⁺ (s_d − s), J the least-squares motor Jacobian of the config's table,
+  scaled down so that no motor moves more than the action step δ, executed
+  as a continuous reference increment (plants with
+  :class:`~postgrasp.plants.base.ContinuousPlant`);
+- ``nearest_rate``: the same Δm mapped to the feasible action nearest to it;
+- ``planner+online:NAME``: the planner with the online learner NAME from
+  :mod:`postgrasp.adapt` (``make_learner(name, cfg)``; refused until that exists).
+
+A continuous decision is an :class:`Increment`; its episode's ``sigma`` is
+the set of distinct increments / δ it executed and its ``actions`` index
+them, so that action energy (Σ‖Δm/δ‖²) and switches (a change of increment)
+are the metrics of :func:`postgrasp.episode_metrics` unchanged.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from .episode import Episode
+from .errors import ConfigError, PlantError
+from .loop import Loop, PlannerPolicy, PlantActuator, Stop, StopRules
 from .planner import Planner
+from .plants import make_plant
+from .plants.base import ContinuousPlant, motor_jacobian
 from .problem import Config
 
-__all__ = ["RecedingHorizon"]
+__all__ = ["RecedingHorizon", "RandomFeasible", "ResolvedRate", "Increment", "POLICIES", "make_policy",
+           "online_available", "run_policy_trials"]
+
+#: The policy names of :func:`make_policy` (``planner+online:NAME`` besides).
+POLICIES = ("planner", "random", "resolved_rate", "nearest_rate")
+ONLINE = "planner+online:"
 
 
 class RecedingHorizon:
@@ -60,3 +91,193 @@ class RecedingHorizon:
         plans = self.planner.plan_batch(pose, obs["motors"], obs["target"], prev, margins)
         self.plan = plans
         return np.array([p.first for p in plans], dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- baselines (loop policies)
+
+
+@dataclass(frozen=True, eq=False)
+class Increment:
+    """A continuous decision: move the references by ``delta`` (M,), degrees."""
+
+    delta: np.ndarray
+
+
+def _feasible(cfg: Config, refs: np.ndarray) -> np.ndarray:
+    nxt = refs[None, :] + cfg.actions.increments
+    return np.all((nxt >= cfg.motors.lower) & (nxt <= cfg.motors.upper), axis=1)
+
+
+class RandomFeasible:
+    """A uniformly random action among those that keep every reference in range.
+
+    Parameters
+    ----------
+    cfg : Config
+    rng : numpy.random.Generator
+    """
+
+    margin_key = None
+
+    def __init__(self, cfg: Config, rng: np.random.Generator):
+        self.cfg, self.rng = cfg, rng
+
+    def decide(self, tracks):
+        out = []
+        for tr in tracks:
+            ok = np.flatnonzero(_feasible(self.cfg, tr.steps[-1].refs))
+            if ok.size == 0:
+                raise Stop("infeasible", "no action keeps the motor references in range")
+            out.append((int(ok[self.rng.integers(ok.size)]), None))
+        return out
+
+    def use_effects(self, mu) -> None:
+        """Random decisions use no model."""
+
+
+class ResolvedRate:
+    """Resolved-rate control on the config's table: Δm = J⁺ (s_d − s), limited to the action step.
+
+    Parameters
+    ----------
+    cfg : Config
+    nearest : bool
+        Execute the feasible action whose increment δσ_a is nearest to Δm
+        (ties: the lowest index) instead of Δm itself.
+    gain : float
+        Δm = gain · J⁺ (s_d − s) before the limit (1: the whole error at once, in the linear model).
+
+    Notes
+    -----
+    J (D, M) is :func:`~postgrasp.plants.base.motor_jacobian` of δσ and μ.
+    Δm is scaled by one factor so that max_j |Δm_j| ≤ δ (its direction kept),
+    then each reference is kept inside the motor range.
+    """
+
+    margin_key = None
+
+    def __init__(self, cfg: Config, nearest: bool = False, gain: float = 1.0):
+        self.cfg, self.nearest, self.gain = cfg, bool(nearest), float(gain)
+        self.use_effects(cfg.effects.mu)
+
+    def use_effects(self, mu) -> None:
+        self.jacobian = motor_jacobian(self.cfg.actions.increments, mu)
+        self.pinv = np.linalg.pinv(self.jacobian)
+
+    def increment(self, pose, refs, target) -> np.ndarray:
+        """The limited Δm (M,) from pose s, references m, target s_d."""
+        dm = self.gain * (self.pinv @ (np.asarray(target, dtype=float) - pose))
+        step = self.cfg.actions.step
+        peak = float(np.max(np.abs(dm))) if dm.size else 0.0
+        if peak > step:
+            dm = dm * (step / peak)
+        lo, hi = self.cfg.motors.lower, self.cfg.motors.upper
+        return np.clip(refs + dm, lo, hi) - refs
+
+    def decide(self, tracks):
+        out = []
+        for tr in tracks:
+            s = tr.steps[-1]
+            dm = self.increment(s.pose, s.refs, tr.target)
+            if not self.nearest:
+                out.append((Increment(dm), None))
+                continue
+            ok = _feasible(self.cfg, s.refs)
+            if not ok.any():
+                raise Stop("infeasible", "no action keeps the motor references in range")
+            dist = np.einsum("am,am->a", self.cfg.actions.increments - dm, self.cfg.actions.increments - dm)
+            dist[~ok] = np.inf
+            out.append((int(np.argmin(dist)), None))
+        return out
+
+
+def online_available() -> bool:
+    """True once :mod:`postgrasp.adapt` offers ``make_learner(name, cfg)`` (online adaptation as a learner)."""
+    from . import adapt
+
+    return callable(getattr(adapt, "make_learner", None))
+
+
+def make_policy(name: str, cfg: Config, rng: np.random.Generator | None = None):
+    """The loop policy ``name`` for ``cfg`` and its learner (or None): ``(policy, learner)``.
+
+    Raises
+    ------
+    ConfigError
+        An unknown name, or ``planner+online:NAME`` before :func:`online_available`.
+    """
+    from .trials import planner_for
+
+    if name == "planner":
+        return PlannerPolicy(planner_for(cfg)), None
+    if name == "random":
+        return RandomFeasible(cfg, rng if rng is not None else np.random.default_rng()), None
+    if name in ("resolved_rate", "nearest_rate"):
+        return ResolvedRate(cfg, nearest=name == "nearest_rate"), None
+    if name.startswith(ONLINE):
+        if not online_available():
+            raise ConfigError("policy", name, "needs postgrasp.adapt.make_learner (online adaptation as a "
+                              "learner), which is not in this version")
+        from .adapt import make_learner
+
+        return PlannerPolicy(Planner(cfg)), make_learner(name[len(ONLINE):], cfg)
+    raise ConfigError("policy", name, f"must be one of {', '.join(POLICIES)} or {ONLINE}NAME")
+
+
+class _Actuator(PlantActuator):
+    """Simulated plants for the baselines: continuous increments too, and a refused request ends the episode."""
+
+    def execute(self, b, step):
+        plant = self.plants[b]
+        try:
+            if isinstance(step.action, Increment):
+                if not isinstance(plant, ContinuousPlant):
+                    raise ConfigError("policy", "resolved_rate", f"needs a plant that accepts continuous references "
+                                      f"(apply_increment); {type(plant).__name__} does not")
+                obs = plant.apply_increment(step.action.delta)
+                step.command, step.executed = obs.motors, True
+                return obs
+            return super().execute(b, step)
+        except PlantError as exc:
+            raise Stop("error", str(exc)) from None
+
+
+def _episode(track, rules: StopRules, cfg: Config) -> Episode:
+    steps = track.steps
+    decided = steps[:-1]
+    if decided and isinstance(decided[0].action, Increment):
+        incs = np.array([s.action.delta for s in decided]) / cfg.actions.step
+        sigma, inverse = np.unique(incs, axis=0, return_inverse=True)
+        for s, a in zip(decided, np.asarray(inverse).reshape(-1)):
+            s.action = int(a)
+    else:
+        sigma = cfg.actions.sigma
+    return Episode.from_steps(steps, track.target, track.reason, rules.threshold, sigma, terms=False)
+
+
+def run_policy_trials(specs, streams) -> list[Episode]:
+    """The episodes of trial specs with a ``policy`` (one at a time; a plant reused across a config's trials).
+
+    ``streams[i]`` seeds the plant of ``specs[i]``; a policy with randomness draws from
+    ``SeedSequence(seed, spawn_key=(*key, 0))``.  A request the plant refuses (a lost grasp)
+    ends the episode with reason ``"error"``.
+    """
+    out = []
+    plants: dict[int, object] = {}
+    for spec, stream in zip(specs, streams):
+        cfg = spec.config
+        plant = plants.get(id(cfg))
+        if plant is None:
+            plant = plants[id(cfg)] = make_plant(cfg)
+        rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(*spec.key, 0)))
+        policy, learner = make_policy(spec.policy, cfg, rng)
+        rules = StopRules.of(cfg)
+        side = _Actuator([plant])
+        loop = Loop(policy, side, rules, learner=learner, record_terms=False)
+        try:
+            first = side.start([stream])
+        except PlantError as exc:
+            raise PlantError(f"{spec.policy}: the plant could not start: {exc}") from None
+        loop.begin([np.asarray(spec.target, dtype=float)], first)
+        out.append(_episode(loop.run()[0], rules, cfg))
+    return out

@@ -22,6 +22,11 @@ __all__ = [
     "PAPER_TABLE2",
     "PAPER_TABLE3",
     "PAPER_SWITCHES",
+    "TILT_TARGETS",
+    "TWO_DIM_TARGETS",
+    "MUJOCO_TILT_TARGETS",
+    "MUJOCO_2D_TARGETS",
+    "default_targets",
 ]
 
 MOTORS = ("thumb", "index", "middle", "ring", "pinky")
@@ -124,6 +129,16 @@ def paper_config(task: str = "2d", horizon: int = 3) -> Config:
         plant=PlantSpec(),
         name=f"paper-{task}",
     )
+
+
+def default_targets(n_axes: int, plant_kind: str = "table") -> tuple:
+    """The targets of a task by default: the paper's (table plant) or the MuJoCo hand's reachable ones."""
+    mujoco = plant_kind == "mujoco"
+    if n_axes == 1:
+        return MUJOCO_TILT_TARGETS if mujoco else TILT_TARGETS
+    if n_axes == 2:
+        return MUJOCO_2D_TARGETS if mujoco else TWO_DIM_TARGETS
+    raise ConfigError("target", None, f"is required: no default targets for {n_axes} pose axes")
 
 
 PRESETS = {"paper-2d": lambda: paper_config("2d"), "paper-tilt": lambda: paper_config("tilt")}

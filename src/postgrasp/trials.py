@@ -83,6 +83,13 @@ class TrialSpec:
         task, it is the paper's preset at ``horizon`` with ``search``; given,
         its horizon and search must equal ``horizon`` and ``search`` (build such
         specs with :meth:`of`).
+    policy : str, optional
+        Who decides: None is the config's receding-horizon planner (the
+        paper's method); otherwise a name of :data:`postgrasp.policies.POLICIES`
+        (the baselines: ``"random"``, ``"resolved_rate"``, ...), run by
+        :func:`postgrasp.policies.run_policy_trials`.  A policy with its own
+        randomness draws it from ``SeedSequence(seed, spawn_key=(*key, 0))``,
+        independent of the plant's stream, which stays the same for every policy.
     """
 
     task: str
@@ -94,6 +101,7 @@ class TrialSpec:
     search: str = "auto"
     keep_episode: bool = False
     config: Config | None = None
+    policy: str | None = None
 
     def __post_init__(self) -> None:
         if self.config is None:
@@ -117,11 +125,12 @@ class TrialSpec:
         group: str = "trials",
         task: str | None = None,
         keep_episode: bool = False,
+        policy: str | None = None,
     ) -> "TrialSpec":
         """A spec that runs ``config`` (its horizon, search and plant) towards ``target``."""
         target = tuple(float(v) for v in np.asarray(target, dtype=float).reshape(-1))
         return cls(task or config.name, config.horizon, target, int(seed), tuple(int(k) for k in key), group,
-                   config.search, keep_episode, config)
+                   config.search, keep_episode, config, policy)
 
     @property
     def repeat(self) -> int:
@@ -183,12 +192,14 @@ def spec_key(spec: TrialSpec) -> tuple:
     other config adds its :func:`config_digest`.
     """
     base = (spec.task, spec.horizon, spec.target, spec.seed, spec.key, spec.group, spec.search)
+    if spec.policy is not None:
+        base = (*base, ("policy", spec.policy))
     return base if _is_paper(spec) else (*base, config_digest(spec.config))
 
 
 def chunk_key(spec: TrialSpec) -> tuple:
     """Specs with equal chunk keys share one planner and can run in lock step."""
-    return (spec.task, spec.horizon, spec.search, config_digest(spec.config))
+    return (spec.task, spec.horizon, spec.search, config_digest(spec.config), spec.policy)
 
 
 # ----------------------------------------------------------------------------- running
@@ -238,6 +249,10 @@ def run_chunk(specs: Sequence[TrialSpec]) -> list[dict]:
     first = chunk_key(specs[0])
     if any(chunk_key(s) != first for s in specs):
         raise ConfigError("specs", len(specs), "a chunk must share task, horizon, search and config")
+    if specs[0].policy is not None:
+        from .policies import run_policy_trials
+
+        return [_trial_metrics(ep) for ep in run_policy_trials(specs, [_stream(s) for s in specs])]
     planner = planner_for(specs[0].config)
     plants = [make_plant(planner.cfg) for _ in specs]
     episodes = run_episodes(planner, plants, [s.target for s in specs], [_stream(s) for s in specs], record_terms=False,
@@ -247,6 +262,11 @@ def run_chunk(specs: Sequence[TrialSpec]) -> list[dict]:
 
 def run_trial(spec: TrialSpec) -> TrialResult:
     """Run one trial (with its episode if ``spec.keep_episode``)."""
+    if spec.policy is not None:
+        from .policies import run_policy_trials
+
+        ep = run_policy_trials([spec], [_stream(spec)])[0]
+        return TrialResult(spec, _trial_metrics(ep), ep if spec.keep_episode else None)
     planner = planner_for(spec.config)
     ep = run_episode(planner, make_plant(planner.cfg), spec.target, seed=_stream(spec), stop_on_plant_error=True)
     return TrialResult(spec, _trial_metrics(ep), ep if spec.keep_episode else None)

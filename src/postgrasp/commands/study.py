@@ -1,4 +1,5 @@
-"""``postgrasp study horizon``: the paper's horizon comparison, extended to any horizons."""
+"""``postgrasp study horizon`` (the paper's horizon comparison, extended to any horizons) and
+``postgrasp study baselines`` (the planner against what a user would otherwise pick)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,15 @@ EXAMPLES = """examples:
 
 Writes DIR/horizon_study.json, .md and .png; finished trials are saved in
 DIR/trials.jsonl as they finish, and rerunning the same command resumes.
+"""
+
+
+EXAMPLES_BASELINES = """examples:
+  postgrasp study baselines --out runs/b                                  # table plant, paper's 2-D targets
+  postgrasp study baselines --plant mujoco --config examples/mujoco-2d-calibrated.toml --workers 2
+
+Writes DIR/baselines.json, .md and .png; finished trials are saved in DIR/trials.jsonl
+as they finish, and rerunning the same command resumes.
 """
 
 
@@ -81,6 +91,26 @@ def register(sub, parser_class, formatter_class) -> None:
     a.add_argument("--quiet", action="store_true", help="no progress on stderr")
     add_executor_args(a)
     a.set_defaults(func=cmd_study_adapt)
+    b = ssub.add_parser(
+        "baselines",
+        help="the planner against random, greedy, resolved-rate and nearest-action baselines",
+        description="Run the baselines on the same targets and plant noise (the paper's targets on the table "
+        "plant, the reachable ones on the MuJoCo hand) and report per baseline, per target and overall: "
+        "success, steps, final and average error, action energy and switches (mean ± sd across repeats).",
+        epilog=EXAMPLES_BASELINES,
+        formatter_class=formatter_class,
+    )
+    b.add_argument("--plant", default="table", metavar="KIND", help="table (default) or mujoco")
+    b.add_argument("--config", metavar="FILE", help="a TOML config (default: the paper's 2-D preset)")
+    b.add_argument("--repeats", type=int, metavar="R", help="repeats (default 5 on the table plant, 2 on mujoco)")
+    b.add_argument("--trials", type=int, metavar="N", help="trials per target (default 20 table, 3 mujoco)")
+    b.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
+    b.add_argument("--best-horizon", type=int, default=None, metavar="H",
+                   help="the planner's best horizon from the horizon study (default 4)")
+    b.add_argument("--out", default="results/baselines", metavar="DIR", help="output folder (default results/baselines)")
+    b.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_executor_args(b)
+    b.set_defaults(func=cmd_study_baselines)
     st.set_defaults(func=lambda args: _need_study(st))
 
 
@@ -219,4 +249,48 @@ def cmd_study_horizon(args) -> int:
     outputs.commit()
     print(md)
     print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} and trials.jsonl to {out}/")
+    return 0
+
+
+def cmd_study_baselines(args) -> int:
+    from ..baselines import BEST_HORIZON, baseline_specs, baseline_summary, baselines, baselines_markdown
+    from ..baselines import baselines_png, study_targets
+    from ..cliutil import load_config_args
+    from ..executors import TrialStore, run_specs
+    from ..plants import PLANT_KINDS
+
+    if args.plant not in PLANT_KINDS:
+        raise ConfigError("--plant", args.plant, f"must be one of {', '.join(PLANT_KINDS)}")
+    mujoco = args.plant == "mujoco"
+    repeats = args.repeats if args.repeats is not None else (2 if mujoco else 5)
+    trials = args.trials if args.trials is not None else (3 if mujoco else 20)
+    best = BEST_HORIZON if args.best_horizon is None else args.best_horizon
+    for flag, value in (("--repeats", repeats), ("--trials", trials), ("--best-horizon", best)):
+        if value < 1:
+            raise ConfigError(flag, value, "must be >= 1")
+    if args.seed < 0:
+        raise ConfigError("--seed", args.seed, "must be >= 0")
+    check_executor_args(args)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", args.out, "exists and is not a folder")
+    cfg = load_config_args(args)
+    targets = study_targets(cfg)
+    contenders = baselines(best)
+    t0 = time.perf_counter()
+    specs = baseline_specs(cfg, contenders, targets, trials, repeats, args.seed)
+    store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    try:
+        results = run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
+                            progress=Progress("study baselines", not args.quiet))
+    except KeyboardInterrupt:
+        print(interrupted_message("study baselines", store), file=sys.stderr)
+        return 130
+    doc = baseline_summary(results, contenders, targets, repeats, args.seed, trials, cfg)
+    md = baselines_markdown(doc)
+    files = {"baselines.json": json.dumps(doc, indent=2) + "\n", "baselines.md": md, "baselines.png": baselines_png(doc)}
+    for name, data in files.items():
+        write_atomic(out / name, data)
+    print(md)
+    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(files)} and trials.jsonl to {out}/")
     return 0

@@ -5,7 +5,9 @@ A plant declares its extras instead of being probed for them:
 * ``info_keys`` (class attribute, a frozenset): the keys its observations put in
   :attr:`Observation.info`, each one of :data:`INFO_KEYS`;
 * :class:`StatefulPlant`: a plant that can snapshot and restore its whole state
-  (``save_state`` / ``restore_state``), e.g. for calibration from many start states.
+  (``save_state`` / ``restore_state``), e.g. for calibration from many start states;
+* :class:`ContinuousPlant`: a plant that also accepts a continuous reference
+  increment (``apply_increment``), e.g. for a resolved-rate baseline.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["INFO_KEYS", "Observation", "Plant", "StatefulPlant", "SeedLike", "make_rng"]
+__all__ = ["INFO_KEYS", "Observation", "Plant", "StatefulPlant", "ContinuousPlant", "SeedLike", "make_rng",
+           "motor_jacobian"]
 
 SeedLike = int | np.random.SeedSequence | np.random.Generator | None
 
@@ -96,6 +99,28 @@ class StatefulPlant(Plant, Protocol):
     def restore_state(self, state: Any) -> None:
         """Return exactly to a snapshot taken by :meth:`save_state`."""
         ...
+
+
+@runtime_checkable
+class ContinuousPlant(Plant, Protocol):
+    """A plant that also takes any reference increment, not only the action set's."""
+
+    def apply_increment(self, delta) -> Observation:
+        """Move the motor references by ``delta`` (M,), degrees; return the new observation.
+
+        Raises :class:`~postgrasp.errors.PlantError` when the references would leave their range.
+        """
+        ...
+
+
+def motor_jacobian(increments: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """The least-squares motor Jacobian J (D, M) of an effect table: μ_a ≈ J (δσ_a) over all actions.
+
+    ``increments`` (A, M) = δσ, ``mu`` (A, D).  Motors that no action moves get a zero column
+    (the minimum-norm solution).
+    """
+    jt, *_ = np.linalg.lstsq(np.asarray(increments, dtype=float), np.asarray(mu, dtype=float), rcond=None)
+    return jt.T
 
 
 def make_rng(seed: SeedLike) -> np.random.Generator:

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import ConfigError, PlantError
 from ..problem import Config, check_pose
-from .base import Observation, SeedLike, make_rng
+from .base import Observation, SeedLike, make_rng, motor_jacobian
 
 __all__ = ["TablePlant", "check_table"]
 
@@ -53,6 +53,14 @@ class TablePlant:
 
     From a config, :meth:`from_config` reads these from ``[plant.options]``
     (``effects``, ``drift_effects``, ``drift_step``).
+
+    A continuous reference increment (:meth:`apply_increment`, the
+    :class:`~postgrasp.plants.base.ContinuousPlant` capability) moves the pose
+    by (1 + ρ_k) J Δm + ξ_k, J the least-squares motor Jacobian of the true
+    table (:func:`~postgrasp.plants.base.motor_jacobian`): eq. (3) knows the
+    effect of the action set only, and J is its best linear extension (for
+    an action's own increment J δσ_a differs from μ_a by the table's
+    non-linearity, e.g. a7 ≠ a1 + a5 in Table 1).
     """
 
     #: The ``[plant.options]`` keys the table plant accepts.
@@ -119,9 +127,7 @@ class TablePlant:
             raise PlantError(
                 f"action = {action}: would move the motor references to {motors.tolist()}, outside [{lo:g}, {hi:g}]"
             )
-        e = self.cfg.plant.effect_error
-        rho = self.rng.uniform(-e, e)
-        xi = self.rng.normal(0.0, self.cfg.plant.noise_sd, size=self.pose.shape[0])
+        rho, xi = self._noise()
         if self.drift_mu is not None and self.steps >= self.drift_step:
             mean = self.drift_mu[action]
         elif self.effects_model is None:
@@ -129,6 +135,38 @@ class TablePlant:
         else:
             mean = self.effects_model.delta(self.motors[None, :], np.array([action]))[0]
         self.pose = self.pose + (1.0 + rho) * mean + xi
+        self.motors = motors
+        self.steps += 1
+        return self.observe()
+
+    def _noise(self) -> tuple[float, np.ndarray]:
+        e = self.cfg.plant.effect_error
+        rho = self.rng.uniform(-e, e)
+        return rho, self.rng.normal(0.0, self.cfg.plant.noise_sd, size=self.pose.shape[0])
+
+    def _true_table(self) -> np.ndarray:
+        """The true mean effect of every action at the current step and references, (A, D) (as :meth:`apply`'s)."""
+        if self.drift_mu is not None and self.steps >= self.drift_step:
+            return self.drift_mu
+        if self.effects_model is None:
+            return self.mu
+        A = self.mu.shape[0]
+        return self.effects_model.delta(np.repeat(self.motors[None, :], A, axis=0), np.arange(A))
+
+    def apply_increment(self, delta) -> Observation:
+        """Move the references by any increment ``delta`` (M,): s += (1 + ρ) J Δm + ξ (see the class notes)."""
+        d = np.asarray(delta, dtype=float).reshape(-1)
+        M = self.motors.shape[0]
+        if d.shape != (M,) or not np.all(np.isfinite(d)):
+            raise PlantError(f"delta = {np.asarray(delta).tolist()}: must be {M} finite reference increments")
+        motors = self.motors + d
+        lo, hi = self.cfg.motors.lower, self.cfg.motors.upper
+        if np.any(motors < lo) or np.any(motors > hi):
+            raise PlantError(f"delta = {d.tolist()}: would move the motor references to {motors.tolist()}, "
+                             f"outside [{lo:g}, {hi:g}]")
+        rho, xi = self._noise()
+        jac = motor_jacobian(self.incr, self._true_table())
+        self.pose = self.pose + (1.0 + rho) * (jac @ d) + xi
         self.motors = motors
         self.steps += 1
         return self.observe()

@@ -399,12 +399,23 @@ class MujocoPlant:
         A = self.increments.shape[0]
         if isinstance(action, bool) or not isinstance(action, (int, np.integer)) or not 0 <= action < A:
             raise PlantError(f"action = {action!r}: must be an action index in 0..{A - 1}")
+        return self._move(self.increments[action], f"action = {action}", f"action {action}")
+
+    def apply_increment(self, delta) -> Observation:
+        """Ramp the references by any increment ``delta`` (5,) degrees, settle, observe
+        (the :class:`~postgrasp.plants.base.ContinuousPlant` capability; errors as :meth:`apply`)."""
+        d = np.asarray(delta, dtype=float).reshape(-1)
+        if d.shape != (5,) or not np.all(np.isfinite(d)):
+            raise PlantError(f"delta = {np.asarray(delta).tolist()}: must be 5 finite reference increments")
+        return self._move(d, f"delta = {d.tolist()}", "a reference increment")
+
+    def _move(self, increment: np.ndarray, field: str, action: str) -> Observation:
         if self._grasp is None:
             self.reset()
-        new = self.refs + self.increments[action]
+        new = self.refs + increment
         if not self.motor_range.contains(new):
             raise PlantError(
-                f"action = {action}: would move the motor references to {new.tolist()}, "
+                f"{field}: would move the motor references to {new.tolist()}, "
                 f"outside [{self.lower:g}, {self.upper:g}]"
             )
         bad0 = self._bad_count()
@@ -412,13 +423,13 @@ class MujocoPlant:
         self.refs = new
         self._settle_time, self._timeout = self._settle()
         if self._bad_count() > bad0 or not np.all(np.isfinite(self.data.qpos)):
-            raise PlantError(f"the simulation became unstable during action {action} at step {self.steps + 1}; reset the plant")
+            raise PlantError(f"the simulation became unstable during {action} at step {self.steps + 1}; reset the plant")
         self.steps += 1
         self._last = self._observe(draw=True)
         info = self._last.info
         if info["displacement"] > 1000 * self.params.drop_distance or not info["in_contact"][0] or info["fingers_in_contact"] < 2:
             raise PlantError(
-                f"grasp lost after action {action} at step {self.steps}: object moved {info['displacement']:.1f} mm, "
+                f"grasp lost after {action} at step {self.steps}: object moved {info['displacement']:.1f} mm, "
                 f"finger normal forces {np.round(info['normal_force'], 3).tolist()} N"
             )
         return self._last
