@@ -140,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the learned table (and its covariance) as a config, to start the next run warm")
     s.add_argument("--out", metavar="JSON", help="write the episode as JSON (with each step's cost terms and plan)")
     s.add_argument("--log", metavar="MCAP", help="write every step to an MCAP log as it goes (pip extra mcap)")
+    from .commands.liveopts import add_live_args
+
+    add_live_args(s)
 
     c = sub.add_parser(
         "config",
@@ -295,6 +298,9 @@ def cmd_simulate(args) -> int:
     plant = make_plant(cfg, seed=args.seed)
     names = cfg.actions.names
     axes = cfg.effects.axes
+    from .commands.liveopts import start_live, stop_live
+
+    live = start_live(args, axes, f"postgrasp simulate {cfg.name}")  # before any output: a bad --live starts nothing
     # The plant defines the start (a physics plant settles its grasp): reset(seed) here and again in
     # run_episode gives the same start, by the seeding contract.
     s0 = np.asarray(plant.reset(seed=args.seed).pose, dtype=float)
@@ -313,11 +319,11 @@ def cmd_simulate(args) -> int:
 
     print(f"{0:3d}  " + "  ".join(f"{v:9.3f}" for v in s0) + f"  {float(np.linalg.norm(target - s0)):6.3f}")
     logger = None
-    if logp is not None:
+    if logp is not None or live is not None:
         from .io.mcap import EpisodeLogger
 
         logger = EpisodeLogger(logp, cfg, target, source="simulate", seed=args.seed, horizon=planner.horizon,
-                               command=provenance(args)["command"])
+                               command=provenance(args)["command"], live=live)
     plans = []
 
     def step(k, plan, obs):
@@ -334,9 +340,11 @@ def cmd_simulate(args) -> int:
     except BaseException as exc:
         if logger is not None:
             logger.finish("error", f"{exc.__class__.__name__}: {exc}")
+        stop_live(live)
         raise
     if logger is not None:
         logger.finish_episode(ep)
+    stop_live(live)
     m = episode_metrics(ep)
     ending = "success" if m.success else f"FAILED ({ep.reason.replace('_', ' ')})"
     print(f"# {ending}: {plural(m.steps, 'step')}, final error {m.final_error:.3f}°, "

@@ -59,6 +59,9 @@ def register(sub, parser_class, formatter_class) -> None:
                         "config's [planner] online, else the planner config's [online] method)")
     r.add_argument("--save-model", metavar="TOML",
                    help="write the learned table (and its covariance) as a planner config, to start the next run warm")
+    from .liveopts import add_live_args
+
+    add_live_args(r)
     r.set_defaults(func=cmd_run)
 
     h = sub.add_parser(
@@ -129,16 +132,22 @@ def cmd_run(args) -> int:
               f"refs {' '.join(f'{v:6.2f}' for v in rec.refs)}  {rec.timings.get('step', 0):6.1f} ms", flush=True)
 
     rt = Runtime(hand, backend, source, target=target, dry_run=args.dry_run, on_step=None if args.quiet else show)
-    if logp is not None:
+    from .liveopts import start_live, stop_live
+
+    live = start_live(args, hand.planner.effects.axes, f"postgrasp run {hand.name}")
+    if logp is not None or live is not None:
         from ..io.mcap import EpisodeLogger
 
         rt.logger = EpisodeLogger(logp, hand.planner, rt.target, source="run", hand=hand.raw, fsync=args.fsync,
                                   dry_run=bool(args.dry_run), config_file=str(args.config), max_steps=rt.max_steps,
-                                  command=command_line(args))
+                                  command=command_line(args), live=live)
     if not args.quiet:
         print(f"# {hand.name}: backend {hand.motors.backend}, pose source {hand.pose_source.kind}, "
               f"target {[float(v) for v in rt.target]}{' (dry run)' if args.dry_run else ''}", flush=True)
-    res = rt.run()
+    try:
+        res = rt.run()
+    finally:
+        stop_live(live)
     stream = sys.stdout if res.success else sys.stderr
     from ..io.mcap.export import stop_text
 

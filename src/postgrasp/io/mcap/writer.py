@@ -44,8 +44,8 @@ class EpisodeLogger:
 
     Parameters
     ----------
-    path : str or Path
-        The ``.mcap`` file (created or replaced).
+    path : str or Path, or None
+        The ``.mcap`` file (created or replaced); None writes no file (a live view only).
     cfg : Config
         The planner config (stored, so the log alone rebuilds the episode and its figure).
     target : array_like
@@ -56,31 +56,36 @@ class EpisodeLogger:
         The hand config as parsed TOML.
     fsync : bool
         Also ``os.fsync`` after each step (survives power loss, not only a killed process).
+    live : LiveView, optional
+        Also hand every message to this :class:`~postgrasp.io.live.LiveView` as it is written.
     **meta
         More fields for ``/postgrasp/meta`` (``seed``, ``dry_run``, ...).
     """
 
     def __init__(self, path, cfg, target, source: str = "simulate", hand: dict | None = None, fsync: bool = False,
-                 max_steps: int | None = None, **meta):
+                 max_steps: int | None = None, live=None, **meta):
         from ... import __version__
         from ..config import config_to_dict
 
-        Writer, CompressionType = _mcap()
-        self.path = Path(path)
+        self.path = None if path is None else Path(path)
         self.cfg = cfg
         self.target = np.asarray(target, dtype=float)
         self.fsync = fsync
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.path, "wb")
-        except OSError as exc:
-            raise InputError("log", str(path), f"cannot be written ({exc.strerror})") from None
-        self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
-        self._w.start(profile="", library=f"postgrasp {__version__}")
+        self.live = live
+        self._w = self._fh = None
         self._ch: dict[str, int] = {}
-        for topic, schema in TOPICS.items():
-            sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-            self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        if self.path is not None:
+            Writer, CompressionType = _mcap()
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._fh = open(self.path, "wb")
+            except OSError as exc:
+                raise InputError("log", str(path), f"cannot be written ({exc.strerror})") from None
+            self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
+            self._w.start(profile="", library=f"postgrasp {__version__}")
+            for topic, schema in TOPICS.items():
+                sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+                self._ch[topic] = self._w.register_channel(topic, "json", sid)
         self._seq = 0
         self._t_last = time.perf_counter()
         self._logged_obs = -1
@@ -110,11 +115,16 @@ class EpisodeLogger:
         """Append one message (not yet flushed)."""
         t = int((time.time() if stamp is None else stamp) * 1e9)
         self._seq += 1
-        self._w.add_message(self._ch[topic], log_time=t, publish_time=t, sequence=self._seq,
-                            data=json.dumps(payload, allow_nan=False).encode())
+        data = json.dumps(payload, allow_nan=False).encode()
+        if self._w is not None:
+            self._w.add_message(self._ch[topic], log_time=t, publish_time=t, sequence=self._seq, data=data)
+        if self.live is not None:
+            self.live.publish(topic, data, t, payload)
 
     def flush(self) -> None:
         """Push everything written so far to the OS (and to disk with ``fsync``)."""
+        if self._w is None:
+            return
         if hasattr(self._w, "flush"):  # mcap >= 1.2; unchunked records are already in the stream otherwise
             self._w.flush()
         self._fh.flush()
@@ -228,6 +238,8 @@ class EpisodeLogger:
         if self.closed:
             return
         self.closed = True
+        if self._w is None:
+            return
         try:
             self._w.finish()
         finally:
