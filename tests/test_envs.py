@@ -39,7 +39,8 @@ def test_import_postgrasp_does_not_import_gymnasium_but_registers_when_it_is():
     expected = str(sorted([TABLE, MUJOCO]))
     assert _run(after) == expected
     assert _run(before) == expected
-    probed = "import importlib.util, postgrasp; importlib.util.find_spec('gymnasium'); " + after.split("; ", 1)[1]
+    probed = ("import importlib.util, postgrasp; importlib.util.find_spec('gymnasium'); import gymnasium; "
+              "print(sorted(i for i in gymnasium.registry if i.startswith('postgrasp/')))")
     assert _run(probed) == expected  # probing for the extra does not use the hook up
 
 

@@ -26,7 +26,7 @@ from postgrasp.io.mcap import TOPICS  # noqa: E402
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 
 
-def _start(args, wait: float = 30.0):
+def _start(args):
     p = subprocess.Popen([sys.executable, "-m", "postgrasp", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     line = p.stderr.readline()
@@ -64,14 +64,19 @@ def _collect(port: int, timeout: float = 30.0):
     return channels, messages
 
 
-def test_simulate_live_streams_the_log_channels_and_foxglove_types():
-    p, port = _start(["simulate", "--preset", "paper-2d", "--target", "15", "-8", "--live", "127.0.0.1:0",
-                      "--live-wait", "30"])
+def _watch(args):
+    """Run ``postgrasp ARGS --live 127.0.0.1:0 --live-wait 30`` with a viewer: (channels, messages, stdout)."""
+    p, port = _start([*args, "--live", "127.0.0.1:0", "--live-wait", "30"])
     try:
         channels, messages = _collect(port)
     finally:
         out, err = p.communicate(timeout=60)
     assert p.returncode == 0, err
+    return channels, messages, out
+
+
+def test_simulate_live_streams_the_log_channels_and_foxglove_types():
+    channels, messages, out = _watch(["simulate", "--preset", "paper-2d", "--target", "15", "-8"])
     topics = {c["topic"]: c for c in channels.values()}
     assert set(TOPICS) | set(LIVE_TOPICS) <= set(topics)
     assert topics["/postgrasp/tf"]["schemaName"] == "foxglove.FrameTransform"
@@ -101,13 +106,7 @@ def test_run_live_on_a_simulated_hand_streams_the_runtime_steps(tmp_path):
     data["pose_source"] = {"kind": "plant"}
     path = tmp_path / "sim-hand.toml"
     path.write_text(toml_dumps(data))
-    p, port = _start(["run", "--config", str(path), "--target", "10", "5", "--quiet", "--live", "127.0.0.1:0",
-                      "--live-wait", "30"])
-    try:
-        channels, messages = _collect(port)
-    finally:
-        out, err = p.communicate(timeout=60)
-    assert p.returncode == 0, err
+    channels, messages, _ = _watch(["run", "--config", str(path), "--target", "10", "5", "--quiet"])
     timing = [json.loads(d) for t, _, d in messages if t == "/postgrasp/timing"]
     obs = [json.loads(d) for t, _, d in messages if t == "/postgrasp/observation"]
     assert timing and all(m["step"] > 0 for m in timing)
