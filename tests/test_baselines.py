@@ -131,10 +131,15 @@ def test_continuous_episode_metrics():
     assert m.switches == changes and m.success
 
 
-def test_online_hook():
+def test_online_baseline_is_run_episode_with_the_learner():
     if online_available():
-        policy, learner = make_policy("planner+online:thompson", pg.paper_config("2d"))
-        assert learner is not None
+        cfg = pg.paper_config("2d")
+        spec = TrialSpec.of(cfg, (15.0, -8.0), 2, (0, 0, 1, 3), policy="planner+online:thompson", keep_episode=True)
+        ep = run_trial(spec).episode
+        want = pg.run_episode(pg.Planner(cfg), TablePlant(cfg), spec.target,
+                              seed=np.random.SeedSequence(2, spawn_key=(0, 0, 1, 3)), online="thompson")
+        np.testing.assert_array_equal(ep.actions, want.actions)
+        np.testing.assert_array_equal(ep.poses, want.poses)
     else:
         with pytest.raises(ConfigError, match="make_learner"):
             make_policy("planner+online:thompson", pg.paper_config("2d"))

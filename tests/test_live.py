@@ -84,7 +84,7 @@ def test_simulate_live_streams_the_log_channels_and_foxglove_types():
     assert topics["/postgrasp/log"]["schemaName"] == "foxglove.Log"
     assert topics["/postgrasp/observation"]["encoding"] == "json"
     obs = [json.loads(d) for t, _, d in messages if t == "/postgrasp/observation"]
-    steps = int(re.search(r"steps (\d+)", out).group(1))
+    steps = int(re.search(r"(\d+) steps?,", out).group(1))
     assert [o["k"] for o in obs] == list(range(steps + 1))  # every step arrived, in order
     assert obs[-1]["error"] < 1.5
     plans = [json.loads(d) for t, _, d in messages if t == "/postgrasp/plan"]

@@ -19,8 +19,8 @@ calls for a :class:`~postgrasp.trials.TrialSpec` with a ``policy``):
   as a continuous reference increment (plants with
   :class:`~postgrasp.plants.base.ContinuousPlant`);
 - ``nearest_rate``: the same Δm mapped to the feasible action nearest to it;
-- ``planner+online:NAME``: the planner with the online learner NAME from
-  :mod:`postgrasp.adapt` (``make_learner(name, cfg)``; refused until that exists).
+- ``planner+online:NAME``: the planner with the online learner NAME of
+  :func:`postgrasp.adapt.make_learner` (``thompson``, ``bayes``, ``median``).
 
 A continuous decision is an :class:`Increment`; its episode's ``sigma`` is
 the set of distinct increments / δ it executed and its ``actions`` index
@@ -192,14 +192,18 @@ class ResolvedRate:
 
 
 def online_available() -> bool:
-    """True once :mod:`postgrasp.adapt` offers ``make_learner(name, cfg)`` (online adaptation as a learner)."""
+    """True when :mod:`postgrasp.adapt` offers ``make_learner(cfg, method)`` (online adaptation as a learner)."""
     from . import adapt
 
     return callable(getattr(adapt, "make_learner", None))
 
 
-def make_policy(name: str, cfg: Config, rng: np.random.Generator | None = None):
+def make_policy(name: str, cfg: Config, rng: np.random.Generator | None = None, stream=None):
     """The loop policy ``name`` for ``cfg`` and its learner (or None): ``(policy, learner)``.
+
+    ``planner`` learns online as ``run_episode`` does (the config's ``[online] method``, usually off);
+    ``planner+online:NAME`` with the learner NAME of :func:`postgrasp.adapt.make_learner`, seeded from
+    the plant's ``stream`` as ``run_episode`` seeds it (:func:`postgrasp.adapt.learner_seed`).
 
     Raises
     ------
@@ -208,19 +212,22 @@ def make_policy(name: str, cfg: Config, rng: np.random.Generator | None = None):
     """
     from .trials import planner_for
 
-    if name == "planner":
-        return PlannerPolicy(planner_for(cfg)), None
     if name == "random":
         return RandomFeasible(cfg, rng if rng is not None else np.random.default_rng()), None
     if name in ("resolved_rate", "nearest_rate"):
         return ResolvedRate(cfg, nearest=name == "nearest_rate"), None
-    if name.startswith(ONLINE):
-        if not online_available():
+    if name == "planner" or name.startswith(ONLINE):
+        if name != "planner" and not online_available():
             raise ConfigError("policy", name, "needs postgrasp.adapt.make_learner (online adaptation as a "
                               "learner), which is not in this version")
-        from .adapt import make_learner
+        from .adapt import learner_seed, make_learner
+        from .loop import EffectLearner
 
-        return PlannerPolicy(Planner(cfg)), make_learner(name[len(ONLINE):], cfg)
+        model = make_learner(cfg, None if name == "planner" else name[len(ONLINE):])
+        if model is None:
+            return PlannerPolicy(planner_for(cfg)), None
+        model.reset(seed=learner_seed(stream))
+        return PlannerPolicy(planner_for(cfg)), EffectLearner(model)
     raise ConfigError("policy", name, f"must be one of {', '.join(POLICIES)} or {ONLINE}NAME")
 
 
@@ -270,7 +277,7 @@ def run_policy_trials(specs, streams) -> list[Episode]:
         if plant is None:
             plant = plants[id(cfg)] = make_plant(cfg)
         rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(*spec.key, 0)))
-        policy, learner = make_policy(spec.policy, cfg, rng)
+        policy, learner = make_policy(spec.policy, cfg, rng, stream)
         rules = StopRules.of(cfg)
         side = _Actuator([plant])
         loop = Loop(policy, side, rules, learner=learner, record_terms=False)

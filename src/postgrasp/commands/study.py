@@ -271,15 +271,16 @@ def cmd_study_baselines(args) -> int:
     if args.seed < 0:
         raise ConfigError("--seed", args.seed, "must be >= 0")
     check_executor_args(args)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", args.out, "exists and is not a folder")
+    outputs = Outputs()
+    out = outputs.folder("--out", args.out)
     cfg = load_config_args(args)
     targets = study_targets(cfg)
     contenders = baselines(best)
     t0 = time.perf_counter()
     specs = baseline_specs(cfg, contenders, targets, trials, repeats, args.seed)
     store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    if not args.quiet and store.done:
+        print(reuse_message("study baselines", store), file=sys.stderr)
     try:
         results = run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
                             progress=Progress("study baselines", not args.quiet))
@@ -287,10 +288,13 @@ def cmd_study_baselines(args) -> int:
         print(interrupted_message("study baselines", store), file=sys.stderr)
         return 130
     doc = baseline_summary(results, contenders, targets, repeats, args.seed, trials, cfg)
+    doc["provenance"] = provenance(args, cfg)
     md = baselines_markdown(doc)
-    files = {"baselines.json": json.dumps(doc, indent=2) + "\n", "baselines.md": md, "baselines.png": baselines_png(doc)}
-    for name, data in files.items():
-        write_atomic(out / name, data)
+    outputs.add(out / "baselines.json", json.dumps(doc, indent=2) + "\n")
+    outputs.add(out / "baselines.md", md)
+    outputs.add(out / "baselines.png", baselines_png(doc))
+    names = outputs.names
+    outputs.commit()
     print(md)
-    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(files)} and trials.jsonl to {out}/")
+    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} and trials.jsonl to {out}/")
     return 0
