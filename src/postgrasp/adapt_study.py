@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .experiments import _stat
-from .problem import Config, EffectTable, PlantSpec
+from .problem import Config, EffectTable
 from .trials import TrialResult, TrialSpec, config_trials
 
 __all__ = ["MISMATCHES", "STUDY_LEARNERS", "TARGETS", "MUJOCO_TARGETS", "mismatch_truth", "adapt_specs",

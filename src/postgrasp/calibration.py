@@ -35,7 +35,7 @@ import numpy as np
 
 from . import calibration_config, calibration_report
 from .adapt import OnlineEffectTable
-from .errors import ConfigError, InputError, PlantError
+from .errors import InputError, PlantError
 from .plants.base import Plant, StatefulPlant
 from .problem import Config, EffectTable, GraspFloor, MotorRange
 

@@ -16,7 +16,6 @@ import json
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np

@@ -125,7 +125,6 @@ DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 
 def cmd_study_adapt(args) -> int:
     from ..adapt_study import MISMATCHES, MUJOCO_TARGETS, STUDY_LEARNERS, TARGETS, adapt_specs, adapt_summary
-    from ..executors import TrialStore, run_specs
     from ..io.results import adapt_study_markdown
     from ..plots import adapt_study_png
     from ..presets import TWO_DIM_TARGETS, paper_config
@@ -161,26 +160,43 @@ def cmd_study_adapt(args) -> int:
     out = outputs.folder("--out", args.out)
     t0 = time.perf_counter()
     specs = adapt_specs(paper_config("2d"), mismatches, learners, targets, args.trials, args.seed, args.repeats)
-    store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
-    if not args.quiet and store.done:
-        print(reuse_message("study adapt", store), file=sys.stderr)
-    try:
-        results = run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
-                            progress=Progress("study adapt", not args.quiet))
-    except KeyboardInterrupt:
-        print(interrupted_message("study adapt", store), file=sys.stderr)
+    results = _run_study("adapt", specs, args, out)
+    if results is None:
         return 130
     doc = adapt_summary(results, args.repeats)
     doc.update(plant=args.plant, trials=args.trials, seed=args.seed, targets=[list(t) for t in targets],
                provenance=provenance(args, paper_config("2d")))
     md = adapt_study_markdown(doc)
-    outputs.add(out / "adapt_study.json", json.dumps(doc, indent=2) + "\n")
-    outputs.add(out / "adapt_study.md", md)
-    outputs.add(out / "adapt_study.png", adapt_study_png(doc))
+    return _write_study(outputs, out, "adapt_study", doc, md, adapt_study_png(doc), len(specs), t0)
+
+
+def _run_study(name: str, specs, args, out):
+    """Run a study's specs on the executor its flags choose, resuming from ``out/trials.jsonl``.
+
+    Returns the results, or None after Ctrl-C (the finished trials are kept for the rerun).
+    """
+    from ..executors import TrialStore, run_specs
+
+    store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
+    if not args.quiet and store.done:
+        print(reuse_message(f"study {name}", store), file=sys.stderr)
+    try:
+        return run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
+                         progress=Progress(f"study {name}", not args.quiet))
+    except KeyboardInterrupt:
+        print(interrupted_message(f"study {name}", store), file=sys.stderr)
+        return None
+
+
+def _write_study(outputs, out, stem: str, doc: dict, md: str, png: bytes, episodes: int, t0: float) -> int:
+    """Write a study's JSON, Markdown and figure all at once; print the Markdown and a summary line."""
+    outputs.add(out / f"{stem}.json", json.dumps(doc, indent=2) + "\n")
+    outputs.add(out / f"{stem}.md", md)
+    outputs.add(out / f"{stem}.png", png)
     names = outputs.names
     outputs.commit()
     print(md)
-    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} and trials.jsonl to {out}/")
+    print(f"{episodes} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} and trials.jsonl to {out}/")
     return 0
 
 
@@ -190,7 +206,6 @@ def _need_study(parser) -> int:
 
 
 def cmd_study_horizon(args) -> int:
-    from ..executors import TrialStore, run_specs
     from ..io.results import horizon_study_markdown
     from ..plots import horizon_study_png
     from ..search import SEARCH_METHODS
@@ -219,20 +234,8 @@ def cmd_study_horizon(args) -> int:
 
     t0 = time.perf_counter()
     specs = horizon_specs(horizons, args.repeats, args.seed, args.trials, args.search)
-    store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
-    if not args.quiet and store.done:
-        print(reuse_message("study horizon", store), file=sys.stderr)
-    try:
-        results = run_specs(
-            specs,
-            workers=args.workers,
-            executor=args.executor,
-            address=args.address,
-            store=store,
-            progress=Progress("study horizon", not args.quiet),
-        )
-    except KeyboardInterrupt:
-        print(interrupted_message("study horizon", store), file=sys.stderr)
+    results = _run_study("horizon", specs, args, out)
+    if results is None:
         return 130
     if not args.quiet:
         print("study horizon: measuring decision latency, one decision at a time", file=sys.stderr)
@@ -242,21 +245,13 @@ def cmd_study_horizon(args) -> int:
     doc["provenance"] = provenance(args, {"tilt": paper_trial_config("tilt", horizons[0], args.search),
                                           "2d": paper_trial_config("2d", horizons[0], args.search)})
     md = horizon_study_markdown(doc)
-    outputs.add(out / "horizon_study.json", json.dumps(doc, indent=2) + "\n")
-    outputs.add(out / "horizon_study.md", md)
-    outputs.add(out / "horizon_study.png", horizon_study_png(doc))
-    names = outputs.names
-    outputs.commit()
-    print(md)
-    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} and trials.jsonl to {out}/")
-    return 0
+    return _write_study(outputs, out, "horizon_study", doc, md, horizon_study_png(doc), len(specs), t0)
 
 
 def cmd_study_baselines(args) -> int:
     from ..baselines import BEST_HORIZON, baseline_specs, baseline_summary, baselines, baselines_markdown
     from ..baselines import baselines_png, study_targets
     from ..cliutil import load_config_args
-    from ..executors import TrialStore, run_specs
     from ..plants import PLANT_KINDS
 
     if args.plant not in PLANT_KINDS:
@@ -278,23 +273,10 @@ def cmd_study_baselines(args) -> int:
     contenders = baselines(best)
     t0 = time.perf_counter()
     specs = baseline_specs(cfg, contenders, targets, trials, repeats, args.seed)
-    store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
-    if not args.quiet and store.done:
-        print(reuse_message("study baselines", store), file=sys.stderr)
-    try:
-        results = run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
-                            progress=Progress("study baselines", not args.quiet))
-    except KeyboardInterrupt:
-        print(interrupted_message("study baselines", store), file=sys.stderr)
+    results = _run_study("baselines", specs, args, out)
+    if results is None:
         return 130
     doc = baseline_summary(results, contenders, targets, repeats, args.seed, trials, cfg)
     doc["provenance"] = provenance(args, cfg)
     md = baselines_markdown(doc)
-    outputs.add(out / "baselines.json", json.dumps(doc, indent=2) + "\n")
-    outputs.add(out / "baselines.md", md)
-    outputs.add(out / "baselines.png", baselines_png(doc))
-    names = outputs.names
-    outputs.commit()
-    print(md)
-    print(f"{len(specs)} episodes in {time.perf_counter() - t0:.1f} s; wrote {', '.join(names)} and trials.jsonl to {out}/")
-    return 0
+    return _write_study(outputs, out, "baselines", doc, md, baselines_png(doc), len(specs), t0)
