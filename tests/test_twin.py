@@ -115,7 +115,8 @@ def test_the_camera_twin_streams_the_trackers_estimate_and_run_converges(tmp_pat
 def test_a_camera_pose_source_in_the_hand_config(tmp_path, capsys):
     pytest.importorskip("cv2")
     frames = tmp_path / "frames"
-    assert main(["render", "--markers", "--poses", "3", "--out", str(frames)]) == 0
+    r = cli("render", "--markers", "--poses", "3", "--out", str(frames))  # own process: its own GL back-end
+    assert r.returncode == 0, r.stderr
     truth = [json.loads(line)["pose"] for line in (frames / "truth.jsonl").read_text().splitlines()]
     data = example_hand_dict("/dev/null", 0)
     data["motors"] = {"backend": "plant"}
