@@ -3,8 +3,10 @@
 Runs, alternating baseline and this tree (each from its own ``src/`` on
 ``PYTHONPATH``, in fresh processes):
 
-- ``postgrasp reproduce`` (optionally ``--repeats R --workers W``), wall time,
-  median of N, and checks that both ``results.json`` are byte-identical;
+- ``postgrasp reproduce`` (optionally ``--repeats R --workers W``), wall time and
+  CPU time (user + system, workers included: less sensitive to other load on
+  the machine), medians of N, and checks that both ``results.json`` are
+  byte-identical;
 - ``benchmarks/bench_runtime.py --json`` of each tree (the loop's per-step
   overhead beyond planning, per set-up), medians over N runs.
 
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -34,11 +37,17 @@ def _env(tree: Path) -> dict:
     return dict(os.environ, PYTHONPATH=str(tree / "src"))
 
 
-def reproduce(tree: Path, out: Path, extra: list[str]) -> float:
-    t0 = time.perf_counter()
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def reproduce(tree: Path, out: Path, extra: list[str]) -> tuple[float, float]:
+    """Wall time and CPU time (user + system of the process and its workers), s."""
+    t0, c0 = time.perf_counter(), _cpu()
     subprocess.run([sys.executable, "-m", "postgrasp", "reproduce", "--out", str(out), *extra], env=_env(tree),
                    cwd=out.parent, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _cpu() - c0
 
 
 def runtime(tree: Path, out: Path, repeats: int, tries: int = 3) -> dict:
@@ -66,13 +75,16 @@ def main() -> None:
     trees = {"base": args.base.resolve(), "this": ROOT}
     extra = ["--repeats", str(args.repeats)] + ([] if args.workers is None else ["--workers", str(args.workers)])
     walls: dict[str, list[float]] = {k: [] for k in trees}
+    cpus: dict[str, list[float]] = {k: [] for k in trees}
     over: dict[str, dict[str, list[float]]] = {k: {} for k in trees}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for i in range(args.n):
             for name, tree in trees.items():
                 out = tmp / f"{name}-{i}"
-                walls[name].append(reproduce(tree, out, extra))
+                wall, cpu = reproduce(tree, out, extra)
+                walls[name].append(wall)
+                cpus[name].append(cpu)
             a, b = (tmp / f"{n}-{i}" / "results.json" for n in trees)
             if a.read_bytes() != b.read_bytes():
                 raise SystemExit(f"results.json differ in run {i}")
@@ -81,9 +93,10 @@ def main() -> None:
                     res = runtime(tree, tmp / f"rt-{name}-{i}.json", args.runtime_repeats)
                     for setup, r in res.items():
                         over[name].setdefault(setup, []).append(r["overhead"]["median"])
-    med = {k: statistics.median(v) for k, v in walls.items()}
-    print(f"# reproduce {' '.join(extra)}: wall time, median of {args.n} (results.json identical in every run)")
-    print(f"base {med['base']:.3f} s   this {med['this']:.3f} s   ratio {med['this'] / med['base']:.3f}")
+    print(f"# reproduce {' '.join(extra)}: median of {args.n} (results.json identical in every run)")
+    for what, data in (("wall", walls), ("cpu", cpus)):
+        med = {k: statistics.median(v) for k, v in data.items()}
+        print(f"{what:<5} base {med['base']:.3f} s   this {med['this']:.3f} s   ratio {med['this'] / med['base']:.3f}")
     if not args.skip_runtime:
         print(f"# runtime loop overhead per step beyond planning (ms), median over {args.n} runs of "
               f"bench_runtime.py --repeats {args.runtime_repeats}")

@@ -187,7 +187,8 @@ def run_episodes(
     rules = StopRules.of(cfg, threshold, max_steps)
     plant_side = PlantActuator(plants, on_step, stop_on_plant_error)
     loop = Loop(PlannerPolicy(planner), plant_side, rules,
-                learner=None if online is None else EffectLearner(online), record_terms=record_terms)
+                learner=None if online is None else EffectLearner(online), record_terms=record_terms,
+                keep_plans=False)
     loop.begin(targets, plant_side.start(seeds))
     tracks = loop.run()
     return [Episode.from_steps(tr.steps, tr.target, tr.reason, rules.threshold, cfg.actions.sigma, record_terms)

@@ -443,6 +443,9 @@ class Loop:
         Called after every executed step (online adaptation).
     record_terms : bool
         Record each planned decision's per-term cost (a breakdown per decision).
+    keep_plans : bool
+        Keep each step's :class:`~postgrasp.planner.Plan` after it was recorded (False:
+        only its action, cost and terms stay; long lock-step batches hold less).
 
     Use ``begin(targets, observations)``, then ``step()`` until it returns
     False (or ``run()``); ``end(b, reason, message)`` stops episode b from
@@ -450,12 +453,13 @@ class Loop:
     """
 
     def __init__(self, policy: Policy, actuator: Actuator, rules: StopRules, *, learner: Learner | None = None,
-                 record_terms: bool = True):
+                 record_terms: bool = True, keep_plans: bool = True):
         self.policy = policy
         self.actuator = actuator
         self.rules = rules
         self.learner = learner
         self.record_terms = record_terms
+        self.keep_plans = keep_plans
         self.tracks: list[Track] = []
 
     def begin(self, targets: Sequence[np.ndarray], observations: Sequence[Observation]) -> list[Track]:
@@ -515,7 +519,7 @@ class Loop:
             return True
         dt = (time.perf_counter() - t0) / len(active)
         admit, execute, record, observed = act.admit, act.execute, act.record, self._observed
-        learner, terms = self.learner, self.record_terms
+        learner, terms, keep = self.learner, self.record_terms, self.keep_plans
         for b, (action, plan) in zip(active, decisions):
             tr = tracks[b]
             steps = tr.steps
@@ -540,6 +544,8 @@ class Loop:
                     _decided(step, terms)
                 tr.recorded = len(steps) - 1
                 record(b, step)
+                if not keep:
+                    step.plan = None
             except Stop as stop:
                 self.end(b, stop.reason, stop.message)
         return True
