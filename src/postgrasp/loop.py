@@ -444,8 +444,9 @@ class Loop:
     record_terms : bool
         Record each planned decision's per-term cost (a breakdown per decision).
     keep_plans : bool
-        Keep each step's :class:`~postgrasp.planner.Plan` after it was recorded (False:
-        only its action, cost and terms stay; long lock-step batches hold less).
+        Keep every step's :class:`~postgrasp.planner.Plan` (False: only the last recorded
+        step keeps it, earlier steps keep their action, cost and terms; long lock-step
+        batches hold less).
 
     Use ``begin(targets, observations)``, then ``step()`` until it returns
     False (or ``run()``); ``end(b, reason, message)`` stops episode b from
@@ -544,8 +545,8 @@ class Loop:
                     _decided(step, terms)
                 tr.recorded = len(steps) - 1
                 record(b, step)
-                if not keep:
-                    step.plan = None
+                if not keep and len(steps) > 2:
+                    steps[-3].plan = None  # the last recorded step keeps its plan (a warm start)
             except Stop as stop:
                 self.end(b, stop.reason, stop.message)
         return True
