@@ -30,6 +30,11 @@ Each step k of each active episode:
 An actuator or a policy ends an episode with another reason by raising
 :class:`Stop`; every reason is in :data:`STOP_REASONS`.  Episodes are
 assembled from the steps by :meth:`postgrasp.episode.Episode.from_steps`.
+
+One file over 400 lines because it is one protocol: the record, the stop
+rules, the policy, learner and plant-side interfaces and the stepper that
+ties them are read (and changed) together; the policies built on it that are
+not part of the loop itself live in :mod:`postgrasp.policies`.
 """
 
 from __future__ import annotations

@@ -36,6 +36,10 @@ refused a request).  On every stop the
 goals stay at the last safe references (the last commanded ones) and torque is
 left as ``safety.torque_on_exit`` says (untouched in a dry run and when it
 was never enabled).
+
+One file over 400 lines because it is one job: the loop's hardware plant side
+and its lifecycle (start, step, shutdown, the torque policy on every exit);
+the bus and pose-stream waits are :mod:`.link`.
 """
 
 from __future__ import annotations
