@@ -220,9 +220,13 @@ def test_no_goal_outside_the_configured_range_reaches_the_bus(backend, emu, comm
 def test_replies_later_than_the_sdk_timeout_are_timeouts(backend, emu):
     b, _ = backend
     b.open()
-    emu.delay_s = 0.004  # per status packet: the fifth servo answers after ~20 ms > the ~18 ms timeout
+    # Per status packet: the fifth servo answers after ~100 ms, over five times the ~18 ms timeout, so the
+    # read times out even when a loaded machine schedules the reader late (it would then find the early
+    # replies already waiting).
+    emu.delay_s = 0.02
     with pytest.raises(MotorCommError, match="There is no status packet|Incorrect status packet|no data"):
         b.read()
+    time.sleep(0.2)  # the late replies have all arrived; the next read starts on a clean port
     emu.delay_s = 0.0
     b.read()
 
