@@ -109,7 +109,9 @@ def test_table_apply_increment_follows_the_linear_extension():
 def test_mujoco_apply_increment_is_apply_for_an_action_increment():
     require("mujoco")
     from postgrasp.plants import make_plant
+    from postgrasp.plants.mujoco.render import choose_gl
 
+    choose_gl()  # before MuJoCo is first imported in this process: later tests render offscreen
     cfg = pg.paper_config("2d").replace(plant=PlantSpec(kind="mujoco"))
     p = make_plant(cfg)
     p.reset(seed=0)
