@@ -26,9 +26,9 @@ def _reason(extra: str) -> str:
 
 
 def require(extra: str) -> None:
-    """Skip the calling test (or fixture's test) when ``extra`` is missing."""
+    """Skip the calling test (or fixture's test, or a whole module that needs nothing else) when ``extra`` is missing."""
     if missing(extra):
-        pytest.skip(_reason(extra))
+        pytest.skip(_reason(extra), allow_module_level=True)
 
 
 #: ``needs.<extra>``: a skip mark for tests that need that extra.
