@@ -28,7 +28,7 @@ from servo_emulator import (  # noqa: E402
 )
 
 from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
-from postgrasp.io.mcaplog import read_log  # noqa: E402
+from postgrasp.io.mcap import read_log  # noqa: E402
 from postgrasp.plants import TablePlant  # noqa: E402
 
 IDS = [1, 2, 3, 4, 5]

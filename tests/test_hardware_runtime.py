@@ -42,7 +42,7 @@ class Bench:
         self.log = None
 
     def run(self, target=(15.0, -8.0), log=True, on_step=None, **kw):
-        from postgrasp.io.mcaplog import EpisodeLogger
+        from postgrasp.io.mcap import EpisodeLogger
 
         backend, source, _ = make_io(self.hand)
         rt = Runtime(self.hand, backend, source, target=target, on_step=on_step, **kw)
@@ -83,7 +83,7 @@ def _ticks_of(hand, refs):
 
 
 def _read(path):
-    from postgrasp.io.mcaplog import read_log
+    from postgrasp.io.mcap import read_log
 
     return read_log(path)
 

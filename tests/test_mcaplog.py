@@ -13,7 +13,7 @@ pytest.importorskip("mcap")
 from servo_emulator import hang_guard  # noqa: E402, F401 (autouse)
 
 from postgrasp import Planner, TablePlant, paper_config, run_episode  # noqa: E402
-from postgrasp.io.mcaplog import (  # noqa: E402
+from postgrasp.io.mcap import (  # noqa: E402
     TOPICS,
     EpisodeLogger,
     LogError,

@@ -13,6 +13,7 @@ import io
 import math
 import tomllib
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -118,7 +119,10 @@ def _run(argv):
     return code, err.getvalue()
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# derandomize: CI runs the same 200 examples every time (a random draw once found a hang in CI only;
+# its value now has a test of its own below).
+@settings(max_examples=200, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(doc=mutated())
 def test_mutated_configs_are_exit_0_or_2_and_one_line(tmp_path, doc):
     f = tmp_path / "c.toml"
@@ -142,3 +146,24 @@ def test_negative_zero_noise_is_accepted_as_zero(tmp_path):
     f.write_text(to_toml(doc))
     code, err = _run(["simulate", "--config", str(f), "--target", "2", "1"])
     assert code == 0, err
+
+
+@pytest.mark.parametrize(
+    "section, key, value, message",
+    [
+        ("planner", "horizon", 10**30, "planner.horizon = 1000000000000000000000000000000: must be <= 100"),
+        ("task", "max_steps", 10**30, "task.max_steps = 1000000000000000000000000000000: must be <= 1000000"),
+        ("actions", "step", 1e308, "actions.step = 1e+308: must be within ±1e+09"),
+        ("plant", "effect_error", 1e308, "plant.effect_error = 1e+308: must be within ±1e+09"),
+        ("weights", "switching", -1e308, "weights.switching = -1e+308: must be within ±1e+09"),
+    ],
+)
+def test_huge_values_are_refused_before_any_work(tmp_path, section, key, value, message):
+    """A horizon of 1e30 once hung CI; a finite 1e308 overflowed a search or a sampler into a traceback."""
+    f = tmp_path / "c.toml"
+    doc = _copy(BASE)
+    doc[section][key] = value
+    f.write_text(to_toml(doc))
+    code, err = _run(["simulate", "--config", str(f), "--target", "2", "1"])
+    assert code == 2
+    assert err.strip() == f"postgrasp simulate: error: {message}"

@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
-from .validation import number
+from .validation import bounded, number
 
 __all__ = [
     "EffectModel", "OnlineEffectTable", "JointGaussian", "OnlineSpec", "LEARNERS", "make_learner", "learner_seed",
@@ -134,7 +134,7 @@ def _spd(name: str, value) -> np.ndarray:
         P = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ConfigError(name, value, "must be a square matrix of numbers") from None
-    if P.ndim != 2 or P.shape[0] != P.shape[1] or not np.all(np.isfinite(P)):
+    if P.ndim != 2 or P.shape[0] != P.shape[1] or not bounded(P):
         raise ConfigError(name, np.asarray(value, dtype=object).tolist(), "must be a finite square matrix")
     if not np.allclose(P, P.T, rtol=1e-9, atol=1e-12):
         raise ConfigError(name, "...", "must be symmetric")

@@ -28,6 +28,8 @@ import numpy as np
 
 from .adapt import OnlineSpec
 from .errors import ConfigError
+from .validation import MAX_HORIZON, MAX_STEPS
+from .validation import bounded as _bounded
 from .validation import array as _array
 from .validation import choice as _choice
 from .validation import is_numeric as _is_numeric
@@ -317,20 +319,20 @@ class GraspFloor:
                     raise ConfigError(f"grasp.{name}", _tolist(getattr(self, name)), "is only used with grasp.margin_effect")
             return
         eff = np.array(self.margin_effect, dtype=float) if _is_numeric(self.margin_effect) else None
-        if eff is None or eff.ndim not in (1, 2) or eff.size == 0 or not np.all(np.isfinite(eff)):
+        if eff is None or eff.ndim not in (1, 2) or eff.size == 0 or not _bounded(eff):
             raise ConfigError("grasp.margin_effect", _tolist(self.margin_effect),
-                              "must be finite numbers, one per action (or one row of K per action)")
+                              "must be finite numbers within ±1e+09, one per action (or one row of K per action)")
         eff = eff.reshape(eff.shape[0], -1)
         K = eff.shape[1]
         if self.margin_min is None:
             raise ConfigError("grasp.margin_min", None, "is required with grasp.margin_effect")
         gmin = np.array(self.margin_min, dtype=float).reshape(-1) if _is_numeric(self.margin_min) else None
-        if gmin is None or gmin.shape != (K,) or not np.all(np.isfinite(gmin)):
-            raise ConfigError("grasp.margin_min", _tolist(self.margin_min), f"must be {K} finite numbers")
+        if gmin is None or gmin.shape != (K,) or not _bounded(gmin):
+            raise ConfigError("grasp.margin_min", _tolist(self.margin_min), f"must be {K} finite numbers within ±1e+09")
         scale = np.ones(K) if self.margin_scale is None else (
             np.array(self.margin_scale, dtype=float).reshape(-1) if _is_numeric(self.margin_scale) else None)
-        if scale is None or scale.shape != (K,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise ConfigError("grasp.margin_scale", _tolist(self.margin_scale), f"must be {K} numbers > 0")
+        if scale is None or scale.shape != (K,) or not _bounded(scale) or np.any(scale <= 0):
+            raise ConfigError("grasp.margin_scale", _tolist(self.margin_scale), f"must be {K} numbers > 0 and <= 1e+09")
         for arr in (eff, gmin, scale):
             arr.setflags(write=False)
         object.__setattr__(self, "margin_effect", eff)
@@ -347,8 +349,8 @@ class GraspFloor:
         floor = np.array(self.floor, dtype=float).reshape(-1)
         if floor.shape != (len(support),):
             raise ConfigError("grasp.floor", self.floor, f"must have {len(support)} entries, one per support motor")
-        if not np.all(np.isfinite(floor)):
-            raise ConfigError("grasp.floor", self.floor, "must contain only finite numbers")
+        if not _bounded(floor):
+            raise ConfigError("grasp.floor", self.floor, "must contain only finite numbers within ±1e+09")
         floor.setflags(write=False)
         object.__setattr__(self, "support", support)
         object.__setattr__(self, "floor", floor)
@@ -422,7 +424,7 @@ class Task:
         d = s0.shape[0]
         object.__setattr__(self, "initial_pose", s0)
         object.__setattr__(self, "threshold", _number("task.threshold", self.threshold, positive=True))
-        object.__setattr__(self, "max_steps", _number("task.max_steps", self.max_steps, integer=True, lo=0))
+        object.__setattr__(self, "max_steps", _number("task.max_steps", self.max_steps, integer=True, lo=0, hi=MAX_STEPS))
         Q = np.eye(d) if self.Q is None else _array("task.Q", self.Q, 2)
         if Q.shape != (d, d):
             raise ConfigError("task.Q", _tolist(self.Q), f"must be {d}x{d}, one row per pose axis")
@@ -490,7 +492,7 @@ class Config:
     name: str = "custom"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "horizon", _number("planner.horizon", self.horizon, integer=True, lo=1))
+        object.__setattr__(self, "horizon", _number("planner.horizon", self.horizon, integer=True, lo=1, hi=MAX_HORIZON))
         _choice("planner.search", self.search)  # the methods are registered by postgrasp.search.registry
         A, M = self.actions.sigma.shape
         if self.effects.n_actions != A:

@@ -22,6 +22,9 @@ import numpy as np
 from .errors import ConfigError
 
 __all__ = [
+    "MAX_ABS",
+    "MAX_HORIZON",
+    "MAX_STEPS",
     "number",
     "array",
     "names",
@@ -38,10 +41,21 @@ __all__ = [
     "defaults",
     "tolist",
     "is_numeric",
+    "bounded",
 ]
 
 _REAL = (int, float, np.integer, np.floating)
 _INT = (int, np.integer)
+
+#: The largest magnitude a real-valued config field may have (degrees, weights, scales alike).  A
+#: finite 1e308 passes ``isfinite`` but overflows the first product a search or a sampler forms.
+MAX_ABS = 1e9
+_TOO_BIG = f"must be within ±{MAX_ABS:.0e}"
+
+#: The longest horizon a config may ask for (a plan at H = 100 takes seconds; beyond, a decision
+#: would not finish in any useful time) and the most steps an episode may take.
+MAX_HORIZON = 100
+MAX_STEPS = 1_000_000
 
 
 # ----------------------------------------------------------------------------- values
@@ -68,6 +82,8 @@ def number(
     out = int(value) if integer else float(value)  # type: ignore[arg-type]
     if not integer and not math.isfinite(out):
         raise error(name, value, "must be finite")
+    if not integer and abs(out) > MAX_ABS:
+        raise error(name, value, _TOO_BIG)
     if not integer:
         out += 0.0  # -0.0 is 0.0 (numpy's samplers take a negative zero scale for a negative one)
     if positive and out <= 0:
@@ -92,6 +108,8 @@ def array(name: str, value: object, ndim: int, error: type[ConfigError] = Config
         raise error(name, value, f"must be {shape} (got shape {arr.shape})")
     if not np.all(np.isfinite(arr)):
         raise error(name, value, "must contain only finite numbers")
+    if np.any(np.abs(arr) > MAX_ABS):
+        raise error(name, value, _TOO_BIG)
     arr.setflags(write=False)
     return arr
 
@@ -120,6 +138,8 @@ def pose(name: str, value: object, dim: int, error: type[ConfigError] = ConfigEr
         raise error(name, tolist(value), f"must have {dim} entries, one per pose axis (got {arr.size})")
     if not np.all(np.isfinite(arr)):
         raise error(name, tolist(value), "must contain only finite numbers")
+    if np.any(np.abs(arr) > MAX_ABS):
+        raise error(name, tolist(value), _TOO_BIG)
     return arr
 
 
@@ -239,6 +259,12 @@ def required(cls: type) -> tuple[str, ...]:
 
 
 # ----------------------------------------------------------------------------- small helpers
+
+
+def bounded(arr) -> bool:
+    """True when every entry of ``arr`` is finite and within ``±MAX_ABS``."""
+    a = np.asarray(arr, dtype=float)
+    return bool(np.all(np.isfinite(a)) and np.all(np.abs(a) <= MAX_ABS))
 
 
 def is_numeric(value: object) -> bool:

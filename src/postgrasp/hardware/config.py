@@ -29,7 +29,7 @@ from ..errors import ConfigError, InputError
 from ..problem import Config
 from ..io.config import PLANNER_KEYS, config_from_dict, load_config, read_text
 from ..presets import preset
-from ..validation import defaults, document, keys, number, parse_toml, pose, section, string
+from ..validation import MAX_STEPS, defaults, document, keys, number, parse_toml, pose, section, string
 
 __all__ = [
     "ServoSpec",
@@ -485,7 +485,7 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
         target = tuple(float(x) for x in pose("runtime.target", target, cfg.n_axes))
     max_steps = r.get("max_steps")
     if max_steps is not None:
-        max_steps = v("max_steps", integer=True, lo=0)
+        max_steps = v("max_steps", integer=True, lo=0, hi=MAX_STEPS)
     runtime = RuntimeSpec(
         wait=v.string("wait", ("settle", "period")),
         period_ms=v("period_ms", positive=True),

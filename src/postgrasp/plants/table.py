@@ -8,6 +8,7 @@ import numpy as np
 
 from ..errors import ConfigError, PlantError
 from ..problem import Config, check_pose
+from ..validation import bounded
 from .base import Observation, SeedLike, make_rng, motor_jacobian
 
 __all__ = ["TablePlant", "check_table"]
@@ -19,8 +20,8 @@ def check_table(name: str, value, shape: tuple[int, int]) -> np.ndarray:
         mu = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ConfigError(name, value, f"must be a table of numbers, shape {shape}") from None
-    if mu.shape != shape or not np.all(np.isfinite(mu)):
-        raise ConfigError(name, np.asarray(value, dtype=object).tolist(), f"must be finite, shape {shape}")
+    if mu.shape != shape or not bounded(mu):
+        raise ConfigError(name, np.asarray(value, dtype=object).tolist(), f"must be finite (within ±1e+09), shape {shape}")
     return mu
 
 
