@@ -11,6 +11,9 @@ each decision is timed in parts:
   on the same states, and the learning planner's decision alone.
 
 Medians over all decisions; the ratio ``(learn + rebuild) / plan`` is the bar of issue 12 (≤ 0.20).
+Two learning planners are measured: the default (``auto``: at H ≤ 4 the exhaustive search, rebound to
+each new table, :meth:`Planner.with_effects`) and branch-and-bound (nothing to rebuild but the model,
+a slower decision); the last line compares a whole online step with the fixed-table decision.
 
     python benchmarks/bench_adapt.py [--horizon 3] [--episodes 40] [--json out.json]
 """
@@ -27,10 +30,11 @@ import postgrasp as pg
 from postgrasp.adapt import OnlineSpec, make_learner
 
 
-def measure(horizon: int, episodes: int, seed: int) -> dict:
+def measure(horizon: int, episodes: int, seed: int, search: str | None = None) -> dict:
     cfg = pg.paper_config("2d").replace(horizon=horizon, online=OnlineSpec(method="thompson"))
     truth = cfg.effects.mu * np.array([1.0, -1.0])
     fixed = pg.Planner(cfg)
+    start = fixed if search is None else pg.Planner(cfg, search=search)
     targets = [(4, 8), (5, -8), (-5, 8), (6, 0), (0, 12), (-12, 0), (10, 5), (-10, -8)]
     parts = {"learn": [], "rebuild": [], "plan": [], "fixed_plan": []}
     for e in range(episodes):
@@ -38,12 +42,12 @@ def measure(horizon: int, episodes: int, seed: int) -> dict:
         obs = plant.reset(seed=seed + e)
         model = make_learner(cfg)
         model.reset(seed=seed + e)
-        planner, prev = fixed, None
+        planner, prev, first = start, None, True
         target = np.array(targets[e % len(targets)], dtype=float)
         for _ in range(cfg.task.max_steps):
             if np.linalg.norm(target - obs.pose) < cfg.task.threshold:
                 break
-            learning = planner is not fixed  # the first decision plans on the prior, with the fixed planner
+            learning, first = not first, False  # the first decision plans on the prior
             t0 = time.perf_counter()
             fixed.plan(obs.pose, obs.motors, target, prev)
             t1 = time.perf_counter()
@@ -65,6 +69,7 @@ def measure(horizon: int, episodes: int, seed: int) -> dict:
     med = {k: float(np.median(v)) * 1e6 for k, v in parts.items()}
     return {
         "horizon": horizon,
+        "search": planner.search.name,
         "decisions": len(parts["learn"]),
         "median_us": med,
         "overhead_over_plan": (med["learn"] + med["rebuild"]) / med["plan"],
@@ -79,18 +84,22 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
-    res = measure(args.horizon, args.episodes, args.seed)
-    m = res["median_us"]
-    print(f"H = {res['horizon']}, {res['decisions']} decisions (medians, µs):")
-    print(f"  learn (update + sample) {m['learn']:8.1f}")
-    print(f"  rebuild the planner     {m['rebuild']:8.1f}")
-    print(f"  plan (learning planner) {m['plan']:8.1f}")
-    print(f"  plan (fixed table, default search) {m['fixed_plan']:8.1f}")
-    print(f"  (learn + rebuild) / plan = {res['overhead_over_plan']:.3f}")
-    print(f"  online step / fixed decision = {res['online_step_over_fixed_step']:.2f}")
+    out = []
+    for search in (None, "branch_and_bound"):
+        res = measure(args.horizon, args.episodes, args.seed, search)
+        out.append(res)
+        m = res["median_us"]
+        print(f"H = {res['horizon']}, learning planner's search: {res['search']}"
+              f"{' (auto)' if search is None else ''}, {res['decisions']} decisions (medians, µs):")
+        print(f"  learn (update + sample) {m['learn']:8.1f}")
+        print(f"  rebuild the planner     {m['rebuild']:8.1f}")
+        print(f"  plan (learning planner) {m['plan']:8.1f}")
+        print(f"  plan (fixed table, default search) {m['fixed_plan']:8.1f}")
+        print(f"  (learn + rebuild) / plan = {res['overhead_over_plan']:.3f}")
+        print(f"  online step (learn + rebuild + plan) / fixed decision = {res['online_step_over_fixed_step']:.2f}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(res, f, indent=2)
+            json.dump(out, f, indent=2)
 
 
 if __name__ == "__main__":

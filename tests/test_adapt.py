@@ -180,3 +180,29 @@ def test_hardware_runtime_learns_from_the_hand_config_and_logs_the_model(tmp_pat
     with open(log, "rb") as f:
         n = sum(1 for _ in make_reader(f).iter_messages(topics=["/postgrasp/model"]))
     assert n == res.episode.steps
+
+
+@pytest.mark.parametrize("search", [None, "exhaustive", "dp", "depth_first", "hybrid"])
+def test_a_planner_with_a_learned_table_equals_one_built_from_scratch(search):
+    """``Planner.with_effects`` shares the cost terms and the validated config: same plans as a new planner."""
+    rng = np.random.default_rng(11)
+    base = pg.Planner(CFG, search=search)
+    for _ in range(25):
+        mu = MU + rng.normal(0.0, 0.4, MU.shape)
+        mu[0] = 0.0
+        fast = base.with_effects(mu)
+        fresh = pg.Planner(CFG.replace(effects=pg.EffectTable(mu, axes=CFG.effects.axes)), search=fast.search.name)
+        assert fast.cfg.effects is not CFG.effects and np.array_equal(fast.cfg.effects.mu, mu)
+        assert fast.cfg.weights is CFG.weights  # the rest is shared, not re-validated
+        pose, motors, target = rng.uniform(-10, 10, 2), rng.uniform(20, 70, 5), rng.uniform(-15, 15, 2)
+        prev = int(rng.integers(0, 11))
+        a, b = fast.plan(pose, motors, target, prev), fresh.plan(pose, motors, target, prev)
+        assert (a.actions, a.cost) == (b.actions, b.cost)
+        base = fast  # a chain of updates, as in an episode
+
+
+def test_a_learned_table_of_the_wrong_shape_is_a_config_error():
+    with pytest.raises(ConfigError, match="effects.mu"):
+        pg.Planner(CFG).with_effects(MU[:5])
+    with pytest.raises(ConfigError, match="within"):
+        pg.Planner(CFG).with_effects(MU * 1e12)

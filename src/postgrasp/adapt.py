@@ -289,6 +289,8 @@ class JointGaussian(EffectModel):
         self.P0 = P0
         self._moving = np.flatnonzero(np.any(P0 != 0.0, axis=1))
         self._jitter = 1e-12 * max(1.0, float(np.trace(P0)))
+        self._jitter_eye = self._jitter * np.eye(self._moving.size)
+        self._block = np.ix_(self._moving, self._moving)
         self.noise_var = spec.noise_sd**2
         self._seed = seed
         self.reset(seed)
@@ -329,9 +331,9 @@ class JointGaussian(EffectModel):
             return self.mean()
         z = self.rng.standard_normal(self.m.shape)
         idx = self._moving  # the zero action's row and column stay exactly zero
-        P = self.P[np.ix_(idx, idx)]
+        P = self.P[self._block]
         try:
-            L = np.linalg.cholesky(P + self._jitter * np.eye(P.shape[0]))
+            L = np.linalg.cholesky(P + self._jitter_eye)
         except np.linalg.LinAlgError:  # numerically semi-definite: the symmetric square root
             w, V = np.linalg.eigh(P)
             L = V * np.sqrt(np.clip(w, 0.0, None))

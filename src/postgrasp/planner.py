@@ -110,18 +110,23 @@ class Planner:
     def with_effects(self, mu) -> "Planner":
         """A planner for the same problem with the constant effect table ``mu`` (A, D) (online updating).
 
-        A table that changes at every decision gains nothing from the precomputed
-        exhaustive search (its set-up costs about a hundred decisions), so where
-        ``"auto"`` chose it, the new planner uses branch-and-bound: the same exact
-        answer (``benchmarks/bench_adapt.py``).
+        The cost terms and the rest of the config are shared; the search is
+        rebound to the new table (:meth:`~postgrasp.search.SearchMethod.rebind`:
+        the exhaustive search computes again only its effect sums), so that a
+        learning planner decides with the same search as a fixed one
+        (``benchmarks/bench_adapt.py``).
         """
         from .problem import EffectTable
 
         eff = EffectTable(mu, axes=self.cfg.effects.axes)
-        search = self._search_name
-        if search is None and self.cfg.search == "auto" and self.search.name == "exhaustive":
-            search = "branch_and_bound"
-        return Planner(self.cfg.replace(effects=eff), search=search)
+        if not self.cfg.effects.constant:
+            return Planner(self.cfg.replace(effects=eff), search=self._search_name)
+        out = Planner.__new__(Planner)
+        out.cfg = self.cfg.with_effects(eff)
+        out._search_name = self._search_name
+        out.model = self.model.with_effects(out.cfg)  # the cost terms do not depend on the table: shared
+        out.search = self.search.rebind(out.model)
+        return out
 
     @property
     def horizon(self) -> int:

@@ -540,3 +540,19 @@ class Config:
     def replace(self, **changes: object) -> "Config":
         """A copy with some fields replaced (validated again)."""
         return replace(self, **changes)  # type: ignore[arg-type]
+
+    def with_effects(self, effects: "EffectTable") -> "Config":
+        """A copy with another effect table of the same shape and kind (online learning, every step).
+
+        Only the table is checked (its shape and axes against this one's): the
+        rest was validated when this config was made, and is shared.
+        """
+        if not isinstance(effects, EffectTable):
+            raise ConfigError("effects", type(effects).__name__, "must be an EffectTable")
+        if effects.mu.shape != self.effects.mu.shape or effects.axes != self.effects.axes or (
+                effects.constant != self.effects.constant):
+            return self.replace(effects=effects)  # a different shape: the full check names what is wrong
+        out = object.__new__(Config)
+        out.__dict__.update(self.__dict__)
+        object.__setattr__(out, "effects", effects)
+        return out

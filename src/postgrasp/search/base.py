@@ -67,6 +67,20 @@ class Model:
         #: True when the effects are a constant table (the state after a prefix depends only on its counts).
         self.constant_table = cfg.effects.constant
 
+    def with_effects(self, cfg: Config) -> "Model":
+        """This model for ``cfg``, a config that differs from :attr:`cfg` in its constant effect table only.
+
+        The cost terms do not depend on the table and are shared, so that online
+        learning rebuilds only what the table changes (``benchmarks/bench_adapt.py``).
+        """
+        out = Model.__new__(Model)
+        out.__dict__.update({k: v for k, v in self.__dict__.items() if k != "_max_steps"})
+        out.cfg = cfg
+        out.effects = cfg.effects
+        out.mu = np.ascontiguousarray(cfg.effects.mu, dtype=float)
+        out.constant_table = cfg.effects.constant
+        return out
+
     def stage_cost(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
         """Sum of the weighted stage costs of all terms, shape (N,) (see :class:`~postgrasp.costs.StageCost`)."""
         return self.cost(target, pose_next, motors_next, action, previous, margin_next)
@@ -216,6 +230,14 @@ class SearchMethod:
 
     def __init__(self, model: Model):
         self.model = model
+
+    def rebind(self, model: Model) -> "SearchMethod":
+        """This search for ``model``, a model that differs from :attr:`model` in its effect table only.
+
+        The default builds a new search; a method with a costly set-up that the
+        table touches only in part (``exhaustive``) computes that part again.
+        """
+        return type(self)(model)
 
     def solve(
         self, pose: np.ndarray, motors: np.ndarray, target: np.ndarray, previous: int | None, margin=None,

@@ -59,6 +59,9 @@ class DepthFirst(SearchMethod):
             codes, _ = action_codes(model)
             self.codes = [int(c) for c in codes]
 
+    def rebind(self, model: Model) -> "DepthFirst":
+        return type(self)(model, batch=self.batch)
+
     def solve(self, pose, motors, target, previous, margin=None, *, deadline=None, warm=None):
         m = self.model
         upper, incumbent = m.incumbent(pose, motors, target, previous, margin, warm, deadline)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from ..errors import SearchError
@@ -61,25 +63,21 @@ class Exhaustive(SearchMethod):
         idx = np.arange(N)
         for h in range(H):
             seqs[:, h] = (idx // A ** (H - 1 - h)) % A
-        cm = np.cumsum(m.mu[seqs], axis=1)  # (N, H, D): Σ_{j<=h} μ
-        self.S1T = np.ascontiguousarray(cm.sum(axis=1).T)  # (D, N): Σ_h Σ_{j<=h} μ
-        static = []
-        #: (λ, Q as nested lists) of each pose part
-        self.quads = [(p.weight, p.Q.tolist()) for p in cost.pose]
-        static += [p.weight * np.einsum("nhd,de,nhe->n", cm, p.Q, cm) for p in cost.pose]
-        static += [p.table[seqs].sum(axis=1) for p in cost.actions]
+        self._columns = [np.ascontiguousarray(seqs[:, h]) for h in range(H)]
+        # The parts that do not depend on the effect table, kept for rebind(); summed after the pose parts.
+        fixed = [p.table[seqs].sum(axis=1) for p in cost.actions]
         first = None
         for p in cost.pairs:
             inner = np.zeros(N)
             for h in range(1, H):
                 inner += p.table[seqs[:, h - 1], seqs[:, h]]
-            static.append(inner)
+            fixed.append(inner)
             first = p.table if first is None else first + p.table
-        self.static = static[0] if static else np.zeros(N)
-        for part in static[1:]:
-            self.static = self.static + part
+        self._fixed_static = fixed
         self.first_pair = first  # (A+1, A): + first_pair[prev, a_0]
         self.first_if_none = first is not None and bool(np.any(first[-1]))
+        self.generic = cost.generic
+        self._prepare_effects()
         cs = np.cumsum(m.sigma[seqs], axis=1)  # (N, H, M) normalised cumulative increments
         # Per motor, the distinct trajectories m̂_{1..H} - m_k over all sequences (few: at most
         # 3^H for σ in {-1, 0, 1}) and each sequence's trajectory index.
@@ -120,13 +118,65 @@ class Exhaustive(SearchMethod):
                 self.margin_parts.append((p, cols, steps, steps.min(axis=(0, 1)), steps.max(axis=(0, 1)),
                                           qlo, qhi, bool(np.isfinite(qhi).any())))
         # Parts of no known kind: every stage of every sequence, evaluated per state.
-        self.generic = cost.generic
         if self.generic:
-            self.g_pose = cm  # ŝ_{h+1} - s_k
             self.g_motors = m.step * cs  # m̂_{h+1} - m_k
             self.g_actions = seqs.reshape(-1)
             self.g_previous = np.empty_like(seqs)
             self.g_previous[:, 1:] = seqs[:, :-1]
+
+    def _prepare_effects(self) -> None:
+        """What the effect table determines: S1, the pose parts' S2, their sum with the fixed parts.
+
+        Stage by stage and axis by axis on contiguous (N,) arrays (a cumulative sum along the short
+        H axis of an (N, H, D) array, or a fancy-indexed gather, is several times slower):
+        c_h = c_{h−1} + μ_{a_h}, S1 = Σ_h c_h and S2 = Σ_h Σ_d (c_h Q)_d c_{h,d}.
+        """
+        m = self.model
+        cost = m.cost
+        D = m.n_axes
+        muT = [np.ascontiguousarray(m.mu[:, d]) for d in range(D)]
+        c = [np.take(muT[d], self._columns[0]) for d in range(D)]  # c_0, per axis d: (N,)
+        cms = [c]
+        for col in self._columns[1:]:
+            c = [c[d] + np.take(muT[d], col) for d in range(D)]
+            cms.append(c)
+        S1 = cms[0]
+        for c in cms[1:]:
+            S1 = [S1[d] + c[d] for d in range(D)]
+        self.S1T = np.ascontiguousarray(np.stack(S1))  # (D, N): Σ_h Σ_{j<=h} μ
+        #: (λ, Q as nested lists) of each pose part
+        self.quads = [(p.weight, p.Q.tolist()) for p in cost.pose]
+        static = []
+        for w, Q in self.quads:
+            s2 = None
+            for c in cms:
+                for d in range(D):
+                    cq = None  # (c Q)_d = Σ_e c_e Q_ed
+                    for e in range(D):
+                        if Q[e][d] != 0.0:
+                            cq = Q[e][d] * c[e] if cq is None else cq + Q[e][d] * c[e]
+                    if cq is not None:
+                        s2 = cq * c[d] if s2 is None else s2 + cq * c[d]
+            static.append(w * s2 if s2 is not None else np.zeros(self._columns[0].shape[0]))
+        static += self._fixed_static
+        self.static = static[0] if static else np.zeros(self._columns[0].shape[0])
+        for part in static[1:]:
+            self.static = self.static + part
+        if self.generic:
+            self.g_pose = np.stack([np.stack(c, axis=1) for c in cms], axis=1)  # (N, H, D): ŝ_{h+1} - s_k
+
+    def rebind(self, model: Model) -> "Exhaustive":
+        """This search for ``model``, which differs from :attr:`model` in its constant effect table only.
+
+        Only what the table determines is computed again (S1, S2 and the static
+        sum, in the same order as a new search: the same costs to the bit).
+        """
+        if not model.constant_table:
+            raise SearchError("the precomputed exhaustive search needs a constant effect table")
+        out = copy.copy(self)
+        out.model = model
+        out._prepare_effects()
+        return out
 
     # -------------------------------------------------------------- per state
 

@@ -44,6 +44,10 @@ class Hybrid(SearchMethod):
         self.depth_first = DepthFirst(model)
         self.codes = action_codes(model)[0] if model.constant_table else None
         self.switch_at = int(switch_at)
+        self._args = (int(switch_at), int(tight_above), int(switch_at_deadline))
+
+    def rebind(self, model: Model) -> "Hybrid":
+        return type(self)(model, *self._args)
 
     def solve(self, pose, motors, target, previous, margin=None, *, deadline=None, warm=None):
         def lower():
