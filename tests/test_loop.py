@@ -126,6 +126,31 @@ def test_the_lockstep_loop_is_run_episodes():
         assert tr.steps[-1].action is None  # the step that stopped the episode decides nothing
 
 
+def test_a_deadline_applies_to_every_track_of_a_lockstep_loop():
+    """With several tracks and a deadline each track is planned on its own, with its own warm start."""
+    cfg = pg.paper_config("2d")
+    planner = pg.Planner(cfg)
+    targets = [np.array(t, dtype=float) for t in ([10, 5], [15, -8], [-10, 8])]
+    plant_side = PlantActuator([pg.TablePlant(cfg) for _ in targets])
+    loop = Loop(PlannerPolicy(planner, deadline_ms=1e4), plant_side, StopRules.of(cfg))
+    loop.begin(targets, plant_side.start([1, 2, 3]))
+    tracks = loop.run()
+    eps = pg.run_episodes(planner, [pg.TablePlant(cfg) for _ in targets], targets, [1, 2, 3])
+    for tr, ep in zip(tracks, eps):  # a generous deadline: every plan optimal, the same episodes
+        assert [s.action for s in tr.steps[:-1]] == ep.actions.tolist()
+        assert all(s.plan.optimal for s in tr.steps[:-1])
+    # a deadline already past: each track gets its own answer, the incumbent flagged as not optimal
+    # (or (None, None) where not even a feasible sequence was found in time), never a DeadlineError
+    late = PlannerPolicy(pg.Planner(cfg.replace(horizon=10)), deadline_ms=1e-9)
+    plant_side = PlantActuator([pg.TablePlant(cfg) for _ in targets])
+    loop = Loop(late, plant_side, StopRules.of(cfg))
+    loop.begin(targets, plant_side.start([1, 2, 3]))
+    decisions = late.decide(loop.tracks)
+    assert len(decisions) == 3
+    for action, plan in decisions:
+        assert (action, plan) == (None, None) or (not plan.optimal and plan.first == action and plan.gap >= 0)
+
+
 # ----------------------------------------------------------------------------- probing: chosen actions, same loop
 
 

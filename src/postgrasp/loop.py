@@ -261,9 +261,10 @@ class PlannerPolicy:
         Read the observed grasp margins when the config predicts them (the
         hardware runtime has no margin sensor: False).
     deadline_ms : float, optional
-        Plan one track with this deadline, warm-started from its previous plan
-        shifted by one (see :meth:`Planner.plan`); when not even a feasible
-        sequence was found in time the decision is ``(None, None)``.
+        Plan each track with this deadline (one by one: the deadline is per
+        decision), warm-started from its previous plan shifted by one (see
+        :meth:`Planner.plan`); when not even a feasible sequence was found in
+        time that track's decision is ``(None, None)``.
     """
 
     def __init__(self, planner: Planner, margins: bool = True, deadline_ms: float | None = None):
@@ -273,19 +274,12 @@ class PlannerPolicy:
         self.deadline_ms = deadline_ms
 
     def decide(self, tracks):
+        if self.deadline_ms is not None:  # a deadline is per decision: each track is planned on its own
+            return [self._decide_by_deadline(tr) for tr in tracks]
         if len(tracks) == 1:
             tr = tracks[0]
             s = tr.steps[-1]
-            if self.deadline_ms is None:
-                plan = self.planner.plan(s.pose, s.refs, tr.target, tr.previous, s.margin)
-                return [(plan.first, plan)]
-            last = tr.steps[-2] if len(tr.steps) > 1 else None
-            warm = last.plan.actions[1:] if last is not None and last.executed and last.plan is not None else None
-            try:
-                plan = self.planner.plan(s.pose, s.refs, tr.target, tr.previous, s.margin,
-                                         deadline_ms=self.deadline_ms, warm=warm)
-            except DeadlineError:
-                return [(None, None)]
+            plan = self.planner.plan(s.pose, s.refs, tr.target, tr.previous, s.margin)
             return [(plan.first, plan)]
         steps = [tr.steps[-1] for tr in tracks]
         plans = self.planner.plan_batch(
@@ -296,6 +290,17 @@ class PlannerPolicy:
             [s.margin for s in steps] if self.margin_key is not None else None,
         )
         return [(p.first, p) for p in plans]
+
+    def _decide_by_deadline(self, tr):
+        s = tr.steps[-1]
+        last = tr.steps[-2] if len(tr.steps) > 1 else None
+        warm = last.plan.actions[1:] if last is not None and last.executed and last.plan is not None else None
+        try:
+            plan = self.planner.plan(s.pose, s.refs, tr.target, tr.previous, s.margin,
+                                     deadline_ms=self.deadline_ms, warm=warm)
+        except DeadlineError:
+            return (None, None)
+        return (plan.first, plan)
 
     def use_effects(self, mu) -> None:
         """Plan with the constant effect table ``mu`` from now on (rebuilds the planner if it changed)."""
