@@ -147,8 +147,12 @@ def time_reproduce(sides: list[Side], runs: int, tmp: Path) -> dict:
             walls[s.label].append(time.perf_counter() - t0)
             if done.returncode:
                 raise SystemExit(f"compare: reproduce failed on the {s.label} side: {done.stderr.strip()}")
-    same = (tmp / "reproduce-baseline-0" / "results.json").read_bytes() == (
-        tmp / "reproduce-current-0" / "results.json").read_bytes()
+    def results(label):  # the results, without the provenance (its command names the side's --out folder)
+        data = json.loads((tmp / f"reproduce-{label}-0" / "results.json").read_text())
+        data.pop("provenance", None)
+        return data
+
+    same = results("baseline") == results("current")
     med = {k: statistics.median(v) for k, v in walls.items()}
     return dict(baseline_s=med["baseline"], current_s=med["current"], ratio=med["current"] / med["baseline"],
                 runs=runs, identical_results=same)

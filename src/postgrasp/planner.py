@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -280,15 +281,21 @@ class Planner:
         ]
 
 
+#: The searches stop this long before a deadline (at most, and at most 5 % of the budget): the time to
+#: finish the step under way and build the answer (``benchmarks/bench_planner.py --anytime``: max overrun).
+DEADLINE_RESERVE_MS = 0.5
+
+
 def _deadline(deadline_ms) -> float | None:
-    """The :func:`time.perf_counter` time ``deadline_ms`` from now, or None."""
+    """The :func:`time.perf_counter` time at which a search given ``deadline_ms`` stops, or None."""
     t0 = time.perf_counter()
     if deadline_ms is None:
         return None
     if isinstance(deadline_ms, bool) or not isinstance(deadline_ms, (int, float, np.integer, np.floating)) \
             or not (np.isfinite(deadline_ms) and deadline_ms > 0):
         raise InputError("deadline_ms", deadline_ms, "must be a number > 0 (milliseconds), or None")
-    return t0 + float(deadline_ms) / 1000.0
+    budget = float(deadline_ms)
+    return t0 + (budget - min(DEADLINE_RESERVE_MS, 0.05 * budget)) / 1000.0
 
 
 def _batch(name: str, value, width: int) -> np.ndarray:
@@ -308,6 +315,6 @@ def _vector(name: str, value, size: int, what: str) -> np.ndarray:
         raise ConfigError(name, value, "must be a list of numbers") from None
     if arr.shape[0] != size:
         raise ConfigError(name, arr.tolist(), f"must have {size} entries, {what} (got {arr.shape[0]})")
-    if not np.isfinite(arr).all():
+    if not all(map(math.isfinite, arr.tolist())):  # for a few entries, 5x faster than np.isfinite(arr).all()
         raise ConfigError(name, arr.tolist(), "must contain only finite numbers")
     return arr

@@ -153,10 +153,14 @@ class Model:
             if cand[0] < 0 or cand[0] >= A:
                 return float("inf"), ()
             n = cand.shape[0]
-            sn = s[None, :] + self.delta(np.broadcast_to(m + self.step * csum, (n, self.n_motors)), cand)
-            cn = csum[None, :] + self.sigma[cand]
+            full = cand is acts  # every action: the tables as they are, no gather
+            if full and self.constant_table:
+                sn = s[None, :] + self.mu
+            else:
+                sn = s[None, :] + self.delta(np.broadcast_to(m + self.step * csum, (n, self.n_motors)), cand)
+            cn = csum[None, :] + (self.sigma if full else self.sigma[cand])
             mn = m + self.step * cn
-            gn = None if gsum is None else gsum[None, :] + self.nu[cand]
+            gn = None if gsum is None else gsum[None, :] + (self.nu if full else self.nu[cand])
             c = self.stage_cost(target, sn, mn, cand, np.full(n, prev), None if gn is None else margin + gn)
             c = np.where(self.feasible(mn), c, np.inf)
             i = int(np.argmin(c))

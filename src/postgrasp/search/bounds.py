@@ -105,10 +105,21 @@ class RemainingBound:
         stage = w * after * after  # (K, A)
         idx = np.minimum((after / delta).astype(np.int64), GRID - 1)  # grid point at or below
         # a distance past the grid end reads the last point: admissible (L is non-decreasing)
+        # stage[k, a] + τ[p, a] per action: (K, A+1), the same for every r
+        base = [np.ascontiguousarray(stage[:, a])[:, None] + self.tau[:, a][None, :] for a in range(A)]
+        idx_a = [np.ascontiguousarray(idx[:, a]) for a in range(A)]
         for r in range(1, H + 1):
-            nxt = T[r - 1][idx, np.arange(A)[None, :]]  # (K, A): L_{r-1}(after, a)
-            tot = stage[:, None, :] + self.tau[None, :, :] + nxt[:, None, :]  # (K, A+1, A)
-            T[r] = tot.min(axis=2)
+            prevT = np.ascontiguousarray(T[r - 1].T)  # (A+1, K)
+            # T[r][k, p] = min_a (stage[k, a] + τ[p, a]) + nxt[k, a]: a running minimum over the actions
+            # (elementwise over (K, A+1) slabs: a reduction along the short action axis is much slower)
+            out = T[r]
+            for a in range(A):
+                nxt = prevT[a][idx_a[a]]  # (K,): L_{r-1}(after_a, a)
+                tot = base[a] + nxt[:, None]  # (K, A+1)
+                if a == 0:
+                    out[...] = tot
+                else:
+                    np.minimum(out, tot, out=out)
         return T, delta
 
     def at(self, target, motors, margin=None) -> "StateBound":

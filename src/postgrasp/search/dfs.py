@@ -54,6 +54,8 @@ class DepthFirst(SearchMethod):
         super().__init__(model)
         self.batch = BATCH if batch is None else int(batch)
         self.bound = RemainingBound(model)
+        if self.bound.pose is not None:
+            self.bound.table  # built now (milliseconds at H = 10), not inside the first decision's deadline
         self.codes = None
         if model.constant_table:
             codes, _ = action_codes(model)

@@ -17,6 +17,7 @@ when the frontier limit is reached), the incumbent is returned with
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -72,7 +73,8 @@ def level_search(
     A, H = m.n_actions, m.horizon
     acts = np.arange(A)
     upper, incumbent = m.incumbent(pose, motors, target, previous, margin, warm, deadline)
-    limit = upper + tie_tolerance(upper) if np.isfinite(upper) else np.inf
+    limit = upper + tie_tolerance(upper) if math.isfinite(upper) else np.inf
+    bounded = math.isfinite(limit)
 
     s = pose[None, :]
     c = np.zeros((1, m.n_motors))  # cumulative normalised increments Σσ: m̂ = m + δ Σσ (the definition)
@@ -84,18 +86,15 @@ def level_search(
     parents: list[np.ndarray] = []
     actions: list[np.ndarray] = []
     nodes = 0
-    track = deadline is not None and np.isfinite(limit)  # keep the frontier's bounds for the gap
-
-    def weak(poses, mot, la, remaining, gm):
-        return m.remaining_lower_bound(target, poses, remaining)
+    track = deadline is not None and bounded  # keep the frontier's bounds for the gap
 
     tight = None
-    bound = weak(s, motors[None, :], last, H, None) if track else np.zeros(1)
+    bound = m.remaining_lower_bound(target, s, H) if track else np.zeros(1)
     for h in range(H):
         S = G.shape[0]
         if deadline is not None and (time.perf_counter() > deadline or S * A > MAX_CHILDREN):
             return _stopped(upper, incumbent, G + bound, nodes)
-        if switch_at is not None and S > switch_at and np.isfinite(limit):
+        if switch_at is not None and S > switch_at and bounded:
             return Frontier(h, s, c, g if use_margin else None, G, last, key, _prefixes(parents, actions, S),
                             upper, tuple(incumbent), nodes)
         if S * A > MAX_CHILDREN:
@@ -114,13 +113,14 @@ def level_search(
         gn = g[par] + m.nu[act] if use_margin else g[par]
         Gn = G[par] + m.stage_cost(target, sn, qn, act, last[par], margin + gn if use_margin else None)
         nodes += Gn.shape[0]
-        if np.isfinite(limit):
-            lb = weak(sn, qn, act, H - h - 1, None)
+        if bounded:
+            lb = m.remaining_lower_bound(target, sn, H - h - 1)
             keep = Gn + lb <= limit
-            par, act, sn, cn, qn, Gn, gn = par[keep], act[keep], sn[keep], cn[keep], qn[keep], Gn[keep], gn[keep]
+            par, act, sn, cn, Gn, gn = par[keep], act[keep], sn[keep], cn[keep], Gn[keep], gn[keep]
             if track:
                 lb = lb[keep]
             if lower is not None and Gn.shape[0] > lower_above:  # the weak bound pruned too little
+                qn = qn[keep]
                 tight = tight or lower()
                 lt = tight(sn, qn, act, H - h - 1, margin + gn if use_margin else None)
                 keep = Gn + lt <= limit

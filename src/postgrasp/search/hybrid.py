@@ -11,11 +11,11 @@ from .frontier import Frontier, level_search
 SWITCH_AT = 16384
 
 #: The same with a deadline: smaller levels, so that the clock is read often enough.
-SWITCH_AT_DEADLINE = 2048
+SWITCH_AT_DEADLINE = 512
 
 #: A level with more survivors of the pose-only bound than this is pruned again with the tighter (costlier)
 #: bound of the depth-first search.
-TIGHT_ABOVE = 128
+TIGHT_ABOVE = 512
 
 
 class Hybrid(SearchMethod):
