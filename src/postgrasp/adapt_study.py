@@ -23,7 +23,7 @@ from .experiments import _stat
 from .problem import Config, EffectTable
 from .trials import TrialResult, TrialSpec, config_trials
 
-__all__ = ["MISMATCHES", "STUDY_LEARNERS", "TARGETS", "MUJOCO_TARGETS", "mismatch_truth", "adapt_specs",
+__all__ = ["MISMATCHES", "STUDY_LEARNERS", "TARGETS", "MUJOCO_TARGETS", "MUJOCO_V2_TABLE", "mismatch_truth", "adapt_specs",
            "adapt_summary"]
 
 #: The first MuJoCo hand's calibrated 2-D table (``postgrasp calibrate --plant mujoco --starts 20 --walk 4
@@ -31,6 +31,14 @@ __all__ = ["MISMATCHES", "STUDY_LEARNERS", "TARGETS", "MUJOCO_TARGETS", "mismatc
 MUJOCO_V1_TABLE = (
     (-0.01, -0.01), (0.95, 0.04), (-0.32, 0.88), (-0.33, 0.22), (-0.83, -0.0), (0.49, -1.49),
     (0.45, -0.3), (1.28, -1.57), (-1.19, 0.78), (0.11, 0.47), (0.04, -0.93),
+)
+
+#: The default (v2) MuJoCo hand's calibrated 2-D table, rounded to 0.001° (examples/mujoco-2d-calibrated.toml,
+#: ``postgrasp calibrate --config examples/mujoco-2d.toml --starts 20``): the oracle of the MuJoCo cell, the
+#: best constant table known for that hand (its effects depend on the state; there is no true table).
+MUJOCO_V2_TABLE = (
+    (-0.001, -0.008), (0.56, -0.077), (-0.472, 0.322), (-0.483, 0.077), (-0.495, 0.064), (0.583, -0.559),
+    (0.585, -0.06), (1.043, -0.782), (-1.029, 0.382), (0.088, 0.198), (0.034, -0.431),
 )
 
 #: The mismatches of the table plant, in report order, with what each models.
@@ -51,8 +59,10 @@ STUDY_LEARNERS = ("off", "median", "bayes", "thompson", "oracle")
 #: The in-reach targets of the table-plant study (examples/online_updating.py's).
 TARGETS = ((4.0, 8.0), (5.0, -8.0), (-5.0, 8.0), (6.0, 0.0), (0.0, 12.0), (-12.0, 0.0), (10.0, 5.0), (-10.0, -8.0))
 
-#: Targets on the MuJoCo hand, in reach of the default (v2) hand with its calibrated table (docs/mujoco.md).
-MUJOCO_TARGETS = ((15.0, -8.0), (-10.0, 8.0), (10.0, 0.0), (-10.0, 0.0), (5.0, -3.0), (-5.0, 3.0))
+#: Targets on the MuJoCo hand that the default (v2) hand reaches with its calibrated table: the paper's
+#: three in-reach 2-D targets and three more (docs/mujoco.md, "In reach"; negative tilt with zero or
+#: negative rotation slips).
+MUJOCO_TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0), (10.0, 0.0), (5.0, -3.0), (-5.0, 3.0))
 
 DRIFT_STEP = 3
 
@@ -89,14 +99,14 @@ def mismatch_truth(name: str, cfg: Config) -> dict:
 def _cell_config(cfg: Config, mismatch: str, learner: str) -> Config:
     if mismatch == "mujoco":
         plant = replace(cfg.plant, kind="mujoco", options={}, effect_error=0.0)
-        truth = None
+        truth = np.array(MUJOCO_V2_TABLE)  # the oracle: the hand's calibrated table
+        if truth.shape != cfg.effects.mu.shape:
+            raise ConfigError("mismatch", mismatch, "needs the paper's 11 actions and 2 axes")
     else:
         opts = mismatch_truth(mismatch, cfg)
         plant = replace(cfg.plant, kind="table", options=opts)
         truth = np.array(opts.get("drift_effects", opts["effects"]))
     if learner == "oracle":
-        if truth is None:
-            raise ConfigError("learner", learner, "the MuJoCo hand has no true table")
         return cfg.replace(plant=plant, effects=EffectTable(truth, axes=cfg.effects.axes),
                            online=replace(cfg.online, method="off"), name=f"{mismatch}/oracle")
     return cfg.replace(plant=plant, online=replace(cfg.online, method=learner), name=f"{mismatch}/{learner}")
@@ -120,8 +130,6 @@ def adapt_specs(
         for learner in learners:
             if learner not in STUDY_LEARNERS:
                 raise ConfigError("learner", learner, f"must be one of {', '.join(STUDY_LEARNERS)}")
-            if mm == "mujoco" and learner == "oracle":
-                continue
             c = _cell_config(cfg, mm, learner)
             specs += config_trials(c, targets, trials, seed, repeats, group=f"{mm}/{learner}")
     return specs
@@ -157,4 +165,4 @@ def adapt_summary(results: Sequence[TrialResult], repeats: int) -> dict:
     for row in rows:
         o = oracle.get(row["mismatch"])
         row["steps_vs_oracle"] = None if o is None else row["steps"]["mean"] / o["steps"]["mean"]
-    return {"rows": rows, "repeats": repeats, "mismatches": dict(MISMATCHES, mujoco="the MuJoCo hand, Table 1 as prior")}
+    return {"rows": rows, "repeats": repeats, "mismatches": dict(MISMATCHES, mujoco="the MuJoCo hand, Table 1 as prior (oracle: its calibrated table)")}

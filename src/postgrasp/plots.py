@@ -257,7 +257,7 @@ def horizon_study_png(doc: dict) -> bytes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper left" if ax is axes[2] else "upper right", ncol=1 if ax is axes[2] else 2)
     axes[0].set_title("(A) Switching", fontsize=10)
-    axes[1].set_title("(B) Adjustment steps", fontsize=10)
+    axes[1].set_title("(B) Adjustment steps (a failure counts its step limit)", fontsize=10)
     axes[2].set_title("(C) Decision latency (one decision at a time, one core)", fontsize=10)
     fig.suptitle(f"Horizon study: the paper's protocol at each horizon, {doc.get('episodes', '?')} episodes "
                  f"({doc.get('trials', '?')} trials per target); {bars}", fontsize=11)
@@ -281,14 +281,14 @@ def adapt_study_png(doc: dict) -> bytes:
                    label=learner, color=f"C{i}")
     axes[0].set_ylabel("episodes converged (%)")
     axes[0].set_ylim(0, 105)
-    axes[1].set_ylabel("steps per episode (a failure counts its step limit)")
+    axes[1].set_ylabel("steps per episode")
     axes[1].set_ylim(0, None)
     for ax in axes:
         ax.set_xticks(x)
         ax.set_xticklabels(mismatches, rotation=25, ha="right", fontsize=8)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_title("(A) Convergence by mismatch of the planner's table", fontsize=10)
-    axes[1].set_title("(B) Adjustment steps", fontsize=10)
+    axes[1].set_title("(B) Adjustment steps (a failure counts its step limit)", fontsize=10)
     handles, labels = axes[1].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, title="learner", title_fontsize=8, ncol=len(learners),
                loc="lower center", frameon=False)

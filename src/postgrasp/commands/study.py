@@ -81,7 +81,7 @@ def register(sub, parser_class, formatter_class) -> None:
     a.add_argument("--mismatches", nargs="+", metavar="NAME",
                    help="table-plant mismatches to run (default: all; listed in docs/method.md)")
     a.add_argument("--learners", nargs="+", metavar="NAME", default=None,
-                   help="default: off median bayes thompson oracle (no oracle on the MuJoCo hand)")
+                   help="default: off median bayes thompson oracle (on the MuJoCo hand the oracle plans on its calibrated table)")
     a.add_argument("--targets", choices=("reach", "paper"), default="reach",
                    help="reach: targets in reach of every table-plant mismatch (default); paper: Table 3's targets")
     a.add_argument("--repeats", type=int, default=1, metavar="R", help="independent repeats (default 1)")
@@ -138,7 +138,7 @@ def cmd_study_adapt(args) -> int:
         if args.mismatches:
             raise ConfigError("--mismatches", args.mismatches, "are table-plant mismatches (not with --plant mujoco)")
         mismatches, targets = ["mujoco"], MUJOCO_TARGETS
-        learners = args.learners or [n for n in STUDY_LEARNERS if n != "oracle"]
+        learners = args.learners or list(STUDY_LEARNERS)
     else:
         mismatches = args.mismatches or list(MISMATCHES)
         targets = TARGETS if args.targets == "reach" else TWO_DIM_TARGETS
@@ -147,9 +147,8 @@ def cmd_study_adapt(args) -> int:
             if m not in MISMATCHES:
                 raise ConfigError("--mismatches", m, f"must be one of {', '.join(MISMATCHES)}")
     for n in learners:
-        if n not in STUDY_LEARNERS or (args.plant == "mujoco" and n == "oracle"):
-            known = [x for x in STUDY_LEARNERS if args.plant != "mujoco" or x != "oracle"]
-            raise ConfigError("--learners", n, f"must be one of {', '.join(known)}")
+        if n not in STUDY_LEARNERS:
+            raise ConfigError("--learners", n, f"must be one of {', '.join(STUDY_LEARNERS)}")
     if args.plant == "mujoco":
         try:
             import mujoco  # noqa: F401
