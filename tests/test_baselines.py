@@ -16,7 +16,7 @@ from postgrasp.errors import ConfigError, PlantError
 from postgrasp.executors import run_specs
 from postgrasp.plants import TablePlant
 from postgrasp.plants.base import motor_jacobian
-from postgrasp.policies import ResolvedRate, make_policy, online_available
+from postgrasp.policies import ResolvedRate, make_policy
 from postgrasp.problem import EffectTable, PlantSpec
 from postgrasp.trials import TrialSpec, config_trials, run_chunk, run_trial
 
@@ -134,17 +134,15 @@ def test_continuous_episode_metrics():
 
 
 def test_online_baseline_is_run_episode_with_the_learner():
-    if online_available():
-        cfg = pg.paper_config("2d")
-        spec = TrialSpec.of(cfg, (15.0, -8.0), 2, (0, 0, 1, 3), policy="planner+online:thompson", keep_episode=True)
-        ep = run_trial(spec).episode
-        want = pg.run_episode(pg.Planner(cfg), TablePlant(cfg), spec.target,
-                              seed=np.random.SeedSequence(2, spawn_key=(0, 0, 1, 3)), online="thompson")
-        np.testing.assert_array_equal(ep.actions, want.actions)
-        np.testing.assert_array_equal(ep.poses, want.poses)
-    else:
-        with pytest.raises(ConfigError, match="make_learner"):
-            make_policy("planner+online:thompson", pg.paper_config("2d"))
+    cfg = pg.paper_config("2d")
+    spec = TrialSpec.of(cfg, (15.0, -8.0), 2, (0, 0, 1, 3), policy="planner+online:thompson", keep_episode=True)
+    ep = run_trial(spec).episode
+    want = pg.run_episode(pg.Planner(cfg), TablePlant(cfg), spec.target,
+                          seed=np.random.SeedSequence(2, spawn_key=(0, 0, 1, 3)), online="thompson")
+    np.testing.assert_array_equal(ep.actions, want.actions)
+    np.testing.assert_array_equal(ep.poses, want.poses)
+    with pytest.raises(ConfigError, match="online.method"):
+        make_policy("planner+online:kalman", cfg)
     with pytest.raises(ConfigError, match="policy"):
         make_policy("pid", pg.paper_config("2d"))
 

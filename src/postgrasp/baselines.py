@@ -12,8 +12,7 @@ comparison is paired):
 ``planner_best``        the planner at the best horizon of the horizon study
 ``resolved_rate``       continuous resolved-rate control: Δm = J⁺ (s_d − s), limited to δ
 ``nearest_rate``        the same Δm, executed as the nearest feasible action
-``online``              the planner with online adaptation (Thompson), once
-                        :func:`postgrasp.policies.online_available`
+``online``              the planner with online adaptation (Thompson)
 ======================= ===========================================================
 
 (:mod:`postgrasp.policies` defines the policies.)  The specs run on the
@@ -31,7 +30,6 @@ from typing import Sequence
 import numpy as np
 
 from .experiments import _stat
-from .policies import online_available
 from .presets import default_targets
 from .problem import Config
 from .trials import TrialResult, TrialSpec
@@ -59,8 +57,8 @@ class Baseline:
     horizon: int
 
 
-def baselines(best_horizon: int = BEST_HORIZON, online: bool | None = None) -> list[Baseline]:
-    """The contenders in table order (``online`` None: included when it is available)."""
+def baselines(best_horizon: int = BEST_HORIZON, online: bool = True) -> list[Baseline]:
+    """The contenders in table order (``online``: with the planner that learns online)."""
     out = [
         Baseline("random", "random feasible", "random", 3),
         Baseline("greedy", "greedy (H = 1)", "planner", 1),
@@ -73,7 +71,7 @@ def baselines(best_horizon: int = BEST_HORIZON, online: bool | None = None) -> l
         Baseline("resolved_rate", "resolved-rate (continuous)", "resolved_rate", 3),
         Baseline("nearest_rate", "resolved-rate, nearest action", "nearest_rate", 3),
     ]
-    if online_available() if online is None else online:
+    if online:
         out.append(Baseline("online", "planner + online (thompson)", "planner+online:thompson", 3))
     return out
 
@@ -125,7 +123,7 @@ def baseline_summary(results: Sequence[TrialResult], contenders: Sequence[Baseli
         rows.append(row)
     return {"study": "baselines", "config": cfg.name, "plant": cfg.plant.kind, "axes": list(cfg.effects.axes),
             "targets": [list(t) for t in targets], "repeats": repeats, "trials": trials, "seed": seed,
-            "episodes": len(results), "online_available": online_available(), "rows": rows}
+            "episodes": len(results), "rows": rows}
 
 
 def _stop(metrics: dict) -> str:
@@ -153,9 +151,6 @@ def baselines_markdown(doc: dict) -> str:
         for row in doc["rows"]:
             cells = row["per_target"][j]
             out.append(f"| {row['label']} | " + " | ".join(_fmt(cells[m], m) for m in BASELINE_METRICS) + " |\n")
-    if not doc["online_available"]:
-        out.append("\n`planner + online (thompson)` is left out: `postgrasp.adapt.make_learner` is not in this "
-                   "version (the hook is `postgrasp.policies.make_policy('planner+online:thompson', cfg)`).\n")
     return "".join(out)
 
 

@@ -43,7 +43,7 @@ from .plants.base import ContinuousPlant, motor_jacobian
 from .problem import Config
 
 __all__ = ["RecedingHorizon", "RandomFeasible", "ResolvedRate", "Increment", "POLICIES", "make_policy",
-           "online_available", "run_policy_trials"]
+           "run_policy_trials"]
 
 #: The policy names of :func:`make_policy` (``planner+online:NAME`` besides).
 POLICIES = ("planner", "random", "resolved_rate", "nearest_rate")
@@ -191,13 +191,6 @@ class ResolvedRate:
         return out
 
 
-def online_available() -> bool:
-    """True when :mod:`postgrasp.adapt` offers ``make_learner(cfg, method)`` (online adaptation as a learner)."""
-    from . import adapt
-
-    return callable(getattr(adapt, "make_learner", None))
-
-
 def make_policy(name: str, cfg: Config, rng: np.random.Generator | None = None, stream=None):
     """The loop policy ``name`` for ``cfg`` and its learner (or None): ``(policy, learner)``.
 
@@ -208,7 +201,7 @@ def make_policy(name: str, cfg: Config, rng: np.random.Generator | None = None, 
     Raises
     ------
     ConfigError
-        An unknown name, or ``planner+online:NAME`` before :func:`online_available`.
+        An unknown name (or an unknown learner in ``planner+online:NAME``).
     """
     from .trials import planner_for
 
@@ -217,9 +210,6 @@ def make_policy(name: str, cfg: Config, rng: np.random.Generator | None = None, 
     if name in ("resolved_rate", "nearest_rate"):
         return ResolvedRate(cfg, nearest=name == "nearest_rate"), None
     if name == "planner" or name.startswith(ONLINE):
-        if name != "planner" and not online_available():
-            raise ConfigError("policy", name, "needs postgrasp.adapt.make_learner (online adaptation as a "
-                              "learner), which is not in this version")
         from .adapt import learner_seed, make_learner
         from .loop import EffectLearner
 
