@@ -19,8 +19,9 @@ EXAMPLES = """examples:
   postgrasp hand calibrate --config hand.toml --starts 10 --out table.toml --log calib.mcap   # again: resumes
 
 From the grasp the hand holds, random walks to N start states inside the motor range; every action
-probed once from each start and the start restored (a start whose pose does not come back within
---restore-tol is established again); probes whose pose jumped or was lost or whose motion did not
+probed once from each start and the start restored, then walked to again before the next probe
+(--probe-start walk, the default: every probe has its start's walk as history, as postgrasp
+calibrate's snapshots; restore skips that); probes whose pose jumped or was lost or whose motion did not
 settle are rejected and counted. The
 table (median), its spread, a 95 % confidence interval per entry and the probes kept go to --out, a
 planner config for [planner] file = "table.toml". Every probe goes to --log as it happens: a stopped
@@ -47,6 +48,10 @@ def register(hsub, formatter_class) -> None:
     c.add_argument("--restore-tol", type=float, default=1.0, metavar="DEG",
                    help="largest |restored − before| pose, any axis, before the start is established again "
                    "(default 1)")
+    c.add_argument("--probe-start", choices=("walk", "restore"), default="walk",
+                   help="how each probe after a start's first reaches the start: walk (back to the grasp and the "
+                   "start's walk again, as postgrasp calibrate; default) or restore (the previous probe's reversal "
+                   "only: a third of the moves, biased on a hand with hysteresis)")
     c.add_argument("--dry-run", action="store_true", help="list the probe plan (reads the servos), move nothing")
     c.add_argument("--quiet", action="store_true", help="no line per probe")
     c.set_defaults(func=cmd_hand_calibrate)
@@ -78,12 +83,12 @@ def cmd_hand_calibrate(args) -> int:
         from ..io.mcap import read_log
 
         old = read_log(logp)
-        check_log(old, cfg, args.starts, args.walk, args.seed)
+        check_log(old, cfg, args.starts, args.walk, args.seed, args.probe_start)
     home = None if old is None else log_home(old)
     backend, source, _follower = make_io(hand)  # opens nothing
     names = cfg.actions.names
     command = (f"postgrasp hand calibrate --config {args.config} --starts {args.starts} --walk {args.walk} "
-               f"--seed {args.seed}")
+               f"--seed {args.seed} --probe-start {args.probe_start}")
 
     if args.dry_run:
         if home is None:
@@ -96,7 +101,7 @@ def cmd_hand_calibrate(args) -> int:
                 return 3
             backend.close(None)
             home = np.clip(np.round(np.asarray(st.positions, dtype=float), 6), cfg.motors.lower, cfg.motors.upper)
-        plan = ProbePlan(cfg, home, args.starts, args.walk, args.seed)
+        plan = ProbePlan(cfg, home, args.starts, args.walk, args.seed, args.probe_start)
         done = {(r.start, r.action) for r in logged_probes(old, plan)} if old is not None else set()
         sys.stdout.write(plan.describe(done))
         return 0
@@ -133,7 +138,7 @@ def cmd_hand_calibrate(args) -> int:
         return done
 
     policy = ProbePolicy(cfg, args.starts, args.walk, args.seed, home=home, begin=begin,
-                         restore_tol=args.restore_tol, on_probe=show)
+                         restore_tol=args.restore_tol, on_probe=show, probe_start=args.probe_start)
     rt = Runtime(hand, backend, source, target=np.zeros(cfg.n_axes), policy=policy, moves=policy.moves,
                  rules=StopRules(None, 10**6, infeasible=True))
     rt_box.append(rt)

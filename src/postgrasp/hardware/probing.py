@@ -10,9 +10,15 @@ watchdogs, servo-error checks, signals and torque policy:
 - to reach start i: back to the grasp, then walk i;
 - probe a: execute a, observe; restore the start's references (the opposite action when the set has
   one, else a clamped move), observe again: the probe's change is ``after − before``, its hysteresis
-  ``restored − before``; a restored pose farther than ``restore_tol`` from the pose before (on any
-  axis) is counted, and the start is established again (back to the grasp, walk i) before the next
-  probe, so that every probe starts from the start state its walk reaches;
+  ``restored − before``;
+- then, with ``probe_start="walk"`` (the default), the start is established again (back to the grasp,
+  walk i) before the next probe, so that every probe starts from the start state its walk reaches with
+  the walk as its history, as :func:`~postgrasp.calibration.calibrate` probes a simulator from its
+  snapshot; with ``probe_start="restore"`` the next probe starts from the restored references (a third
+  of the moves, but on a hand with friction hysteresis every probe after the first follows a probe and
+  its reversal: the MuJoCo hand's thumb–index rotation entries then come out 0.3–0.6° off, a bias
+  that more starts do not remove, docs/hardware.md); a restored pose farther than ``restore_tol`` from
+  the pose before (on any axis) is counted, and establishes the start again in either mode;
 - at the end, back to the grasp.
 
 A probe is rejected, counted and logged with its reason when a pose reading was rejected while it
@@ -33,11 +39,14 @@ from ..calibration import CalibrationResult, start_walks
 from ..errors import InputError
 from ..loop import Stop
 
-__all__ = ["ProbePlan", "ProbePolicy", "ProbeRecord", "HandCalibration", "check_log", "logged_probes", "log_home", "REJECT_FAULTS"]
+__all__ = ["ProbePlan", "ProbePolicy", "ProbeRecord", "HandCalibration", "check_log", "logged_probes", "log_home",
+           "REJECT_FAULTS", "PROBE_STARTS"]
 
 _AGAIN = "another log, or fresh=True to replace it"
 #: Faults during a probe that reject it (besides every ``pose_*`` rejection).
 REJECT_FAULTS = ("settle_timeout", "clamped", "goal_lost")
+#: How each probe after a start's first reaches the start: its walk again, or the previous probe's reversal.
+PROBE_STARTS = ("walk", "restore")
 
 
 class ProbePlan:
@@ -53,8 +62,11 @@ class ProbePlan:
         As for :func:`postgrasp.calibration.calibrate`.
     """
 
-    def __init__(self, cfg, home, starts: int, walk: int, seed: int):
+    def __init__(self, cfg, home, starts: int, walk: int, seed: int, probe_start: str = "walk"):
+        if probe_start not in PROBE_STARTS:
+            raise InputError("probe_start", probe_start, f"must be one of {', '.join(PROBE_STARTS)}")
         self.cfg = cfg
+        self.probe_start = probe_start
         self.home = np.asarray(home, dtype=float)
         self.starts, self.walk, self.seed = int(starts), int(walk), int(seed)
         incr = cfg.actions.increments
@@ -72,9 +84,11 @@ class ProbePlan:
         """The plan as text (``--dry-run``): the grasp, each start's walk and references, its probes."""
         names = self.cfg.actions.names
         todo = [p for p in self.probes if p not in done]
+        how = ("each probe from its start walked to again" if self.probe_start == "walk"
+               else "each probe from the previous one's restored references")
         lines = [f"# probe plan: {self.starts} start states (walks of {self.walk}, seed {self.seed}) from the grasp "
                  f"{_fmt(self.home)}°; {len(self.probes)} probes, {len(self.probes) - len(todo)} in the log, "
-                 f"{len(todo)} to do"]
+                 f"{len(todo)} to do; {how}"]
         for i, (w, r, acts) in enumerate(zip(self.walks, self.refs, self.actions)):
             left = [names[a] for a in acts if (i, a) not in done]
             walk = " ".join(names[a] for a in w) or "(the grasp)"
@@ -83,7 +97,8 @@ class ProbePlan:
 
     def signature(self) -> dict:
         """What identifies the plan in the log (a rerun must match it to resume)."""
-        return {"starts": self.starts, "walk": self.walk, "seed": self.seed, "home": [float(v) for v in self.home]}
+        return {"starts": self.starts, "walk": self.walk, "seed": self.seed, "probe_start": self.probe_start,
+                "home": [float(v) for v in self.home]}
 
 
 @dataclass
@@ -123,7 +138,7 @@ class ProbeRecord:
                    arr(m["restored"]), m.get("reason"), m.get("detail", ""), bool(m.get("restore_missed")))
 
 
-def check_log(log, cfg, starts: int, walk: int, seed: int) -> None:
+def check_log(log, cfg, starts: int, walk: int, seed: int, probe_start: str = "walk") -> None:
     """Refuse to resume from a log of anything but the same calibration (same plan, same planner config).
 
     Raises
@@ -138,9 +153,10 @@ def check_log(log, cfg, starts: int, walk: int, seed: int) -> None:
     if meta.get("source") != "hand calibrate":
         raise InputError("log", log.path, f"is a log of {meta.get('source')!r}, not of hand calibrate "
                          f"({_AGAIN})")
-    mine = {"starts": starts, "walk": walk, "seed": seed}
-    theirs = meta.get("calibration") or {}
-    for key in ("starts", "walk", "seed"):
+    mine = {"starts": starts, "walk": walk, "seed": seed, "probe_start": probe_start}
+    theirs = dict(meta.get("calibration") or {})
+    theirs.setdefault("probe_start", "restore")  # logs from before the option probed that way
+    for key in ("starts", "walk", "seed", "probe_start"):
         if theirs.get(key) != mine[key]:
             raise InputError("log", log.path, f"holds a calibration with {key} = {theirs.get(key)!r}, not "
                              f"{mine[key]!r} (the same settings resume; {_AGAIN})")
@@ -179,6 +195,9 @@ class ProbePolicy:
         (open the log there: set :attr:`logger`); those probes are not probed again.
     restore_tol : float
         Largest |restored − before| (degrees, any axis) before the start is established again.
+    probe_start : str
+        ``"walk"`` (every probe from its start walked to again) or ``"restore"`` (from the previous
+        probe's restored references); see the module docstring.
     faults : list
         The runtime's fault list ``(k, kind, message)`` (read to reject probes).
     on_probe : callable, optional
@@ -198,8 +217,11 @@ class ProbePolicy:
     margin_key = None
 
     def __init__(self, cfg, starts: int, walk: int, seed: int, home=None, begin=None, restore_tol: float = 1.0,
-                 faults=None, on_probe=None):
+                 faults=None, on_probe=None, probe_start: str = "walk"):
+        if probe_start not in PROBE_STARTS:
+            raise InputError("probe_start", probe_start, f"must be one of {', '.join(PROBE_STARTS)}")
         self.cfg = cfg
+        self.probe_start = probe_start
         self.starts, self.walk, self.seed = starts, walk, seed
         self.home = None if home is None else np.asarray(home, dtype=float)
         self.begin = begin
@@ -224,7 +246,7 @@ class ProbePolicy:
     def _start(self, step) -> None:
         """At the first decision: the plan from the grasp (``home``, else the references held now)."""
         home = step.refs.copy() if self.home is None else self.home
-        self.plan = ProbePlan(self.cfg, home, self.starts, self.walk, self.seed)
+        self.plan = ProbePlan(self.cfg, home, self.starts, self.walk, self.seed, self.probe_start)
         done = self.begin(self) if self.begin is not None else ()
         self.records = list(done)
         self.done = {(r.start, r.action) for r in self.records}
@@ -273,7 +295,8 @@ class ProbePolicy:
                 after = obs
                 obs = yield from self._goto(obs, start)
                 rec = self._record(i, a, before, after, obs)
-                if rec.missed and n + 1 < len(todo):  # the start did not come back: establish it again
+                again = rec.missed or self.probe_start == "walk"  # the walk again (or the start did not come back)
+                if again and n + 1 < len(todo):
                     obs = yield from self._goto(obs, plan.home)
                     for w in plan.walks[i]:
                         obs = yield w
