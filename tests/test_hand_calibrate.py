@@ -185,3 +185,52 @@ def test_bad_input_is_one_line_exit_2_nothing_moves_nothing_written(bench, tmp_p
         assert emu.counts["rx"] == rx and not log.exists()
     finally:
         taken.close()
+
+
+# ----------------------------------------------------------------------------- the MuJoCo hand: probe history
+
+
+def _samples(log_path, starts, A=11, D=2):
+    out = np.full((starts, A, D), np.nan)
+    for m in read_log(log_path).probes:
+        out[m["start"], m["action"]] = m["change"]
+    return out
+
+
+def test_on_the_mujoco_hand_every_probe_walked_to_its_start_matches_the_offline_probes(tmp_path, capsys):
+    """The MuJoCo hand has friction hysteresis: a probe that follows another probe and its reversal measures
+    another effect than one from the start its walk reaches.  With --probe-start walk (the default) the probes
+    from walked starts come within a few hundredths of postgrasp calibrate's (the simulator's snapshots; the
+    grasp the hand walks from has its own history); with restore the thumb–index rotation probes are off by
+    about half a degree.  Noise-free plant, the real runtime on the plant
+    backend (bit-identical to the twin over the servos, docs/hardware.md)."""
+    pytest.importorskip("mujoco")
+    from postgrasp.calibration import calibrate
+    from postgrasp.plants import make_plant
+
+    quiet = tmp_path / "quiet.toml"
+    quiet.write_text((ROOT / "examples" / "mujoco-2d.toml").read_text().replace("noise_sd = 0.1", "noise_sd = 0.0"))
+    cfg = load_config(quiet)
+    data = example_hand_dict("/dev/null", free_udp_port())
+    data["motors"]["backend"] = "plant"
+    data["pose_source"] = {"kind": "plant"}
+    data["planner"] = {"file": str(quiet)}
+    hand = tmp_path / "hand.toml"
+    hand.write_text(toml_dumps(data))
+    starts = 4
+    off = calibrate(make_plant(cfg, seed=0), cfg, starts=starts, seed=0).samples
+    err = {}
+    for mode in ("walk", "restore"):
+        log = tmp_path / f"{mode}.mcap"
+        assert main(["hand", "calibrate", "--config", str(hand), "--starts", str(starts), "--probe-start", mode,
+                     "--quiet", "--out", str(tmp_path / f"{mode}.toml"), "--log", str(log)]) == 0
+        assert read_log(log).meta["calibration"]["probe_start"] == mode
+        err[mode] = np.abs(_samples(log, starts) - off)[2:]  # starts 2, 3: walked away from the grasp
+    capsys.readouterr()
+    # measured: walk median 0.008°, max 0.15°; restore median 0.030°, max 0.59°
+    assert np.nanmedian(err["walk"]) < 0.02 and np.nanmax(err["walk"]) < 0.25, np.round(err["walk"], 3)
+    assert np.nanmedian(err["restore"]) > 2 * np.nanmedian(err["walk"]) and np.nanmax(err["restore"]) > 0.4
+    # a log of one mode does not resume the other
+    assert main(["hand", "calibrate", "--config", str(hand), "--starts", str(starts), "--out", str(tmp_path / "x.toml"),
+                 "--log", str(tmp_path / "walk.mcap"), "--probe-start", "restore"]) == 2
+    assert "probe_start = 'walk', not 'restore'" in capsys.readouterr().err
