@@ -68,13 +68,16 @@ def test_ten_starts_recover_the_true_table_and_run_converges_with_it(tmp_path, t
     assert re.search(r"# probes kept 1[01]\d/110; rejected: ", r.stdout)
     lg = read_log(log)
     assert lg.complete and len(lg.probes) == 110 and lg.meta["calibration"]["starts"] == 10
-    # run with the calibrated table: [planner] file = "table.toml"
+    # run with the calibrated table ([planner] file = "table.toml") from a fresh grasp: the table plant's pose
+    # is a random walk of its noise, so after the ~800 moves of the calibration it has drifted by degrees
+    twin.stop()
+    fresh = tmp_path / "run"
+    fresh.mkdir()
     hand = dict(twin.hand, planner={"file": str(out)})
-    path = tmp_path / "hand-calibrated.toml"
-    path.write_text(toml_dumps(hand))
-    for target in (["15", "-8"], ["-10", "8"], ["10", "5"]):
-        r = cli("run", "--config", str(path), "--target", *target, "--quiet")
-        assert r.returncode == 0 and "success" in r.stdout, (target, r.stdout, r.stderr)
+    with TwinProcess(fresh, hand, "--config", str(TRUTH)) as again:
+        for target in (["15", "-8"], ["-10", "8"], ["10", "5"]):
+            r = cli("run", "--config", again.hand_path, "--target", *target, "--quiet")
+            assert r.returncode == 0 and "success" in r.stdout, (target, r.stdout, r.stderr)
 
 
 def _wait_probes(log: Path, n: int, proc, timeout: float = 60.0) -> None:
