@@ -17,7 +17,7 @@ It prints Markdown: per table entry the hand and offline values, their differenc
 per target and twin seed the outcome, steps and final error; and a summary line.  ``--json FILE``
 writes all of it.
 
-    nice python benchmarks/bench_twin.py                       # 20 starts, 3 twin seeds: ~4 min on 2 cores
+    nice python benchmarks/bench_twin.py                       # 20 starts, 3 twin seeds: ~3 min on 2 cores
     nice python benchmarks/bench_twin.py --starts 10 --twin-seeds 1 --json twin.json
 """
 
