@@ -38,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
-from servo_emulator import TwinProcess, example_hand_dict, free_udp_port, toml_dumps  # noqa: E402
+from servo_emulator import TwinProcess, example_hand_dict, free_udp_port  # noqa: E402
 
 PLANNER = ROOT / "examples" / "mujoco-2d.toml"
 #: docs/mujoco.md's in-reach 2-D targets ([−15, −10] slips, [20, 0] is out of reach).
