@@ -40,7 +40,7 @@ from .plants.base import Plant, StatefulPlant
 from .problem import Config, EffectTable, GraspFloor, MotorRange
 
 __all__ = ["CalibrationResult", "EffectStatistics", "effect_statistics", "median_interval", "start_walks", "calibrate",
-           "OnlineEffectTable", "MAD_SCALE", "CONFIDENCE"]
+           "calibrate_config", "OnlineEffectTable", "MAD_SCALE", "CONFIDENCE"]
 
 #: Median absolute deviation × this = standard deviation for normal data.
 MAD_SCALE = 1.4826
@@ -366,3 +366,20 @@ def calibrate(
     return CalibrationResult.from_samples(samples, kept, probes, cfg.effects.axes, cfg.actions.names, starts,
                                           time.perf_counter() - t0, margin_effect=meff, margin_start=mstart,
                                           timeouts=timeouts)
+
+
+def calibrate_config(
+    cfg: Config,
+    starts: int = 20,
+    walk: int = 4,
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    margin_key: str = "margin",
+) -> tuple[CalibrationResult, Config]:
+    """Calibrate ``cfg``'s own plant (``make_plant(cfg, seed)``) and return the result and ``cfg`` with the
+    identified table: what ``postgrasp calibrate`` does, and ``postgrasp reproduce --calibrate``."""
+    from .plants import make_plant
+
+    res = calibrate(make_plant(cfg, seed=seed), cfg, starts=starts, walk=walk, seed=seed, progress=progress,
+                    margin_key=margin_key)
+    return res, res.to_config(cfg)

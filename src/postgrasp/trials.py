@@ -227,6 +227,7 @@ def _trial_metrics(ep: Episode) -> dict:
     metrics = episode_metrics(ep).as_dict()
     metrics["motor_min"] = float(ep.motors.min())
     metrics["motor_max"] = float(ep.motors.max())
+    metrics["reason"] = ep.reason  # why it stopped: success, max_steps, error (a plant error: the grasp was lost)
     return metrics
 
 

@@ -52,9 +52,8 @@ def register(sub, parser_class, formatter_class) -> None:
 def cmd_calibrate(args) -> int:
     import numpy as np
 
-    from ..calibration import calibrate
+    from ..calibration import calibrate_config
     from ..calibration_config import config_text
-    from ..plants import make_plant
 
     outputs = Outputs()
     out = outputs.file("--out", args.out, ".toml")
@@ -68,10 +67,8 @@ def cmd_calibrate(args) -> int:
     if args.margin_scale <= 0:
         raise ConfigError("--margin-scale", args.margin_scale, "must be > 0")
     cfg = load_config_args(args)
-    plant = make_plant(cfg, seed=args.seed)
-    res = calibrate(plant, cfg, starts=args.starts, walk=args.walk, seed=args.seed,
-                    progress=Progress("calibrate", not args.quiet, unit="start"), margin_key=args.margin_key)
-    new = res.to_config(cfg)
+    res, new = calibrate_config(cfg, starts=args.starts, walk=args.walk, seed=args.seed,
+                                progress=Progress("calibrate", not args.quiet, unit="start"), margin_key=args.margin_key)
     if args.grasp_floor is not None:
         try:
             floor = res.grasp_floor(cfg, args.grasp_floor, relative=args.floor_relative)

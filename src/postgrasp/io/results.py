@@ -14,12 +14,15 @@ _HEAD = "| Target (°) | Final error (°) | Average error (°) | Steps | Action 
 _RULE = "|---|---|---|---|---|---|"
 
 
-def _cell(stat: dict, repeats: int, paper: float | None, digits: int = 2) -> str:
+def _cell(stat: dict, repeats: int, paper: float | None, digits: int = 2, table: dict | None = None) -> str:
     text = f"{stat['mean']:.{digits}f}"
     if repeats > 1:
         text += f" ± {stat['sd']:.{digits}f}"
-    if paper is not None:
-        text += f" ({paper:.2f})"
+    refs = [] if paper is None else [f"{paper:.2f}"]
+    if table is not None:
+        refs.append(f"table {table['mean']:.{digits}f}")
+    if refs:
+        text += f" ({'; '.join(refs)})"
     return text
 
 
@@ -29,50 +32,97 @@ def _target(t: list[float]) -> str:
     return "[" + ", ".join(f"{v:g}" for v in t) + "]"
 
 
-def _table(rows: list[dict], paper: dict, repeats: int, title: str) -> str:
-    lines = [title, "", _HEAD, _RULE]
-    for row in rows:
+#: How the tables name a trial's stop reason.
+OUTCOME_WORDS = {"success": "converged", "max_steps": "step limit", "error": "grasp lost"}
+
+
+def _outcomes(row: dict) -> str:
+    out = row.get("outcomes") or {}
+    return ", ".join(f"{OUTCOME_WORDS.get(k, k)} {n}" for k, n in out.items() if n)
+
+
+def _success(row: dict, table: dict | None) -> str:
+    text = f"{100 * row['success_rate']['mean']:.0f} %"
+    return text if table is None else text + f" (table {100 * table['success_rate']['mean']:.0f} %)"
+
+
+def _physics(doc: dict) -> bool:
+    """A run on another plant than the table plant: its tables add the table plant's values and the outcomes."""
+    return "table_plant" in doc
+
+
+def _table(rows: list[dict], paper: dict, repeats: int, title: str, table_rows: list[dict] | None = None) -> str:
+    head, rule = _HEAD, _RULE
+    if table_rows is not None:
+        head, rule = head + " Outcomes |", rule + "---|"
+    lines = [title, "", head, rule]
+    for k, row in enumerate(rows):
         ref = paper.get(tuple(float(v) for v in row["target"]))
-        cells = [_cell(row[m], repeats, ref[i] if ref else None) for i, m in enumerate(TABLE_METRICS)]
-        succ = f"{100 * row['success_rate']['mean']:.0f} %"
-        lines.append(f"| {_target(row['target'])} | " + " | ".join(cells) + f" | {succ} |")
+        tab = table_rows[k] if table_rows is not None else None
+        cells = [_cell(row[m], repeats, ref[i] if ref else None, table=tab[m] if tab else None)
+                 for i, m in enumerate(TABLE_METRICS)]
+        line = f"| {_target(row['target'])} | " + " | ".join(cells) + f" | {_success(row, tab)} |"
+        if tab is not None:
+            line += f" {_outcomes(row)} |"
+        lines.append(line)
     return "\n".join(lines) + "\n"
 
 
 def _note(doc: dict) -> str:
     r = doc["repeats"]
     spread = f"mean ± sd across {r} repeats" if r > 1 else "one run"
+    if _physics(doc):
+        return (
+            f"\n{doc['trials']} trials per target on the {doc['plant']} plant ({doc.get('plant_note', '')}), {spread}, "
+            f"seed {doc['seed']}; in parentheses the paper's value, then the table plant's (eq. 3, the paper's "
+            "Table 1; same protocol, seed and trials). Means are over every trial, converged or not; outcomes: "
+            "converged, step limit (50 steps without reaching the threshold), grasp lost (the plant failed).\n"
+        )
     return (
         f"\n{doc['trials']} trials per target, {spread}, seed {doc['seed']}; the paper's value in parentheses.\n"
     )
 
 
+def _table_rows(doc: dict, key: str) -> list[dict] | None:
+    return doc["table_plant"][key] if _physics(doc) else None
+
+
 def table2_markdown(doc: dict) -> str:
     """Table 2 (single-axis) as Markdown."""
-    return _table(doc["single_axis"], PAPER_TABLE2, doc["repeats"], "Table 2. Single-axis pose adjustment") + _note(doc)
+    return _table(doc["single_axis"], PAPER_TABLE2, doc["repeats"], "Table 2. Single-axis pose adjustment"
+                  + _on(doc), _table_rows(doc, "single_axis")) + _note(doc)
 
 
 def table3_markdown(doc: dict) -> str:
     """Table 3 (2-D) as Markdown."""
-    return _table(doc["two_dim"], PAPER_TABLE3, doc["repeats"], "Table 3. Two-dimensional pose adjustment") + _note(doc)
+    return _table(doc["two_dim"], PAPER_TABLE3, doc["repeats"], "Table 3. Two-dimensional pose adjustment"
+                  + _on(doc), _table_rows(doc, "two_dim")) + _note(doc)
+
+
+def _on(doc: dict) -> str:
+    return f", {doc['plant']} plant" if _physics(doc) else ""
 
 
 def horizon_markdown(doc: dict) -> str:
     """The H = 1 vs H = 3 comparison (2-D task) as Markdown."""
     r = doc["repeats"]
+    physics = _physics(doc)
     lines = [
-        "Horizon comparison, 2-D task (mean over all targets and trials)",
+        "Horizon comparison, 2-D task (mean over all targets and trials)" + _on(doc),
         "",
-        "| H | Switches | Final error (°) | Average error (°) | Steps | Action energy | Success |",
-        "|---|---|---|---|---|---|---|",
+        "| H | Switches | Final error (°) | Average error (°) | Steps | Action energy | Success |"
+        + (" Outcomes |" if physics else ""),
+        "|---|---|---|---|---|---|---|" + ("---|" if physics else ""),
     ]
-    for row in doc["horizon_comparison"]:
+    for k, row in enumerate(doc["horizon_comparison"]):
         h = row["horizon"]
-        cells = [_cell(row["switches"], r, PAPER_SWITCHES.get(h))]
-        cells += [_cell(row[m], r, None) for m in TABLE_METRICS]
-        lines.append(
-            f"| {h} | " + " | ".join(cells) + f" | {100 * row['success_rate']['mean']:.0f} % |"
-        )
+        tab = doc["table_plant"]["horizon_comparison"][k] if physics else None
+        cells = [_cell(row["switches"], r, PAPER_SWITCHES.get(h), table=tab["switches"] if tab else None)]
+        cells += [_cell(row[m], r, None, table=tab[m] if tab else None) for m in TABLE_METRICS]
+        line = f"| {h} | " + " | ".join(cells) + f" | {_success(row, tab)} |"
+        if physics:
+            line += f" {_outcomes(row)} |"
+        lines.append(line)
     return "\n".join(lines) + "\n" + _note(doc)
 
 
