@@ -43,6 +43,11 @@ def keep_warning(message: str) -> None:
 #: A finger is "in contact" when its normal force on the object exceeds this (N).
 CONTACT_FORCE = 0.02
 
+#: Established grasps of this process, by model and parameters: a new plant of the same hand restores one
+#: instead of closing the hand again (the establishing is deterministic, so the grasp is the same to the bit;
+#: it saves about 50 ms per plant, i.e. per trial of a study).  At most 8 kept.
+_GRASPS: dict[tuple, tuple] = {}
+
 
 
 @dataclass(frozen=True)
@@ -308,6 +313,32 @@ class MujocoPlant:
         self._last = self._observe(draw=True)
         self._grasp = self.save_state()
 
+    def _grasp_key(self) -> tuple:
+        return (self.xml, repr(self.params), self.refs0.tobytes())
+
+    def _establish_or_reuse(self) -> None:
+        """:meth:`_establish`, or the same grasp established earlier in this process by a plant of the same hand."""
+        key = self._grasp_key()
+        cached = _GRASPS.get(key)
+        if float(self.model.body_mass[self._obj]) != self._mass0:  # a payload set before the first reset
+            self._establish()
+            return
+        if cached is None:
+            self._establish()
+            _GRASPS[key] = (self._grasp.physics, self._xref, self._qref, self._qref_conj, self._settle_time,
+                            self._timeout)
+            while len(_GRASPS) > 8:
+                _GRASPS.pop(next(iter(_GRASPS)))
+            return
+        physics, self._xref, self._qref, self._qref_conj, self._settle_time, self._timeout = cached
+        self._mj.mj_setState(self.model, self.data, physics, self._sig)
+        self.refs = self.refs0.copy()
+        self.data.ctrl[:] = self._ctrl(self.refs)
+        self._mj.mj_forward(self.model, self.data)
+        self.steps = 0
+        self._last = self._observe(draw=True)  # the draw _establish makes: the noise stream stays the same
+        self._grasp = self.save_state()
+
     def _settle_from_scratch(self) -> tuple[float, bool]:
         # Settle on the orientation itself (no reference yet): compare quaternions window to window.
         p = self.params
@@ -374,7 +405,7 @@ class MujocoPlant:
         if seed is not None:
             self.rng = make_rng(seed)
         if self._grasp is None:
-            self._establish()
+            self._establish_or_reuse()
         self.restore_state(self._grasp)
         self.model.body_mass[self._obj] = self._mass0
         self._last = self._observe(draw=True)
