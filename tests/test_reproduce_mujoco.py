@@ -25,11 +25,11 @@ def _error(capsys, args, tmp_path):
 @pytest.mark.parametrize(
     "args, starts",
     [
-        (["--plant", "kuka"], "--plant = kuka: must be one of table, mujoco"),
-        (["--plant", "mujoco", "--calibrate", "--config", CALIBRATED], f"--config = {CALIBRATED}: cannot be combined"),
-        (["--plant", "mujoco"], "--plant = mujoco: needs --calibrate"),
+        (["--plant", "kuka"], "--plant = 'kuka': must be one of table, mujoco"),
+        (["--plant", "mujoco", "--calibrate", "--config", CALIBRATED], f"--config = '{CALIBRATED}': cannot be combined"),
+        (["--plant", "mujoco"], "--plant = 'mujoco': needs --calibrate"),
         (["--calibrate"], "--calibrate = True: is for --plant mujoco"),
-        (["--config", CALIBRATED], f"--config = {CALIBRATED}: is for --plant mujoco"),
+        (["--config", CALIBRATED], f"--config = '{CALIBRATED}': is for --plant mujoco"),
         (["--plant", "mujoco", "--calibrate", "--starts", "0"], "--starts = 0: must be >= 1"),
         (["--plant", "mujoco", "--config", CALIBRATED, "--starts", "5"], "--starts = 5: is for --calibrate"),
         (["--plant", "mujoco", "--config", "examples/mujoco-tilt-calibrated.toml"], "has pose axes ['tilt']"),
@@ -46,7 +46,7 @@ def test_a_table_plant_config_is_refused(capsys, tmp_path):
     assert main(["config", "show", "paper-2d", "--out", str(cfg)]) == 0
     capsys.readouterr()
     err = _error(capsys, ["--plant", "mujoco", "--config", str(cfg)], tmp_path)
-    assert f"--config = {cfg}: is a config of the table plant" in err
+    assert f"--config = '{cfg}': is a config of the table plant" in err
 
 
 def test_tilt_config_is_the_shipped_single_axis_table():

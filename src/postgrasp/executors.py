@@ -33,6 +33,10 @@ EXECUTORS = ("local", "ray")
 CHUNK = 20
 #: The largest chunk handed to a worker.
 MAX_CHUNK = 200
+#: The chunk of a physics plant's trials when parallel: their time is the physics, which lock step does not
+#: batch, so small chunks balance the workers (an out-of-reach target's 50-step trials would otherwise
+#: leave one worker waiting on another's chunk).
+PHYSICS_CHUNK = 2
 
 
 def signature(specs: Sequence[TrialSpec]) -> str:
@@ -136,8 +140,13 @@ def run_specs(
     done: dict[int, dict] = dict(store.done) if store is not None else {}
     todo = [i for i in range(len(specs)) if i not in done]
     # Larger chunks amortise the per-task cost of a pool or of Ray; chunking never changes a result.
-    size = CHUNK if (workers == 1 and executor == "local") else int(min(MAX_CHUNK, max(CHUNK, len(todo) // (8 * workers))))
-    chunks = chunks_of(specs, todo, size)
+    if workers == 1 and executor == "local":
+        chunks = chunks_of(specs, todo, CHUNK)
+    else:
+        physics = [i for i in todo if specs[i].config.plant.kind != "table"]
+        table = [i for i in todo if specs[i].config.plant.kind == "table"]
+        size = int(min(MAX_CHUNK, max(CHUNK, len(table) // (8 * workers))))
+        chunks = chunks_of(specs, physics, PHYSICS_CHUNK) + chunks_of(specs, table, size)
     total = len(specs)
 
     def finished(idx: list[int], metrics: list[dict]) -> None:
