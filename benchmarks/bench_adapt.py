@@ -1,10 +1,11 @@
 """The per-decision cost of online learning, against the decision itself, measured in one run.
 
-On the states of closed-loop episodes of the paper's 2-D task (a mirrored truth, Thompson learner),
+On the states of closed-loop episodes of the paper's 2-D task (a mirrored truth, the default learner
+``optimistic``, or ``--method``),
 each decision is timed in parts:
 
 - ``learn``: the model update from the executed step plus the table for the next decision
-  (``EffectModel.observe`` + ``EffectModel.table``, a posterior sample);
+  (``EffectModel.observe`` + ``EffectModel.table``);
 - ``rebuild``: the planner for that table (``Planner.with_effects``: what the search precomputes);
 - ``plan``: the decision on the new table (the learning planner's search);
 - baselines in the same run: the fixed-table decision with the default search (exhaustive at H = 3)
@@ -15,7 +16,7 @@ Two learning planners are measured: the default (``auto``: at H ≤ 4 the exhaus
 each new table, :meth:`Planner.with_effects`) and branch-and-bound (nothing to rebuild but the model,
 a slower decision); the last line compares a whole online step with the fixed-table decision.
 
-    python benchmarks/bench_adapt.py [--horizon 3] [--episodes 40] [--json out.json]
+    python benchmarks/bench_adapt.py [--horizon 3] [--episodes 40] [--method thompson] [--json out.json]
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ import postgrasp as pg
 from postgrasp.adapt import OnlineSpec, make_learner
 
 
-def measure(horizon: int, episodes: int, seed: int, search: str | None = None) -> dict:
-    cfg = pg.paper_config("2d").replace(horizon=horizon, online=OnlineSpec(method="thompson"))
+def measure(horizon: int, episodes: int, seed: int, search: str | None = None, method: str = "optimistic") -> dict:
+    cfg = pg.paper_config("2d").replace(horizon=horizon, online=OnlineSpec(method=method))
     truth = cfg.effects.mu * np.array([1.0, -1.0])
     fixed = pg.Planner(cfg)
     start = fixed if search is None else pg.Planner(cfg, search=search)
@@ -56,7 +57,7 @@ def measure(horizon: int, episodes: int, seed: int, search: str | None = None) -
             nxt = plant.apply(plan.first)
             t3 = time.perf_counter()
             model.observe(plan.first, obs.motors, nxt.pose - obs.pose)
-            mu = model.table()
+            mu = model.table(error=target - nxt.pose)
             t4 = time.perf_counter()
             planner = planner.with_effects(mu)
             t5 = time.perf_counter()
@@ -82,16 +83,17 @@ def main() -> None:
     ap.add_argument("--horizon", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--method", default="optimistic", help="the learner (default optimistic, as --online)")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
     out = []
     for search in (None, "branch_and_bound"):
-        res = measure(args.horizon, args.episodes, args.seed, search)
+        res = measure(args.horizon, args.episodes, args.seed, search, args.method)
         out.append(res)
         m = res["median_us"]
         print(f"H = {res['horizon']}, learning planner's search: {res['search']}"
               f"{' (auto)' if search is None else ''}, {res['decisions']} decisions (medians, µs):")
-        print(f"  learn (update + sample) {m['learn']:8.1f}")
+        print(f"  learn (update + table)  {m['learn']:8.1f}")
         print(f"  rebuild the planner     {m['rebuild']:8.1f}")
         print(f"  plan (learning planner) {m['plan']:8.1f}")
         print(f"  plan (fixed table, default search) {m['fixed_plan']:8.1f}")

@@ -140,7 +140,7 @@ def test_cli_online_save_model_then_warm_start(tmp_path):
     assert main(["simulate", "--preset", "paper-2d", "--target", "6", "4", "--online", "--save-model",
                  str(learned)]) == 0
     cfg = load_config(learned)
-    assert cfg.online.method == "thompson" and cfg.online.prior_cov is not None
+    assert cfg.online.method == "optimistic" and cfg.online.prior_cov is not None
     assert main(["simulate", "--config", str(learned), "--target", "6", "4"]) == 0
 
 
@@ -216,3 +216,33 @@ def test_the_mujoco_oracle_table_is_the_committed_calibration():
 
     cal = load_config(Path(__file__).parent.parent / "examples" / "mujoco-2d-calibrated.toml")
     assert np.abs(np.array(MUJOCO_V2_TABLE) - cal.effects.mu).max() <= 5e-4
+
+
+def test_the_optimistic_table_leans_each_action_towards_the_target_by_its_sd_once_the_mean_misses():
+    spec = OnlineSpec(method="optimistic", optimism=0.6)
+    model = make_learner(CFG.replace(online=spec))
+    model.reset(seed=0)
+    error = np.array([3.0, 4.0])
+    assert np.array_equal(model.table(error=error), MU)  # no observation yet: the prior mean
+    model.observe(1, np.full(5, 45.0), MU[1] + 0.01)  # the mean was right: no optimism
+    assert model.missed == 0 and np.array_equal(model.table(error=error), model.mean())
+    model.observe(2, np.full(5, 45.0), MIRROR[2])  # missed by far more than the noise: optimism on
+    assert model.missed == 1
+    sd = np.sqrt(np.diag(model.P))
+    want = model.mean() + 0.6 * np.outer(sd, error / 5.0)
+    np.testing.assert_allclose(model.table(error=error), want, rtol=0, atol=1e-12)
+    assert np.array_equal(model.table(error=error)[0], [0.0, 0.0])  # the zero action has no effect, ever
+    assert np.array_equal(model.table(), model.mean())  # without the error: the mean
+    with pytest.raises(ConfigError, match="online.method"):
+        JointGaussian(MU, SIGMA, spec, thompson=True, optimistic=True)
+
+
+def test_the_optimistic_learner_fixes_a_mirrored_table_and_leaves_a_correct_one_alone():
+    """On a mirrored truth it converges; on the true table it plans exactly as the fixed planner."""
+    cfg = CFG.replace(online=OnlineSpec(method="optimistic"))
+    for seed in range(3):
+        ep = pg.run_episode(pg.Planner(cfg), pg.TablePlant(CFG, effects=MIRROR), (6.0, 4.0), seed=seed)
+        assert ep.success
+    fixed = pg.run_episode(pg.Planner(CFG), pg.TablePlant(CFG), (10.0, 5.0), seed=1)
+    opt = pg.run_episode(pg.Planner(cfg), pg.TablePlant(CFG), (10.0, 5.0), seed=1)
+    assert opt.success and opt.steps <= fixed.steps + 1

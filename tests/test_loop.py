@@ -205,7 +205,7 @@ class Recorder:
     def __init__(self):
         self.calls = []
 
-    def learn(self, step, outcome, policy):
+    def learn(self, step, outcome, policy, target):
         self.calls.append((step.k, step.action, outcome.k, outcome.pose - step.pose))
 
 
@@ -231,8 +231,8 @@ def test_the_effect_learner_is_run_episode_online_and_changes_the_table_between_
     tables = []
 
     class Watch(EffectLearner):
-        def learn(self, step, outcome, policy):
-            super().learn(step, outcome, policy)
+        def learn(self, step, outcome, policy, target):
+            super().learn(step, outcome, policy, target)
             tables.append(policy.planner.cfg.effects.mu.copy())
 
     plant_side = PlantActuator([pg.TablePlant(cfg, effects=true)])

@@ -25,6 +25,7 @@ CASES = [
     ("mujoco", ["calibrate", "--plant", "mujoco", "--starts", "1", "--out", "{d}/t.toml"]),
     ("mujoco", [*SIM, "--plant", "mujoco", "--out", "{d}/e.json"]),
     ("mujoco", ["reach", "--preset", "paper-2d", "--plant", "mujoco", "--target", "1", "1", "--trials", "1"]),
+    ("mujoco", ["reproduce", "--plant", "mujoco", "--calibrate", "--trials", "1", "--out", "{d}/r"]),
     ("ray", ["reproduce", "--trials", "1", "--executor", "ray", "--out", "{d}/r"]),
     ("ray", ["study", "horizon", "--horizons", "1", "--trials", "1", "--executor", "ray", "--out", "{d}/h"]),
     ("mcap", [*SIM, "--log", "{d}/e.mcap"]),

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from extras import needs
 
 from postgrasp.cli import main
 
@@ -30,17 +31,24 @@ def _error(capsys, args, tmp_path):
         (["--plant", "mujoco"], "--plant = 'mujoco': needs --calibrate"),
         (["--calibrate"], "--calibrate = True: is for --plant mujoco"),
         (["--config", CALIBRATED], f"--config = '{CALIBRATED}': is for --plant mujoco"),
-        (["--plant", "mujoco", "--calibrate", "--starts", "0"], "--starts = 0: must be >= 1"),
-        (["--plant", "mujoco", "--config", CALIBRATED, "--starts", "5"], "--starts = 5: is for --calibrate"),
-        (["--plant", "mujoco", "--config", "examples/mujoco-tilt-calibrated.toml"], "has pose axes ['tilt']"),
-        (["--plant", "mujoco", "--config", "no/such.toml"], "no/such.toml"),
-        (["--plant", "mujoco", "--config", CALIBRATED, "--workers", "0"], "--workers = 0"),
+        # checked once the mujoco extra is found (without it, that is the error: test_newcomer_extras)
+        pytest.param(["--plant", "mujoco", "--calibrate", "--starts", "0"], "--starts = 0: must be >= 1",
+                     marks=needs.mujoco),
+        pytest.param(["--plant", "mujoco", "--config", CALIBRATED, "--starts", "5"], "--starts = 5: is for --calibrate",
+                     marks=needs.mujoco),
+        pytest.param(["--plant", "mujoco", "--config", "examples/mujoco-tilt-calibrated.toml"], "has pose axes ['tilt']",
+                     marks=needs.mujoco),
+        pytest.param(["--plant", "mujoco", "--config", "no/such.toml"], "no/such.toml",
+                     marks=needs.mujoco),
+        pytest.param(["--plant", "mujoco", "--config", CALIBRATED, "--workers", "0"], "--workers = 0",
+                     marks=needs.mujoco),
     ],
 )
 def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, args, starts):
     assert starts in _error(capsys, args, tmp_path)
 
 
+@needs.mujoco
 def test_a_table_plant_config_is_refused(capsys, tmp_path):
     cfg = tmp_path / "table.toml"
     assert main(["config", "show", "paper-2d", "--out", str(cfg)]) == 0

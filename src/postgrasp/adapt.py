@@ -17,6 +17,13 @@ Learners (``[online] method``, ``simulate --online METHOD``):
     :class:`JointGaussian`, planning on one posterior sample per decision
     (Thompson sampling): it explores where the model is uncertain, in
     proportion to that uncertainty.
+``optimistic``
+    :class:`JointGaussian`, planning on the posterior mean with each action's
+    predicted change moved towards the target by ``optimism`` of its posterior
+    standard deviations (optimism in the face of uncertainty, aimed at the
+    goal): an untried action that might help is tried, a known one is rated
+    by its mean. It needs the decision's pose error, which the loop passes to
+    :meth:`EffectModel.table`.
 
 The joint model
 ---------------
@@ -62,11 +69,15 @@ __all__ = [
     "EffectModel", "OnlineEffectTable", "JointGaussian", "OnlineSpec", "LEARNERS", "make_learner", "learner_seed",
 ]
 
+#: ``optimistic`` turns its optimism on once the mean has missed an observed change by more than this
+#: many noise standard deviations (a correct table does so with probability e^(−MISSED²/2·D/2)...).
+_MISSED = 3.0
+
 #: Spawn-key word that separates a learner's random stream from the plant's stream of the same seed.
 _LEARNER_STREAM = 0x1EA5
 
 #: The values of ``[online] method``; "off" plans on the config's table.
-LEARNERS = ("off", "median", "bayes", "thompson")
+LEARNERS = ("off", "median", "bayes", "thompson", "optimistic")
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,6 +98,9 @@ class OnlineSpec:
         Normalised innovation above which the prior covariance is added back.
     explore : float
         Scale of the Thompson sample's deviation from the mean, >= 0.
+    optimism : float
+        ``optimistic``: each action's predicted change is moved towards the target by this many
+        of its posterior standard deviations, >= 0.
     window, min_samples : int
         The median learner's window and the samples it needs before replacing a row.
     prior_cov : ndarray, shape (A, A), optional
@@ -102,6 +116,7 @@ class OnlineSpec:
     forget: float = 0.0
     surprise: float = 12.0
     explore: float = 0.3
+    optimism: float = 0.6
     window: int = 9
     min_samples: int = 3
     prior_cov: Any = None
@@ -165,8 +180,12 @@ class EffectModel:
         """Record one executed step: ``action`` from references ``motors`` (M,) changed the pose by ``change`` (D,)."""
         raise NotImplementedError
 
-    def table(self) -> np.ndarray:
-        """The table (A, D) to plan the next decision on."""
+    def table(self, error=None) -> np.ndarray:
+        """The table (A, D) to plan the next decision on.
+
+        ``error`` (D,), when the loop knows it, is that decision's pose error s_d − s_k: a
+        learner that aims its exploration at the target uses it; the others ignore it.
+        """
         return self.mean()
 
     def mean(self) -> np.ndarray:
@@ -266,17 +285,23 @@ class JointGaussian(EffectModel):
         Prior scales, noise, forgetting, surprise, exploration (default: :class:`OnlineSpec`).
     thompson : bool
         Plan on a posterior sample (True) or on the mean (False).
+    optimistic : bool
+        Plan on the mean made optimistic towards the target (needs ``thompson=False``).
     seed : int, SeedSequence, Generator or None
     """
 
-    def __init__(self, prior, sigma, spec: OnlineSpec | None = None, *, thompson: bool = True, seed=None):
+    def __init__(self, prior, sigma, spec: OnlineSpec | None = None, *, thompson: bool = True,
+                 optimistic: bool = False, seed=None):
         self.prior = np.array(prior, dtype=float)
         sigma = np.asarray(sigma, dtype=float)
         if self.prior.ndim != 2 or sigma.ndim != 2 or sigma.shape[0] != self.prior.shape[0]:
             raise ConfigError("prior", list(self.prior.shape), f"must be an (A, D) table with A = {sigma.shape[0]}")
         self.spec = spec = OnlineSpec() if spec is None else spec
-        self.name = "thompson" if thompson else "bayes"
+        if thompson and optimistic:
+            raise ConfigError("online.method", "thompson+optimistic", "a learner samples or is optimistic, not both")
+        self.name = "thompson" if thompson else ("optimistic" if optimistic else "bayes")
         self.thompson = bool(thompson)
+        self.optimistic = bool(optimistic)
         moves = np.any(sigma != 0, axis=1) | np.any(self.prior != 0, axis=1)
         if spec.prior_cov is not None:
             if spec.prior_cov.shape != (sigma.shape[0],) * 2:
@@ -301,6 +326,7 @@ class JointGaussian(EffectModel):
         self.m = self.prior.copy()
         self.P = self.P0.copy()
         self.surprises = 0
+        self.missed = 0
 
     def observe(self, action: int, motors, change) -> None:
         a = int(action)
@@ -309,6 +335,8 @@ class JointGaussian(EffectModel):
         if self.spec.forget:
             P = P + self.spec.forget * self.P0
         innov = y - self.m[a]
+        if float(innov @ innov) > _MISSED**2 * y.shape[0] * self.noise_var:
+            self.missed += 1  # the mean missed by more than the noise explains: the table is wrong
         S = P[a, a] + self.noise_var
         if float(innov @ innov) / (S * y.shape[0]) > self.spec.surprise:
             P = P + self.P0  # a very surprising step: trust the data again
@@ -326,7 +354,9 @@ class JointGaussian(EffectModel):
         s = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
         return np.repeat(s[:, None], self.m.shape[1], axis=1)
 
-    def table(self) -> np.ndarray:
+    def table(self, error=None) -> np.ndarray:
+        if self.optimistic:
+            return self._optimistic(error)
         if not self.thompson or self.spec.explore == 0.0:
             return self.mean()
         z = self.rng.standard_normal(self.m.shape)
@@ -340,6 +370,23 @@ class JointGaussian(EffectModel):
         out = self.m.copy()
         out[idx] += self.spec.explore * (L @ z[idx])
         return out
+
+    def _optimistic(self, error) -> np.ndarray:
+        """The mean, each action's change moved towards the target by ``optimism`` posterior sds.
+
+        Optimism in the face of uncertainty, aimed at the goal: an action the model knows little
+        about is rated as if it might make progress, so the planner tries it, and once tried its
+        sd (and the optimism) shrinks; a well-known action is rated by its mean.
+        """
+        out = self.mean()
+        if error is None or self.spec.optimism == 0.0 or not self.missed:
+            return out
+        e = np.asarray(error, dtype=float).reshape(out.shape[1])
+        n = float(np.sqrt(e @ e))
+        if n == 0.0:
+            return out
+        sd = np.sqrt(np.clip(np.diag(self.P), 0.0, None))  # the zero action's is 0: it stays exactly zero
+        return out + self.spec.optimism * np.outer(sd, e / n)
 
     def state(self) -> dict:
         return {**super().state(), "cov": self.P, "surprises": self.surprises}
@@ -364,7 +411,8 @@ def make_learner(cfg, method: str | None = None, seed=None) -> EffectModel | Non
         raise ConfigError("online.method", name, "online learning needs a constant effect table (no effects.jacobian)")
     if name == "median":
         return OnlineEffectTable(cfg.effects.mu, window=spec.window, min_samples=spec.min_samples)
-    return JointGaussian(cfg.effects.mu, cfg.actions.sigma, spec, thompson=name == "thompson", seed=seed)
+    return JointGaussian(cfg.effects.mu, cfg.actions.sigma, spec, thompson=name == "thompson",
+                         optimistic=name == "optimistic", seed=seed)
 
 
 def learner_seed(seed):

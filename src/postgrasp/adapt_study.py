@@ -54,7 +54,7 @@ MISMATCHES = {
 }
 
 #: The learners of the study: the [online] methods and the true-table oracle.
-STUDY_LEARNERS = ("off", "median", "bayes", "thompson", "oracle")
+STUDY_LEARNERS = ("off", "median", "bayes", "thompson", "optimistic", "oracle")
 
 #: The in-reach targets of the table-plant study (examples/online_updating.py's).
 TARGETS = ((4.0, 8.0), (5.0, -8.0), (-5.0, 8.0), (6.0, 0.0), (0.0, 12.0), (-12.0, 0.0), (10.0, 5.0), (-10.0, -8.0))

@@ -345,8 +345,11 @@ class ScriptedPolicy:
 class Learner(Protocol):
     """Sees every executed step with its outcome, after the outcome is observed."""
 
-    def learn(self, step: Step, outcome: Step, policy: Policy) -> None:
-        """Update the model from ``step`` (executed) and ``outcome`` (the next step's observation)."""
+    def learn(self, step: Step, outcome: Step, policy: Policy, target: np.ndarray) -> None:
+        """Update the model from ``step`` (executed) and ``outcome`` (the next step's observation).
+
+        ``target`` is the episode's s_d (the next decision's error is ``target − outcome.pose``).
+        """
         ...
 
 
@@ -364,9 +367,9 @@ class EffectLearner:
         self.model = model
         self.on_learn = on_learn
 
-    def learn(self, step: Step, outcome: Step, policy: Policy) -> None:
+    def learn(self, step: Step, outcome: Step, policy: Policy, target: np.ndarray) -> None:
         self.model.observe(step.action, step.refs, outcome.pose - step.pose)
-        policy.use_effects(self.model.table())
+        policy.use_effects(self.model.table(error=np.asarray(target, dtype=float) - outcome.pose))
         if self.on_learn is not None:
             self.on_learn(step, self.model)
 
@@ -550,7 +553,7 @@ class Loop:
                 nxt = observed(tr, step.k + 1, obs)
                 steps.append(nxt)
                 if learner is not None and step.executed:
-                    learner.learn(step, nxt, self.policy)
+                    learner.learn(step, nxt, self.policy, tr.target)
                 if plan is not None:
                     _decided(step, terms)
                 tr.recorded = len(steps) - 1

@@ -54,8 +54,8 @@ def register(sub, parser_class, formatter_class) -> None:
     r.add_argument("--log", metavar="MCAP", help="write every step to this MCAP file")
     r.add_argument("--fsync", action="store_true", help="fsync the log after every step")
     r.add_argument("--quiet", action="store_true", help="print only the stop line")
-    r.add_argument("--online", nargs="?", const="thompson", metavar="METHOD",
-                   help="learn the effect table online (thompson, bayes, median or off; default: the hand "
+    r.add_argument("--online", nargs="?", const="optimistic", metavar="METHOD",
+                   help="learn the effect table online (optimistic, thompson, bayes, median or off; default: the hand "
                         "config's [planner] online, else the planner config's [online] method)")
     r.add_argument("--save-model", metavar="TOML",
                    help="write the learned table (and its covariance) as a planner config, to start the next run warm")

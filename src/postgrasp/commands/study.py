@@ -71,7 +71,7 @@ def register(sub, parser_class, formatter_class) -> None:
         help="online learners against plants whose true table differs from the planner's",
         description="Start the planner from the paper's Table 1 on plants whose truth differs (mirrored, rotated "
         "and scaled, a finger flipped, a drift, the first MuJoCo hand's table, or the MuJoCo hand itself) and "
-        "compare the learners (off, median, bayes, thompson) with the true-table oracle: success, steps, "
+        "compare the learners (off, median, bayes, thompson, optimistic) with the true-table oracle: success, steps, "
         "action energy and final error, overall and per target.",
         epilog=EXAMPLES_ADAPT,
         formatter_class=formatter_class,
@@ -81,7 +81,7 @@ def register(sub, parser_class, formatter_class) -> None:
     a.add_argument("--mismatches", nargs="+", metavar="NAME",
                    help="table-plant mismatches to run (default: all; listed in docs/method.md)")
     a.add_argument("--learners", nargs="+", metavar="NAME", default=None,
-                   help="default: off median bayes thompson oracle (on the MuJoCo hand the oracle plans on its calibrated table)")
+                   help="default: off median bayes thompson optimistic oracle (on the MuJoCo hand the oracle plans on its calibrated table)")
     a.add_argument("--targets", choices=("reach", "paper"), default="reach",
                    help="reach: targets in reach of every table-plant mismatch (default); paper: Table 3's targets")
     a.add_argument("--repeats", type=int, default=1, metavar="R", help="independent repeats (default 1)")
