@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 from .errors import ConfigError
@@ -314,6 +315,24 @@ def add_executor_args(parser) -> None:
     parser.add_argument(
         "--fresh", action="store_true", help="ignore trials saved by an earlier run in the output folder; start over"
     )
+
+
+def check_counts(args, positive: Sequence[str] = (), nonneg: Sequence[str] = ("seed",), search: bool = False) -> None:
+    """A command's counts (>= 1), its seed and other non-negative numbers (>= 0) and its ``--search``.
+
+    ``positive`` and ``nonneg`` name attributes of ``args`` (``"best_horizon"`` is ``--best-horizon``);
+    None (an unset option) is skipped.  The first bad one is the error, before any work.
+    """
+    for names, lo in ((positive, 1), (nonneg, 0)):
+        for name in names:
+            value = getattr(args, name)
+            if value is not None and value < lo:
+                raise ConfigError(f"--{name.replace('_', '-')}", value, f"must be >= {lo}")
+    if search:
+        from .search import SEARCH_METHODS
+
+        if args.search not in SEARCH_METHODS:
+            raise ConfigError("--search", args.search, f"must be one of {', '.join(SEARCH_METHODS)}")
 
 
 def check_executor_args(args) -> None:

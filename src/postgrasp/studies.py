@@ -22,7 +22,7 @@ from .plants import make_plant
 from .presets import TILT_TARGETS, TWO_DIM_TARGETS
 from .trials import TrialResult, TrialSpec, paper_trial_config, planner_for
 
-__all__ = ["horizon_specs", "horizon_summary", "horizon_markdown", "horizon_plot", "measure_latency"]
+__all__ = ["horizon_specs", "horizon_summary", "measure_latency"]
 
 TASKS = (("tilt", 0, TILT_TARGETS), ("2d", 1, TWO_DIM_TARGETS))
 STUDY_METRICS = ("switches", "steps", "action_energy", "final_error", "average_error", "success_rate")

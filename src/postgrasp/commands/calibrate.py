@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from ..cliutil import Outputs, Progress, add_source_args, command_line, load_config_args, provenance
+from ..cliutil import Outputs, Progress, add_source_args, check_counts, command_line, load_config_args, provenance
 from ..errors import ConfigError
 
 EXAMPLES = """examples:
@@ -58,12 +58,7 @@ def cmd_calibrate(args) -> int:
     outputs = Outputs()
     out = outputs.file("--out", args.out, ".toml")
     js = outputs.file("--json", args.json, ".json")
-    if args.starts < 1:
-        raise ConfigError("--starts", args.starts, "must be >= 1")
-    if args.walk < 0:
-        raise ConfigError("--walk", args.walk, "must be >= 0")
-    if args.seed < 0:
-        raise ConfigError("--seed", args.seed, "must be >= 0")
+    check_counts(args, positive=("starts",), nonneg=("walk", "seed"))
     if args.margin_scale <= 0:
         raise ConfigError("--margin-scale", args.margin_scale, "must be > 0")
     cfg = load_config_args(args)

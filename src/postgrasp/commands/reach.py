@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cliutil import Outputs, Progress, add_source_args, load_config_args, provenance
+from ..cliutil import Outputs, Progress, add_source_args, check_counts, load_config_args, provenance
 from ..errors import ConfigError
 
 EXAMPLES = """examples:
@@ -48,10 +48,7 @@ def cmd_reach(args) -> int:
     outputs = Outputs()
     out = outputs.file("--out", args.out, ".json")
     plot = outputs.file("--plot", args.plot, ".png")
-    if args.trials < 1:
-        raise ConfigError("--trials", args.trials, "must be >= 1")
-    if args.seed < 0:
-        raise ConfigError("--seed", args.seed, "must be >= 0")
+    check_counts(args, positive=("trials",))
     if args.load is not None:
         try:
             doc = json.loads(Path(args.load).read_text())

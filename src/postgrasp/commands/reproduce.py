@@ -7,6 +7,7 @@ import time
 from dataclasses import replace
 
 from ..cliutil import (
+    check_counts,
     Outputs,
     Progress,
     add_executor_args,
@@ -70,16 +71,7 @@ def cmd_reproduce(args) -> int:
     from ..io.results import horizon_markdown, table2_markdown, table3_markdown, to_json
     from ..plots import figure_png
 
-    if args.repeats < 1:
-        raise ConfigError("--repeats", args.repeats, "must be >= 1")
-    if args.trials < 1:
-        raise ConfigError("--trials", args.trials, "must be >= 1")
-    if args.seed < 0:
-        raise ConfigError("--seed", args.seed, "must be >= 0")
-    from ..search import SEARCH_METHODS
-
-    if args.search not in SEARCH_METHODS:
-        raise ConfigError("--search", args.search, f"must be one of {', '.join(SEARCH_METHODS)}")
+    check_counts(args, positive=("repeats", "trials"), search=True)
     _check_reproduce_plant(args)
     outputs = Outputs()
     out = outputs.folder("--out", args.out)

@@ -8,6 +8,7 @@ import sys
 import time
 
 from ..cliutil import (
+    check_counts,
     Outputs,
     Progress,
     add_executor_args,
@@ -129,11 +130,7 @@ def cmd_study_adapt(args) -> int:
     from ..plots import adapt_study_png
     from ..presets import TWO_DIM_TARGETS, paper_config
 
-    for name in ("repeats", "trials"):
-        if getattr(args, name) < 1:
-            raise ConfigError(f"--{name}", getattr(args, name), "must be >= 1")
-    if args.seed < 0:
-        raise ConfigError("--seed", args.seed, "must be >= 0")
+    check_counts(args, positive=("repeats", "trials"))
     if args.plant == "mujoco":
         if args.mismatches:
             raise ConfigError("--mismatches", args.mismatches, "are table-plant mismatches (not with --plant mujoco)")
@@ -207,7 +204,6 @@ def _need_study(parser) -> int:
 def cmd_study_horizon(args) -> int:
     from ..io.results import horizon_study_markdown
     from ..plots import horizon_study_png
-    from ..search import SEARCH_METHODS
     from ..studies import horizon_specs, horizon_summary, measure_latency
     from ..trials import paper_trial_config, planner_for
 
@@ -216,13 +212,7 @@ def cmd_study_horizon(args) -> int:
             raise ConfigError("--horizons", h, "every horizon must be >= 1")
     if len(set(args.horizons)) != len(args.horizons):
         raise ConfigError("--horizons", args.horizons, "must not repeat a horizon")
-    for name in ("repeats", "trials"):
-        if getattr(args, name) < 1:
-            raise ConfigError(f"--{name}", getattr(args, name), "must be >= 1")
-    if args.seed < 0:
-        raise ConfigError("--seed", args.seed, "must be >= 0")
-    if args.search not in SEARCH_METHODS:
-        raise ConfigError("--search", args.search, f"must be one of {', '.join(SEARCH_METHODS)}")
+    check_counts(args, positive=("repeats", "trials"), search=True)
     check_executor_args(args)
     outputs = Outputs()
     out = outputs.folder("--out", args.out)
@@ -259,11 +249,7 @@ def cmd_study_baselines(args) -> int:
     repeats = args.repeats if args.repeats is not None else (2 if mujoco else 5)
     trials = args.trials if args.trials is not None else (3 if mujoco else 20)
     best = BEST_HORIZON if args.best_horizon is None else args.best_horizon
-    for flag, value in (("--repeats", repeats), ("--trials", trials), ("--best-horizon", best)):
-        if value < 1:
-            raise ConfigError(flag, value, "must be >= 1")
-    if args.seed < 0:
-        raise ConfigError("--seed", args.seed, "must be >= 0")
+    check_counts(args, positive=("repeats", "trials", "best_horizon"))
     check_executor_args(args)
     outputs = Outputs()
     out = outputs.folder("--out", args.out)

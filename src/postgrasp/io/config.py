@@ -10,7 +10,6 @@ paper-2d`` prints a complete example.
 from __future__ import annotations
 
 import math
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -198,7 +197,7 @@ _COMMENTS = {
 def dump_config(cfg: Config) -> str:
     """The config as TOML text, with a comment per section."""
     data = config_to_dict(cfg)
-    lines = [f"# postgrasp config. Edit and run: postgrasp simulate --config FILE --target ...", ""]
+    lines = ["# postgrasp config. Edit and run: postgrasp simulate --config FILE --target ...", ""]
     lines.append(f"name = {_toml(data.pop('name'))}")
     for section, values in data.items():
         lines.append("")

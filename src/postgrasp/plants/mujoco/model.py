@@ -31,7 +31,7 @@ the joints' flexion pays out A_i · q_i, and only a stretched tendon pulls.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
