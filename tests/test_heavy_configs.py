@@ -1,0 +1,32 @@
+"""The heavy-object configs of docs/mujoco.md ("Grasp margin (item 3)", v2) are the default hand with
+only the object mass changed, and their results files say what the docs say."""
+import json
+from pathlib import Path
+
+import pytest
+
+from postgrasp.io.config import load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+V2 = sorted(p.name for p in (ROOT / "examples").glob("mujoco-*-v2-*.toml"))
+
+
+@pytest.mark.parametrize("name", V2)
+def test_v2_heavy_config_is_the_default_hand_with_another_mass(name):
+    cfg = load_config(ROOT / "examples" / name)
+    base = load_config(ROOT / "examples" / ("mujoco-tilt-calibrated.toml" if "-tilt-" in name else "mujoco-2d-calibrated.toml"))
+    opts, ref = dict(cfg.plant.options), dict(base.plant.options)
+    mass = {"100g": 0.1, "250g": 0.25}[name.split("-v2-")[1][:4]]
+    assert opts.pop("object_mass") == pytest.approx(mass)
+    ref.pop("object_mass")
+    assert opts == ref
+
+
+def test_v2_heavy_results_totals():
+    def totals(stem):
+        records = json.loads((ROOT / "docs" / "mujoco" / f"{stem}.json").read_text())["records"]
+        return sum(r["success"] for r in records), sum(r["outcome"] == "slip" for r in records)
+    assert totals("heavy-v2-250g-own") == (60, 0)
+    assert totals("heavy-v2-tilt-250g-own") == (60, 20)
+    assert totals("heavy-v2-tilt-250g-margin-model") == (70, 10)
+    assert totals("heavy-v2-tilt-100g-table40") == (80, 0)
