@@ -74,7 +74,8 @@ class Model:
         learning rebuilds only what the table changes (``benchmarks/bench_adapt.py``).
         """
         out = Model.__new__(Model)
-        out.__dict__.update({k: v for k, v in self.__dict__.items() if k != "_max_steps"})
+        lazy = {k for k, v in vars(Model).items() if isinstance(v, cached_property)}  # computed again on use
+        out.__dict__.update({k: v for k, v in self.__dict__.items() if k not in lazy})
         out.cfg = cfg
         out.effects = cfg.effects
         out.mu = np.ascontiguousarray(cfg.effects.mu, dtype=float)
