@@ -318,11 +318,11 @@ class MujocoPlant:
 
     def _establish_or_reuse(self) -> None:
         """:meth:`_establish`, or the same grasp established earlier in this process by a plant of the same hand."""
-        key = self._grasp_key()
-        cached = _GRASPS.get(key)
         if float(self.model.body_mass[self._obj]) != self._mass0:  # a payload set before the first reset
             self._establish()
             return
+        key = self._grasp_key()
+        cached = _GRASPS.get(key)
         if cached is None:
             self._establish()
             _GRASPS[key] = (self._grasp.physics, self._xref, self._qref, self._qref_conj, self._settle_time,
@@ -331,11 +331,7 @@ class MujocoPlant:
                 _GRASPS.pop(next(iter(_GRASPS)))
             return
         physics, self._xref, self._qref, self._qref_conj, self._settle_time, self._timeout = cached
-        self._mj.mj_setState(self.model, self.data, physics, self._sig)
-        self.refs = self.refs0.copy()
-        self.data.ctrl[:] = self._ctrl(self.refs)
-        self._mj.mj_forward(self.model, self.data)
-        self.steps = 0
+        self.restore_state(PlantState(physics, self.refs0.copy(), 0, None))
         self._last = self._observe(draw=True)  # the draw _establish makes: the noise stream stays the same
         self._grasp = self.save_state()
 
