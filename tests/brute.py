@@ -11,6 +11,21 @@ import itertools
 TIE_RTOL = 1e-9
 
 
+def kernel_margin(grasp, motors):
+    """ν(m_k) of a state-dependent margin model, (A, K) nested lists: Gaussian-kernel weights relative to the
+    nearest anchor, normalised, times each anchor's per-action changes (frozen over the horizon)."""
+    import math
+
+    anchors = grasp.margin_anchors.tolist()
+    eff = grasp.margin_anchor_effect.tolist()
+    b = grasp.margin_bandwidth
+    d2 = [sum((x - y) ** 2 for x, y in zip(row, motors)) for row in anchors]
+    w = [math.exp(-0.5 * (d - min(d2)) / (b * b)) for d in d2]
+    total = sum(w)
+    A, K = len(eff[0]), len(eff[0][0])
+    return [[sum(w[n] * eff[n][a][k] for n in range(len(w))) / total for k in range(K)] for a in range(A)]
+
+
 def sequence_cost(cfg, pose, motors, target, seq, previous, margin=None):
     """Cost of ``seq`` or None if infeasible."""
     sigma = cfg.actions.sigma.tolist()
@@ -27,6 +42,8 @@ def sequence_cost(cfg, pose, motors, target, seq, previous, margin=None):
     total = 0.0
     prev = previous
     nu = cfg.grasp.margin_effect.tolist() if (cfg.grasp.predictive and margin is not None) else None
+    if nu is not None and cfg.grasp.margin_anchors is not None:
+        nu = kernel_margin(cfg.grasp, motors)
     gmin = None if nu is None else cfg.grasp.margin_min.tolist()
     gscale = None if nu is None else cfg.grasp.margin_scale.tolist()
     g = None if nu is None else [float(v) for v in margin]

@@ -139,3 +139,36 @@ def test_effect_statistics_and_the_wide_interval_warning():
     assert (2, 0) in wide and (2, 1) in wide and (1, 0) not in wide and all(a != 0 for a, _ in wide)
     warn = res.warning(moving=[False, True, True])
     assert warn.startswith("warning: 2 entries have a 95% confidence interval wider than the value") and "b rotation" in warn
+
+
+def test_the_state_dependent_margin_model_counts_a_lost_probe_as_the_margin_falling_to_zero():
+    from postgrasp.calibration import CalibrationResult
+
+    cfg = pg.paper_config("tilt")
+    A = cfg.actions.n_actions
+    samples = np.zeros((3, A, 1))
+    dm = np.full((3, A, 1), 0.1)
+    dm[1, 4] = -0.7  # lost at start 1: the margin before was 0.7
+    dm[2, 5] = np.nan  # not probed at start 2
+    res = CalibrationResult.from_samples(samples, np.full(A, 3), np.full(A, 3), cfg.effects.axes, cfg.actions.names,
+                                         3, 0.0, margin_effect=np.full(A, 0.1), margin_start=np.ones(3),
+                                         start_motors=np.array([[45.0] * 5, [30.0] * 5, [60.0] * 5]),
+                                         margin_samples=dm)
+    g = res.margin_model(cfg, minimum=0.3, bandwidth=2.0)
+    assert g.margin_anchor_effect[1, 4, 0] == -0.7 and g.margin_anchor_effect[2, 5, 0] == 0.1  # the median
+    assert g.margin_at([30.0] * 5)[4, 0] == pytest.approx(-0.7)
+    assert g.margin_at([45.0] * 5)[4, 0] == pytest.approx(0.1)
+    # without per-start data (an older result) the state model is refused by name
+    old = CalibrationResult.from_samples(samples, np.full(A, 3), np.full(A, 3), cfg.effects.axes, cfg.actions.names,
+                                         3, 0.0, margin_effect=np.full(A, 0.1))
+    with pytest.raises(pg.ConfigError) as e:
+        old.margin_model(cfg, minimum=0.3, bandwidth=2.0)
+    assert e.value.field == "margin_bandwidth"
+
+
+def test_cli_margin_bandwidth_needs_margin_min(capsys):
+    assert main(["calibrate", "--plant", "table", "--starts", "2", "--margin-bandwidth", "5", "--quiet"]) == 2
+    assert "--margin-bandwidth" in capsys.readouterr().err
+    assert main(["calibrate", "--plant", "table", "--starts", "2", "--margin-min", "1", "--margin-bandwidth", "-1",
+                 "--quiet"]) == 2
+    assert "--margin-bandwidth" in capsys.readouterr().err

@@ -193,6 +193,25 @@ def test_calibrated_effects_signs_and_magnitudes(calibrated):
     np.testing.assert_allclose(floor.floor, [45.0 - 30.0], atol=1e-6)
 
 
+def test_a_state_dependent_margin_model_from_the_calibration(calibrated):
+    cfg, res = calibrated
+    g = res.margin_model(cfg, minimum=1.0, scale=0.25, bandwidth=6.0)
+    N, A = res.starts, cfg.actions.n_actions
+    assert g.state_dependent and g.margin_anchors.shape == (N, cfg.actions.n_motors)
+    np.testing.assert_array_equal(g.margin_anchors, res.start_motors)
+    np.testing.assert_array_equal(g.margin_anchors[0], cfg.motors.initial)  # start 0 is the grasp
+    assert g.margin_anchor_effect.shape == (N, A, 1)
+    # every probe kept the grasp: the anchors hold exactly the observed changes, and their median is the table's
+    np.testing.assert_array_equal(g.margin_anchor_effect, res.margin_samples)
+    np.testing.assert_allclose(np.median(g.margin_anchor_effect[:, :, 0], axis=0), res.margin_effect)
+    # at the grasp the model predicts mostly what was observed there
+    near = g.margin_at(cfg.motors.initial)[:, 0]
+    assert np.corrcoef(near, res.margin_samples[0, :, 0])[0, 1] > 0.9
+    planner = pg.Planner(cfg.replace(grasp=g))
+    plan = planner.plan([0.0, 0.0], cfg.motors.initial, [5.0, 0.0], margin=res.margin_start[0])
+    assert plan.actions and np.isfinite(plan.cost)
+
+
 # ----------------------------------------------------------------------------- closed loop
 
 

@@ -148,6 +148,11 @@ class CalibrationResult:
         Probes whose settle timed out (plants that report ``settle_timeout``).
     ci_low, ci_high : ndarray, shape (A, D)
         The confidence interval of each entry's median (:data:`CONFIDENCE`, :func:`median_interval`).
+    start_motors : ndarray, shape (N, M)
+        The motor references of each start state (NaN rows if not recorded).
+    margin_samples : ndarray, shape (N, A, K)
+        Every observed margin change (NaN where not probed; where the grasp was
+        lost, minus the margin before the probe: the margin fell to zero).
     """
 
     mu: np.ndarray
@@ -164,6 +169,8 @@ class CalibrationResult:
     timeouts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     ci_low: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     ci_high: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    start_motors: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    margin_samples: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 0)))
 
     @classmethod
     def from_samples(cls, samples, kept, probes, axes, names, starts: int, seconds: float,
@@ -219,9 +226,10 @@ class CalibrationResult:
         """See :func:`postgrasp.calibration_config.grasp_floor`."""
         return calibration_config.grasp_floor(self, cfg, minimum, relative)
 
-    def margin_model(self, cfg: Config, minimum, scale=0.25, key: str = "margin") -> GraspFloor:
+    def margin_model(self, cfg: Config, minimum, scale=0.25, key: str = "margin",
+                     bandwidth: float | None = None) -> GraspFloor:
         """See :func:`postgrasp.calibration_config.margin_model`."""
-        return calibration_config.margin_model(self, cfg, minimum, scale, key)
+        return calibration_config.margin_model(self, cfg, minimum, scale, key, bandwidth)
 
     def as_dict(self) -> dict:
         """See :func:`postgrasp.calibration_report.as_dict`."""
@@ -296,7 +304,9 @@ def calibrate(
     walk_rng, plant_seeds = _walk_rng(seed), np.random.SeedSequence(seed).spawn(2)[1]
     samples = np.full((starts, A, D), np.nan)
     dmargin: list[list] = [[None] * A for _ in range(starts)]
+    lost: list[list] = [[None] * A for _ in range(starts)]  # the margin before a probe that lost the grasp
     mstart = np.full(starts, np.nan)
+    smotors = np.full((starts, cfg.actions.n_motors), np.nan)
     kept = np.zeros(A, dtype=int)
     probes = np.zeros(A, dtype=int)
     timeouts = np.zeros(A, dtype=int)
@@ -324,6 +334,7 @@ def calibrate(
             continue
         m_before = start_obs.info.get(margin_key, np.nan) if isinstance(start_obs.info, dict) else np.nan
         mstart[n] = np.atleast_1d(np.asarray(m_before, dtype=float))[0]
+        smotors[n] = np.asarray(start_obs.motors, dtype=float)
         state = plant.save_state() if snap else None
         feas = _feasible(np.asarray(start_obs.motors, dtype=float), incr, cfg.motors)
         for a in range(A):
@@ -341,6 +352,8 @@ def calibrate(
             try:
                 after = plant.apply(a)
             except PlantError:
+                if isinstance(before.info, dict) and margin_key in before.info:
+                    lost[n][a] = np.atleast_1d(np.asarray(before.info[margin_key], dtype=float))
                 continue
             kept[a] += 1
             samples[n, a] = np.asarray(after.pose, dtype=float) - np.asarray(before.pose, dtype=float)
@@ -363,9 +376,13 @@ def calibrate(
                     dm[i, a] = v
         meff = np.nanmedian(dm, axis=0)  # (A, K)
         meff = meff[:, 0] if K == 1 else meff
+    for i, row in enumerate(lost):
+        for a, v in enumerate(row):
+            if v is not None and v.shape == (K,):
+                dm[i, a] = -v
     return CalibrationResult.from_samples(samples, kept, probes, cfg.effects.axes, cfg.actions.names, starts,
                                           time.perf_counter() - t0, margin_effect=meff, margin_start=mstart,
-                                          timeouts=timeouts)
+                                          timeouts=timeouts, start_motors=smotors, margin_samples=dm)
 
 
 def calibrate_config(

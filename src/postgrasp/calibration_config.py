@@ -90,11 +90,19 @@ def grasp_floor(res, cfg: Config, minimum: float, relative: float = 0.2) -> Gras
     return GraspFloor(support=tuple(support), floor=np.array(floor))
 
 
-def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin") -> GraspFloor:
+def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin",
+                 bandwidth: float | None = None) -> GraspFloor:
     """``cfg.grasp`` plus a predictive margin: the identified per-action margin changes.
 
     The planner then predicts the margin over the horizon,
     ĝ_h = g_k + Σ_{j<h} Δg_{a_j}, and P_stab penalises ĝ_h below ``minimum``.
+
+    With ``bandwidth`` (degrees) the model depends on the state: every start
+    state of the calibration is an anchor (``[grasp] margin_anchors``) with the
+    changes observed there (a probe that lost the grasp counts as the margin
+    falling to zero; an action not probed there takes the median change), and
+    each decision predicts with their kernel average at its references
+    (:meth:`~postgrasp.problem.GraspFloor.margin_at`).
 
     Raises
     ------
@@ -106,6 +114,15 @@ def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin") -> 
         raise ConfigError("margin_min", minimum, "the plant reports no grasp margin to model")
     eff = np.where(np.isfinite(eff), eff, 0.0).reshape(eff.shape[0], -1)
     K = eff.shape[1]
+    state = {}
+    if bandwidth is not None:
+        samples = np.asarray(res.margin_samples, dtype=float)
+        rows = np.flatnonzero(np.isfinite(res.start_motors).all(axis=1)) if samples.ndim == 3 else np.zeros(0, int)
+        if rows.size == 0 or samples.shape[1:] != eff.shape:
+            raise ConfigError("margin_bandwidth", bandwidth, "the calibration recorded no margin changes per start state")
+        per = samples[rows]
+        state = dict(margin_anchors=np.asarray(res.start_motors, dtype=float)[rows],
+                     margin_anchor_effect=np.where(np.isfinite(per), per, eff[None]), margin_bandwidth=bandwidth)
     return GraspFloor(
         support=cfg.grasp.support,
         floor=cfg.grasp.floor,
@@ -113,4 +130,5 @@ def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin") -> 
         margin_min=np.broadcast_to(np.asarray(minimum, dtype=float), (K,)).copy(),
         margin_scale=np.broadcast_to(np.asarray(scale, dtype=float), (K,)).copy(),
         margin_key=key,
+        **state,
     )

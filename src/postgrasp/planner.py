@@ -129,6 +129,23 @@ class Planner:
         out.search = self.search.rebind(out.model)
         return out
 
+    def at_state(self, motors) -> "Planner":
+        """The planner of one decision at the references ``motors`` (M,).
+
+        With a state-dependent margin model (``[grasp] margin_anchors``) a planner
+        whose constant margin model is ν(m) (:meth:`~postgrasp.problem.GraspFloor.margin_at`),
+        with its own search built for it (cost terms shared); otherwise this planner.
+        :meth:`plan` and :meth:`plan_batch` decide with it.
+        """
+        if not self.cfg.grasp.state_dependent:
+            return self
+        out = Planner.__new__(Planner)
+        out.cfg = self.cfg.at_margin(self.cfg.grasp.margin_at(motors))
+        out._search_name = self._search_name
+        out.model = self.model.with_margin(out.cfg)
+        out.search = make_search(out.model, out.cfg.search if self._search_name is None else self._search_name)
+        return out
+
     @property
     def horizon(self) -> int:
         """The prediction horizon H."""
@@ -186,12 +203,13 @@ class Planner:
                 raise ConfigError("previous", previous, f"must be None or an action index in 0..{A - 1}")
             previous = int(previous)
         g = self._margin(margin)
-        result = self.search.solve(s, m, t, previous, g, deadline=deadline, warm=self._warm(warm))
-        cfg, terms, seq = self.cfg, self.model.terms, result.sequence
+        here = self.at_state(m)
+        result = here.search.solve(s, m, t, previous, g, deadline=deadline, warm=self._warm(warm))
+        cfg, terms, seq = here.cfg, self.model.terms, result.sequence
         return Plan(
             actions=seq,
             cost=result.cost,
-            method=self.search.name,
+            method=here.search.name,
             nodes=result.nodes,
             _breakdown=lambda: evaluate_sequence(cfg, terms, s, m, t, seq, previous, g),
             optimal=result.optimal,
@@ -264,8 +282,15 @@ class Planner:
             W = [self._warm(w) for w in warm]
             if len(W) != len(prev):
                 raise InputError("warm", len(W), "batch inputs must all have the same length B")
-        results = self.search.solve_batch(P, Mo, T, prev, G, deadline=deadline, warm=W)
-        cfg, terms, name = self.cfg, self.model.terms, self.search.name
+        terms, name = self.model.terms, self.search.name
+        if self.cfg.grasp.state_dependent:  # one model per decision: each is solved by its own search
+            here = [self.at_state(Mo[b]) for b in range(len(prev))]
+            cfgs = [p.cfg for p in here]
+            results = [p.search.solve(P[b], Mo[b], T[b], prev[b], G[b], deadline=deadline,
+                                      warm=None if W is None else W[b]) for b, p in enumerate(here)]
+        else:
+            cfgs = [self.cfg] * len(prev)
+            results = self.search.solve_batch(P, Mo, T, prev, G, deadline=deadline, warm=W)
         return [
             Plan(
                 actions=r.sequence,
@@ -273,7 +298,7 @@ class Planner:
                 method=name,
                 nodes=r.nodes,
                 _breakdown=(lambda b=b, r=r: evaluate_sequence(
-                    cfg, terms, P[b], Mo[b], T[b], r.sequence, prev[b], None if G is None else G[b])),
+                    cfgs[b], terms, P[b], Mo[b], T[b], r.sequence, prev[b], None if G is None else G[b])),
                 optimal=r.optimal,
                 gap=r.gap,
             )

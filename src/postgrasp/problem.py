@@ -293,6 +293,19 @@ class GraspFloor:
     margin_key : str
         Which entry of the plant's ``Observation.info`` holds the K margins
         (default ``"margin"``; e.g. ``"normal_force"`` for per-finger forces).
+    margin_anchors : array_like, shape (N, M), optional
+        A state-dependent margin model: the motor references of N anchor states
+        (a calibration's start states).  With it, each decision predicts with
+        ν(m_k) = :meth:`margin_at` (m_k), the anchors' per-action changes
+        weighted by a Gaussian kernel in the references, instead of
+        ``margin_effect``; within the horizon ν(m_k) is constant, so every
+        search is exact for the model in force at that decision.
+    margin_anchor_effect : array_like, shape (N, A, K)
+        The change of the K margins per action observed at each anchor
+        (required with ``margin_anchors``).
+    margin_bandwidth : float
+        The kernel's width in degrees of motor reference (> 0; required with
+        ``margin_anchors``).  Far from every anchor the nearest one decides.
     """
 
     support: tuple[int, ...] = ()
@@ -301,6 +314,9 @@ class GraspFloor:
     margin_min: np.ndarray | None = None
     margin_scale: np.ndarray | None = None
     margin_key: str = "margin"
+    margin_anchors: np.ndarray | None = None
+    margin_anchor_effect: np.ndarray | None = None
+    margin_bandwidth: float | None = None
 
     @property
     def predictive(self) -> bool:
@@ -312,8 +328,75 @@ class GraspFloor:
         """K, the number of margin quantities (0 without a model)."""
         return 0 if self.margin_effect is None else int(self.margin_effect.shape[1])
 
+    @property
+    def state_dependent(self) -> bool:
+        """True when the margin model depends on the motor references (``margin_anchors``)."""
+        return self.margin_anchors is not None
+
+    def margin_at(self, motors) -> np.ndarray:
+        """ν(m), shape (A, K): the per-action margin changes predicted at the references ``motors`` (M,).
+
+        The anchors' observed changes weighted by exp(−‖m − m_n‖² / (2 b²)), b the
+        bandwidth; the weights are taken relative to the nearest anchor, so far
+        from all of them the nearest one decides (no extrapolation).  Without
+        anchors: ``margin_effect``.
+        """
+        if self.margin_anchors is None:
+            return self.margin_effect
+        d2 = np.square(self.margin_anchors - np.asarray(motors, dtype=float)[None, :]).sum(axis=1)
+        w = np.exp(-0.5 * (d2 - d2.min()) / self.margin_bandwidth ** 2)
+        return np.tensordot(w / w.sum(), self.margin_anchor_effect, axes=1)
+
+    def at(self, nu: np.ndarray) -> "GraspFloor":
+        """This definition with the constant model ``nu`` (A, K) and no anchors: one decision's model.
+
+        Not validated again (``nu`` comes from :meth:`margin_at` of a validated model).
+        """
+        out = object.__new__(GraspFloor)
+        out.__dict__.update(self.__dict__)
+        nu = np.array(nu, dtype=float)
+        nu.setflags(write=False)
+        for name, value in (("margin_effect", nu), ("margin_anchors", None), ("margin_anchor_effect", None),
+                            ("margin_bandwidth", None)):
+            object.__setattr__(out, name, value)
+        return out
+
+    def _check_anchors(self, K: int) -> None:
+        names = ("margin_anchors", "margin_anchor_effect", "margin_bandwidth")
+        if self.margin_anchors is None:
+            for name in names[1:]:
+                if getattr(self, name) is not None:
+                    raise ConfigError(f"grasp.{name}", _tolist(getattr(self, name)), "is only used with grasp.margin_anchors")
+            return
+        if self.margin_effect is None:
+            raise ConfigError("grasp.margin_anchors", "...", "needs grasp.margin_effect (the model at the grasp)")
+        anchors = np.array(self.margin_anchors, dtype=float) if _is_numeric(self.margin_anchors) else None
+        if anchors is None or anchors.ndim != 2 or anchors.shape[0] == 0 or not _bounded(anchors):
+            raise ConfigError("grasp.margin_anchors", _tolist(self.margin_anchors),
+                              "must be a non-empty list of rows of motor references, finite within ±1e+09")
+        N = anchors.shape[0]
+        A = self.margin_effect.shape[0]
+        if self.margin_anchor_effect is None:
+            raise ConfigError("grasp.margin_anchor_effect", None, "is required with grasp.margin_anchors")
+        eff = np.array(self.margin_anchor_effect, dtype=float) if _is_numeric(self.margin_anchor_effect) else None
+        if eff is not None and eff.ndim == 2 and K == 1:
+            eff = eff[:, :, None]
+        if eff is None or eff.shape != (N, A, K) or not _bounded(eff):
+            raise ConfigError("grasp.margin_anchor_effect", _tolist(self.margin_anchor_effect),
+                              f"must have shape ({N}, {A}, {K}): per anchor, per action, the change of each margin "
+                              "(finite within ±1e+09)")
+        if self.margin_bandwidth is None:
+            raise ConfigError("grasp.margin_bandwidth", None, "is required with grasp.margin_anchors")
+        bw = _number("grasp.margin_bandwidth", self.margin_bandwidth, positive=True)
+        for arr in (anchors, eff):
+            arr.setflags(write=False)
+        object.__setattr__(self, "margin_anchors", anchors)
+        object.__setattr__(self, "margin_anchor_effect", eff)
+        object.__setattr__(self, "margin_bandwidth", bw)
+
     def _check_margin(self) -> None:
         if self.margin_effect is None:
+            self._check_anchors(0)
             for name in ("margin_min", "margin_scale"):
                 if getattr(self, name) is not None:
                     raise ConfigError(f"grasp.{name}", _tolist(getattr(self, name)), "is only used with grasp.margin_effect")
@@ -338,6 +421,7 @@ class GraspFloor:
         object.__setattr__(self, "margin_effect", eff)
         object.__setattr__(self, "margin_min", gmin)
         object.__setattr__(self, "margin_scale", scale)
+        self._check_anchors(K)
 
     def __post_init__(self) -> None:
         if not isinstance(self.margin_key, str) or not self.margin_key:
@@ -528,6 +612,9 @@ class Config:
                 _tolist(self.grasp.margin_effect),
                 f"must have {A} rows, one per action (got {self.grasp.margin_effect.shape[0]})",
             )
+        if self.grasp.state_dependent and self.grasp.margin_anchors.shape[1] != M:
+            raise ConfigError("grasp.margin_anchors", _tolist(self.grasp.margin_anchors),
+                              f"must have {M} columns, one per motor (got {self.grasp.margin_anchors.shape[1]})")
         if self.online.prior_cov is not None and self.online.prior_cov.shape[0] != A:
             raise ConfigError("online.prior_cov", list(self.online.prior_cov.shape),
                               f"must be ({A}, {A}), one row and column per action")
@@ -540,6 +627,13 @@ class Config:
     def replace(self, **changes: object) -> "Config":
         """A copy with some fields replaced (validated again)."""
         return replace(self, **changes)  # type: ignore[arg-type]
+
+    def at_margin(self, nu: np.ndarray) -> "Config":
+        """This config with the constant margin model ``nu`` (A, K) (:meth:`GraspFloor.at`): one decision's."""
+        out = object.__new__(Config)
+        out.__dict__.update(self.__dict__)
+        object.__setattr__(out, "grasp", self.grasp.at(nu))
+        return out
 
     def with_effects(self, effects: "EffectTable") -> "Config":
         """A copy with another effect table of the same shape and kind (online learning, every step).

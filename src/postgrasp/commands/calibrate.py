@@ -44,6 +44,10 @@ def register(sub, parser_class, formatter_class) -> None:
                    "(default margin)")
     c.add_argument("--margin-scale", type=float, default=0.25, metavar="S",
                    help="margin shortfall that costs as much as one step below a closure floor (default 0.25)")
+    c.add_argument("--margin-bandwidth", type=float, metavar="B",
+                   help="with --margin-min: a state-dependent margin model, every start state an anchor with the "
+                   "changes observed there, averaged by a Gaussian kernel of width B degrees of motor reference "
+                   "at each decision ([grasp] margin_anchors)")
     c.add_argument("--json", metavar="JSON", help="write the calibration statistics")
     c.add_argument("--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=cmd_calibrate)
@@ -61,6 +65,11 @@ def cmd_calibrate(args) -> int:
     check_counts(args, positive=("starts",), nonneg=("walk", "seed"))
     if args.margin_scale <= 0:
         raise ConfigError("--margin-scale", args.margin_scale, "must be > 0")
+    if args.margin_bandwidth is not None:
+        if args.margin_min is None:
+            raise ConfigError("--margin-bandwidth", args.margin_bandwidth, "needs --margin-min")
+        if not (args.margin_bandwidth > 0 and np.isfinite(args.margin_bandwidth)):
+            raise ConfigError("--margin-bandwidth", args.margin_bandwidth, "must be a number > 0 (degrees)")
     cfg = load_config_args(args)
     res, new = calibrate_config(cfg, starts=args.starts, walk=args.walk, seed=args.seed,
                                 progress=Progress("calibrate", not args.quiet, unit="start"), margin_key=args.margin_key)
@@ -76,7 +85,8 @@ def cmd_calibrate(args) -> int:
               + "; floors " + ", ".join(f"{cfg.actions.motors[j]} {f:.1f}°" for j, f in zip(floor.support, floor.floor)))
     if args.margin_min is not None:
         try:
-            grasp = res.margin_model(new, args.margin_min, args.margin_scale, key=args.margin_key)
+            grasp = res.margin_model(new, args.margin_min, args.margin_scale, key=args.margin_key,
+                                     bandwidth=args.margin_bandwidth)
         except ConfigError as exc:
             raise ConfigError("--margin-min", args.margin_min, exc.reason) from None
         new = new.replace(grasp=grasp, name=f"{new.name}-margin")

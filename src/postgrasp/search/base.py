@@ -73,13 +73,27 @@ class Model:
         The cost terms do not depend on the table and are shared, so that online
         learning rebuilds only what the table changes (``benchmarks/bench_adapt.py``).
         """
+        out = self._copy(cfg)
+        out.effects = cfg.effects
+        out.mu = np.ascontiguousarray(cfg.effects.mu, dtype=float)
+        out.constant_table = cfg.effects.constant
+        return out
+
+    def with_margin(self, cfg: Config) -> "Model":
+        """This model for ``cfg``, a config that differs from :attr:`cfg` in its constant margin model only.
+
+        One decision of a state-dependent margin model (:meth:`~postgrasp.problem.Config.at_margin`);
+        the cost terms do not depend on ν and are shared.
+        """
+        out = self._copy(cfg)
+        out.nu = np.ascontiguousarray(cfg.grasp.margin_effect)
+        return out
+
+    def _copy(self, cfg: Config) -> "Model":
         out = Model.__new__(Model)
         lazy = {k for k, v in vars(Model).items() if isinstance(v, cached_property)}  # computed again on use
         out.__dict__.update({k: v for k, v in self.__dict__.items() if k not in lazy})
         out.cfg = cfg
-        out.effects = cfg.effects
-        out.mu = np.ascontiguousarray(cfg.effects.mu, dtype=float)
-        out.constant_table = cfg.effects.constant
         return out
 
     def stage_cost(self, target, pose_next, motors_next, action, previous, margin_next=None) -> np.ndarray:
