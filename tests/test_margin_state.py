@@ -80,6 +80,12 @@ def test_the_model_depends_on_the_state_and_batch_equals_single():
         one = planner.plan(P[b], Mo[b], T[b], prev[b], margin=G[b])
         assert plans[b].actions == one.actions and plans[b].cost == one.cost
         assert plans[b].terms == one.terms
+    # the rebound search (the exhaustive one recomputes its margin sums only) gives a new search's bits
+    for method in METHODS:
+        here = pg.Planner(cfg, search=method)
+        fresh = pg.Planner(cfg.at_margin(cfg.grasp.margin_at(m2)), search=method)
+        a, b = here.plan([1.0, -2.0], m2, [6.0, 3.0], 4, margin=0.7), fresh.plan([1.0, -2.0], m2, [6.0, 3.0], 4, margin=0.7)
+        assert (a.actions, a.cost) == (b.actions, b.cost), method
     # a config without anchors plans as before (at_state is the planner itself)
     plain = pg.Planner(pg.paper_config("2d"))
     assert plain.at_state([45.0] * 5) is plain

@@ -134,7 +134,7 @@ class Planner:
 
         With a state-dependent margin model (``[grasp] margin_anchors``) a planner
         whose constant margin model is ν(m) (:meth:`~postgrasp.problem.GraspFloor.margin_at`),
-        with its own search built for it (cost terms shared); otherwise this planner.
+        its search rebound to it (cost terms shared); otherwise this planner.
         :meth:`plan` and :meth:`plan_batch` decide with it.
         """
         if not self.cfg.grasp.state_dependent:
@@ -143,7 +143,7 @@ class Planner:
         out.cfg = self.cfg.at_margin(self.cfg.grasp.margin_at(motors))
         out._search_name = self._search_name
         out.model = self.model.with_margin(out.cfg)
-        out.search = make_search(out.model, out.cfg.search if self._search_name is None else self._search_name)
+        out.search = self.search.rebind(out.model)  # the exhaustive search computes its margin sums only
         return out
 
     @property

@@ -185,7 +185,7 @@ _COMMENTS = {
     "actions": "Finite action set: increment of action a = step * sigma[a] (degrees); one row per action, one column per motor.",
     "effects": "Action-effect table: predicted pose change of each action (degrees); one row per action, one column per axis.",
     "motors": "Motor-reference range, initial references and the margin c of the motor-limit penalty (degrees).",
-    "grasp": "Grasp-margin penalty: closure floor (degrees) of each support motor; optionally a predictive margin (margin_effect per action, margin_min, margin_scale).",
+    "grasp": "Grasp-margin penalty: closure floor (degrees) of each support motor; optionally a predictive margin (margin_effect per action, margin_min, margin_scale), state-dependent with margin_anchors, margin_anchor_effect and margin_bandwidth.",
     "weights": "Cost weights of eq. (4): pose error, action magnitude, motor limits, grasp margin, switching.",
     "task": "Start pose, stop threshold (degrees), step limit and pose-error weight Q.",
     "planner": "Prediction horizon H and search method (auto, exhaustive, branch_and_bound, dp, depth_first, hybrid).",

@@ -251,10 +251,11 @@ class SearchMethod:
         self.model = model
 
     def rebind(self, model: Model) -> "SearchMethod":
-        """This search for ``model``, a model that differs from :attr:`model` in its effect table only.
+        """This search for ``model``, a model that differs from :attr:`model` in its effect table or its
+        margin model only.
 
-        The default builds a new search; a method with a costly set-up that the
-        table touches only in part (``exhaustive``) computes that part again.
+        The default builds a new search; a method with a costly set-up that they
+        touch only in part (``exhaustive``) computes that part again.
         """
         return type(self)(model)
 

@@ -105,7 +105,19 @@ class Exhaustive(SearchMethod):
         self.gate_hi = [min([rng.upper] + [q[3] for q in parts]) for parts in self.motor_parts]
         self.block = N // A
         self.H = H
-        # Predictive margin: cumulative changes Σ_{j<=h} ν_{a_j} per sequence, (N, H, K).
+        self._prepare_margin()
+        # Parts of no known kind: every stage of every sequence, evaluated per state.
+        if self.generic:
+            self.g_motors = m.step * cs  # m̂_{h+1} - m_k
+            self.g_actions = seqs.reshape(-1)
+            self.g_previous = np.empty_like(seqs)
+            self.g_previous[:, 1:] = seqs[:, :-1]
+
+    def _prepare_margin(self) -> None:
+        """What the margin model ν determines: the cumulative changes Σ_{j<=h} ν_{a_j} per sequence, (N, H, K)."""
+        m = self.model
+        cost = m.cost
+        seqs = np.stack(self._columns, axis=1)
         self.margin_steps = None if m.nu is None else np.cumsum(m.nu[seqs], axis=1)
         self.margin_parts = []
         if self.margin_steps is not None:
@@ -117,12 +129,6 @@ class Exhaustive(SearchMethod):
                 cols = slice(None) if p.columns is None else p.columns
                 self.margin_parts.append((p, cols, steps, steps.min(axis=(0, 1)), steps.max(axis=(0, 1)),
                                           qlo, qhi, bool(np.isfinite(qhi).any())))
-        # Parts of no known kind: every stage of every sequence, evaluated per state.
-        if self.generic:
-            self.g_motors = m.step * cs  # m̂_{h+1} - m_k
-            self.g_actions = seqs.reshape(-1)
-            self.g_previous = np.empty_like(seqs)
-            self.g_previous[:, 1:] = seqs[:, :-1]
 
     def _prepare_effects(self) -> None:
         """What the effect table determines: S1, the pose parts' S2, their sum with the fixed parts.
@@ -166,16 +172,21 @@ class Exhaustive(SearchMethod):
             self.g_pose = np.stack([np.stack(c, axis=1) for c in cms], axis=1)  # (N, H, D): ŝ_{h+1} - s_k
 
     def rebind(self, model: Model) -> "Exhaustive":
-        """This search for ``model``, which differs from :attr:`model` in its constant effect table only.
+        """This search for ``model``, which differs from :attr:`model` in its constant effect table and/or
+        its constant margin model only.
 
-        Only what the table determines is computed again (S1, S2 and the static
-        sum, in the same order as a new search: the same costs to the bit).
+        Only what they determine is computed again (S1, S2 and the static sum;
+        the cumulative margin changes), in the same order as a new search: the
+        same costs to the bit.
         """
         if not model.constant_table:
             raise SearchError("the precomputed exhaustive search needs a constant effect table")
         out = copy.copy(self)
         out.model = model
-        out._prepare_effects()
+        if model.mu is not self.model.mu:
+            out._prepare_effects()
+        if model.nu is not self.model.nu:
+            out._prepare_margin()
         return out
 
     # -------------------------------------------------------------- per state
