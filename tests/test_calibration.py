@@ -172,3 +172,27 @@ def test_cli_margin_bandwidth_needs_margin_min(capsys):
     assert main(["calibrate", "--plant", "table", "--starts", "2", "--margin-min", "1", "--margin-bandwidth", "-1",
                  "--quiet"]) == 2
     assert "--margin-bandwidth" in capsys.readouterr().err
+
+
+def test_spread_walks_head_for_goals_across_the_workspace():
+    from postgrasp.calibration import start_walks
+
+    cfg = pg.paper_config("2d")
+    m0 = np.asarray(cfg.motors.initial)
+    incr = cfg.actions.increments
+
+    def ends(walks):
+        return np.array([m0 + sum((incr[a] for a in w), np.zeros_like(m0)) for w in walks[1:]])
+
+    rand = ends(start_walks(cfg, m0, 40, 30, seed=3))
+    far = ends(start_walks(cfg, m0, 40, 30, seed=3, spread=30.0))
+    assert start_walks(cfg, m0, 40, 30, seed=3) == start_walks(cfg, m0, 40, 30, seed=3)  # seeded
+    assert start_walks(cfg, m0, 40, 30, seed=3, spread=30.0) == start_walks(cfg, m0, 40, 30, seed=3, spread=30.0)
+    assert np.all(np.abs(far - m0) <= 30.0 + cfg.actions.step)  # inside the goals' box (one step of slack)
+    assert cfg.motors.contains(far).all()
+    # the goals are spread uniformly: the ends cover the box, a random walk's stay nearer the grasp
+    assert np.abs(far - m0).mean() > 1.5 * np.abs(rand - m0).mean()
+    with pytest.raises(pg.InputError) as e:
+        calibrate(pg.TablePlant(cfg), cfg, starts=2, spread=0.0)
+    assert e.value.field == "spread"
+    assert main(["calibrate", "--plant", "table", "--starts", "2", "--spread", "-3", "--quiet"]) == 2

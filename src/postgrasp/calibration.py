@@ -101,16 +101,17 @@ def effect_statistics(samples: np.ndarray, level: float = CONFIDENCE) -> EffectS
                             np.sum(np.isfinite(samples), axis=0))
 
 
-def start_walks(cfg: Config, motors0, starts: int, walk: int, seed: int) -> list[list[int]]:
-    """The random walks from ``motors0`` to start states 1..N−1 of a calibration (start 0: none).
+def start_walks(cfg: Config, motors0, starts: int, walk: int, seed: int,
+                spread: float | None = None) -> list[list[int]]:
+    """The walks from ``motors0`` to start states 1..N−1 of a calibration (start 0: none).
 
     The same walks :func:`calibrate` takes on a plant that keeps its grasp on the way (same
-    ``seed``), so a calibration on a hand starts from the same references.
+    ``seed`` and ``spread``), so a calibration on a hand starts from the same references.
     """
     rng = _walk_rng(seed)
     incr = cfg.actions.increments
     m0 = np.asarray(motors0, dtype=float)
-    return [[]] + [_walk(rng, m0, incr, cfg.motors, walk) for _ in range(starts - 1)]
+    return [[]] + [_walk(rng, m0, incr, cfg.motors, walk, spread) for _ in range(starts - 1)]
 
 
 def _walk_rng(seed: int) -> np.random.Generator:
@@ -245,17 +246,36 @@ def _feasible(motors: np.ndarray, incr: np.ndarray, motor_range: MotorRange) -> 
 
 
 def _walk(rng: np.random.Generator, motors0: np.ndarray, incr: np.ndarray, motor_range: MotorRange,
-          length: int) -> list[int]:
-    """A random walk of feasible non-zero actions that keeps every action feasible at its end."""
+          length: int, spread: float | None = None) -> list[int]:
+    """A walk of feasible non-zero actions that keeps every action feasible at its end.
+
+    Without ``spread``: random actions.  With it: towards a goal drawn uniformly
+    within ±``spread`` degrees of ``motors0`` on every motor an action moves, each
+    step the feasible action that brings the references closest to it (the first
+    drawn among equals), until none brings them closer; the start states then
+    cover that box instead of a random walk's neighbourhood of the grasp.
+    """
     step = float(np.max(np.abs(incr))) if incr.size else 0.0
     m = motors0.copy()
     moving = np.flatnonzero(np.any(incr != 0, axis=1))
+    goal = None
+    if spread is not None:
+        used = np.any(incr != 0, axis=0)
+        goal = motors0 + np.where(used, rng.uniform(-spread, spread, motors0.shape[0]), 0.0)
     seq: list[int] = []
     for _ in range(length):
         ok = [a for a in moving if motor_range.contains(m + incr[a], inset=step)]
         if not ok:
             break
-        a = int(rng.choice(ok))
+        if goal is None:
+            a = int(rng.choice(ok))
+        else:
+            order = rng.permutation(ok)
+            dist = [float(np.square(m + incr[b] - goal).sum()) for b in order]
+            i = int(np.argmin(dist))
+            if dist[i] >= float(np.square(m - goal).sum()):
+                break
+            a = int(order[i])
         seq.append(a)
         m = m + incr[a]
     return seq
@@ -269,6 +289,7 @@ def calibrate(
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
     margin_key: str = "margin",
+    spread: float | None = None,
 ) -> CalibrationResult:
     """Probe every action from ``starts`` start states and fit the table robustly.
 
@@ -289,6 +310,11 @@ def calibrate(
     margin_key : str
         The ``Observation.info`` entry holding the grasp margin(s) whose
         per-action change is identified too (a number, or a vector of K).
+    spread : float, optional
+        Walk towards a random goal within ±``spread`` degrees of the grasp on
+        each moving motor (``walk`` steps at most) instead of at random: start
+        states spread over the workspace, as a state-dependent margin model
+        needs (:func:`~postgrasp.calibration_config.margin_model`).
 
     Returns
     -------
@@ -298,6 +324,9 @@ def calibrate(
         raise InputError("starts", starts, "must be an integer >= 1")
     if isinstance(walk, bool) or not isinstance(walk, (int, np.integer)) or walk < 0:
         raise InputError("walk", walk, "must be an integer >= 0")
+    if spread is not None and (isinstance(spread, bool) or not isinstance(spread, (int, float, np.integer, np.floating))
+                               or not (math.isfinite(spread) and spread > 0)):
+        raise InputError("spread", spread, "must be a number > 0 (degrees), or None")
     t0 = time.perf_counter()
     incr = cfg.actions.increments
     A, D = cfg.actions.n_actions, cfg.n_axes
@@ -320,7 +349,7 @@ def calibrate(
         attempts += 1
         if attempts > 4 * starts + 10:
             raise PlantError(f"calibration could not reach {starts} start states (the grasp was lost on the way)")
-        seq = [] if n == 0 else _walk(walk_rng, motors0, incr, cfg.motors, walk)
+        seq = [] if n == 0 else _walk(walk_rng, motors0, incr, cfg.motors, walk, spread)
 
         def goto() -> object:
             o = plant.reset()
@@ -392,11 +421,12 @@ def calibrate_config(
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
     margin_key: str = "margin",
+    spread: float | None = None,
 ) -> tuple[CalibrationResult, Config]:
     """Calibrate ``cfg``'s own plant (``make_plant(cfg, seed)``) and return the result and ``cfg`` with the
     identified table: what ``postgrasp calibrate`` does, and ``postgrasp reproduce --calibrate``."""
     from .plants import make_plant
 
     res = calibrate(make_plant(cfg, seed=seed), cfg, starts=starts, walk=walk, seed=seed, progress=progress,
-                    margin_key=margin_key)
+                    margin_key=margin_key, spread=spread)
     return res, res.to_config(cfg)

@@ -29,6 +29,9 @@ def register(sub, parser_class, formatter_class) -> None:
     c.add_argument("--plant", metavar="KIND", help="plant kind (table, mujoco); overrides the config's")
     c.add_argument("--starts", type=int, default=20, metavar="N", help="start states (default 20)")
     c.add_argument("--walk", type=int, default=4, metavar="W", help="random-walk length to each start (default 4)")
+    c.add_argument("--spread", type=float, metavar="R",
+                   help="walk towards a random goal within ±R degrees of the grasp on each moving motor (at most W "
+                   "steps) instead of at random: start states over the workspace (for --margin-bandwidth)")
     c.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default 0)")
     c.add_argument("--out", metavar="TOML", help="write the calibrated config")
     c.add_argument("--grasp-floor", type=float, metavar="G",
@@ -65,13 +68,15 @@ def cmd_calibrate(args) -> int:
     check_counts(args, positive=("starts",), nonneg=("walk", "seed"))
     if args.margin_scale <= 0:
         raise ConfigError("--margin-scale", args.margin_scale, "must be > 0")
+    if args.spread is not None and not (args.spread > 0 and np.isfinite(args.spread)):
+        raise ConfigError("--spread", args.spread, "must be a number > 0 (degrees)")
     if args.margin_bandwidth is not None:
         if args.margin_min is None:
             raise ConfigError("--margin-bandwidth", args.margin_bandwidth, "needs --margin-min")
         if not (args.margin_bandwidth > 0 and np.isfinite(args.margin_bandwidth)):
             raise ConfigError("--margin-bandwidth", args.margin_bandwidth, "must be a number > 0 (degrees)")
     cfg = load_config_args(args)
-    res, new = calibrate_config(cfg, starts=args.starts, walk=args.walk, seed=args.seed,
+    res, new = calibrate_config(cfg, starts=args.starts, walk=args.walk, seed=args.seed, spread=args.spread,
                                 progress=Progress("calibrate", not args.quiet, unit="start"), margin_key=args.margin_key)
     if args.grasp_floor is not None:
         try:
@@ -92,7 +97,8 @@ def cmd_calibrate(args) -> int:
         new = new.replace(grasp=grasp, name=f"{new.name}-margin")
         print(f"# {args.margin_key} at the grasp (first entry) {res.margin_start[0]:.3f}; predictive P_stab keeps "
               f"the predicted {args.margin_key} above {args.margin_min:g} (scale {args.margin_scale:g})")
-    print(f"# {cfg.plant.kind} plant, {args.starts} start states (walks of {args.walk}), seed {args.seed}: "
+    walks = f"walks of {args.walk}" + ("" if args.spread is None else f" towards goals within ±{args.spread:g}°")
+    print(f"# {cfg.plant.kind} plant, {args.starts} start states ({walks}), seed {args.seed}: "
           f"{int(res.probes.sum())} probes in {res.seconds:.1f} s")
     print(res.markdown(cfg.effects.mu, reference_name="config"))
     lost = int(res.probes.sum() - res.kept.sum())
