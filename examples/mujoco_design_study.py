@@ -92,6 +92,45 @@ CANDIDATES["pair-spool"] = {**CANDIDATES["stiff-abd-pair"], "spool_radius": [0.0
 CANDIDATES["thumb-spool"] = {**CANDIDATES["stiff-abd-pair"], "spool_radius": [0.0075, 0.005, 0.005, 0.005, 0.005]}
 CANDIDATES["drop30"] = {**CANDIDATES["opposed-middle"], "drop_distance": 0.03}
 
+# --- the reach study (issue #13 item 1: [20, 0], [-15, -10] and the creep at the stroke ends), on v2
+V2 = CANDIDATES["stiff-abd-pair"]
+# the middle finger off the rotation axis (+x / -x): flexing it then also turns the object
+CANDIDATES["middle-plus6"] = {**V2, "base_x": [0.0, -0.033, 0.006, 0.021, 0.038]}
+CANDIDATES["middle-minus6"] = {**V2, "base_x": [0.0, -0.033, -0.006, 0.021, 0.038]}
+# moderate thumb spools
+CANDIDATES["thumb-spool-6"] = {**V2, "spool_radius": [0.006, 0.005, 0.005, 0.005, 0.005]}
+CANDIDATES["thumb-spool-6.5"] = {**V2, "spool_radius": [0.0065, 0.005, 0.005, 0.005, 0.005]}
+# more noslip iterations / a tighter tolerance against the creep at the stroke ends
+CANDIDATES["v2-noslip150"] = {**V2, "noslip_iterations": 150}
+CANDIDATES["v2-noslip-tol"] = {**V2, "noslip_iterations": 150, "noslip_tolerance": 1e-10}
+CANDIDATES["v2-solver100"] = {**V2, "solver_iterations": 100, "noslip_iterations": 150}
+# the paddle tips slide over the +y face's upper edge at about -8 deg (negative tilt lowers that edge):
+# a taller object (the top 10 mm higher, or 5 mm each way), shorter paddles (tips lower on the face)
+CANDIDATES["tall-object"] = {**V2, "object_size": [0.08, 0.05, 0.05], "object_pos": [0.0, 0.0, 0.075]}
+CANDIDATES["tall-object-c"] = {**V2, "object_size": [0.08, 0.05, 0.05]}
+CANDIDATES["short-paddles"] = {**V2, "link_lengths": [THUMB_LINKS, [0.03, 0.022, 0.013], THUMB_LINKS, [0.03, 0.022, 0.013], [0.03, 0.022, 0.013]]}
+# softer, longer-reaching support springs (ring, pinky: half the stiffness, the same force at the grasp)
+CANDIDATES["soft-long-support"] = {**V2, "tendon_stiffness": [1200.0, 1000.0, 1200.0, 500.0, 500.0],
+                                   "tendon_offset": [-0.0078, -0.005, -0.0078, -0.0076, -0.0076]}
+# the pinky (x = 38 mm, 2 mm inside the box's +x end) is the first contact lost at negative tilt:
+# a wider object, or ring and pinky moved inwards
+CANDIDATES["wide-object"] = {**V2, "object_size": [0.09, 0.05, 0.04]}
+CANDIDATES["wide-object-100"] = {**V2, "object_size": [0.10, 0.05, 0.04]}
+CANDIDATES["inner-support"] = {**V2, "base_x": [0.0, -0.033, 0.0, 0.016, 0.030]}
+# what really loses the paddles at negative tilt: they press with only 2-3 deg of MCP travel left before
+# their free equilibrium (tendon against spring), and the object backs off 4 mm in -y when the thumb
+# relaxes.  Softer paddle tendons with a longer pre-stretch (the same force at the grasp, 2.5x the travel)
+PADDLE_SOFT = {"tendon_stiffness": [1200.0, 1000.0, 1200.0, 400.0, 400.0],
+               "tendon_offset": [-0.0078, -0.005, -0.0078, -0.0088, -0.0088]}
+CANDIDATES["soft-support"] = {**V2, **PADDLE_SOFT}
+CANDIDATES["soft-paddles"] = {**V2, "tendon_stiffness": [1200.0, 400.0, 1200.0, 400.0, 400.0],
+                              "tendon_offset": [-0.0078, -0.0088, -0.0078, -0.0088, -0.0088]}
+CANDIDATES["soft-paddles-mcp"] = {**CANDIDATES["soft-paddles"],
+                                  "flex_stiffness": [[0.02, 0.3, 0.3], [0.02, 0.3, 0.3], [0.02, 0.3, 0.3], [0.02, 0.3, 0.3], [0.02, 0.3, 0.3]]}
+# soft paddles with the middle off the axis at +x: flexing it tilts the object negative *and* turns it negative
+CANDIDATES["soft-mid6"] = {**CANDIDATES["soft-paddles"], "base_x": [0.0, -0.033, 0.006, 0.021, 0.038]}
+CANDIDATES["soft-mid10"] = {**CANDIDATES["soft-paddles"], "base_x": [0.0, -0.033, 0.010, 0.021, 0.038]}
+
 STROKES = {"thumb +": 1, "thumb −": 4, "index +": 2, "index −": 5, "middle +": 3, "middle −": 6,
            "a7 (thumb +, index −)": 7, "a8 (thumb −, index +)": 8, "a9 (index +, middle −)": 9,
            "a10 (index −, middle +)": 10}
