@@ -130,6 +130,11 @@ CANDIDATES["soft-paddles-mcp"] = {**CANDIDATES["soft-paddles"],
 # soft paddles with the middle off the axis at +x: flexing it tilts the object negative *and* turns it negative
 CANDIDATES["soft-mid6"] = {**CANDIDATES["soft-paddles"], "base_x": [0.0, -0.033, 0.006, 0.021, 0.038]}
 CANDIDATES["soft-mid10"] = {**CANDIDATES["soft-paddles"], "base_x": [0.0, -0.033, 0.010, 0.021, 0.038]}
+# the drift left at soft-mid10's stroke ends is a slow oscillation (period ~0.25 s) that the settle test
+# (pose change between two window ends) misses at a turning point: more joint damping, or longer windows
+CANDIDATES["soft-mid10-damp"] = {**CANDIDATES["soft-mid10"], "flex_damping": 0.012}
+CANDIDATES["soft-mid10-damp2"] = {**CANDIDATES["soft-mid10"], "flex_damping": 0.012, "abduction_damping": 0.012}
+CANDIDATES["soft-mid10-window"] = {**CANDIDATES["soft-mid10"], "settle_window": 0.08, "settle_tol": 0.004}
 
 STROKES = {"thumb +": 1, "thumb −": 4, "index +": 2, "index −": 5, "middle +": 3, "middle −": 6,
            "a7 (thumb +, index −)": 7, "a8 (thumb −, index +)": 8, "a9 (index +, middle −)": 9,
