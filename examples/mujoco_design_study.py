@@ -135,6 +135,9 @@ CANDIDATES["soft-mid10"] = {**CANDIDATES["soft-paddles"], "base_x": [0.0, -0.033
 CANDIDATES["soft-mid10-damp"] = {**CANDIDATES["soft-mid10"], "flex_damping": 0.012}
 CANDIDATES["soft-mid10-damp2"] = {**CANDIDATES["soft-mid10"], "flex_damping": 0.012, "abduction_damping": 0.012}
 CANDIDATES["soft-mid10-window"] = {**CANDIDATES["soft-mid10"], "settle_window": 0.08, "settle_tol": 0.004}
+# the v2 settle test (40 ms windows, 0.002 deg) but three quiet windows in a row (new field settle_windows)
+CANDIDATES["soft-mid10-settle3"] = {**CANDIDATES["soft-mid10"], "settle_windows": 3}
+CANDIDATES["v2-settle3"] = {**V2, "settle_windows": 3}
 
 STROKES = {"thumb +": 1, "thumb −": 4, "index +": 2, "index −": 5, "middle +": 3, "middle −": 6,
            "a7 (thumb +, index −)": 7, "a8 (thumb −, index +)": 8, "a9 (index +, middle −)": 9,
@@ -245,6 +248,40 @@ def target_holds(path: Path, targets: list, seed: int = 1) -> list[dict]:
     return out
 
 
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(v)
+
+
+def write_configs(name: str, prefix: str) -> list[Path]:
+    """A candidate as full configs: examples/mujoco-{2d,tilt}.toml with the candidate's every hand option."""
+    from postgrasp.plants.mujoco import HandParams
+
+    v1 = load_config(ROOT / "examples" / "mujoco-hand-v1.toml").plant.options
+    opts = HandParams.from_options({**v1, **CANDIDATES[name]}).as_options()
+    block = "[plant.options]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in opts.items())
+    out = []
+    for task in ("2d", "tilt"):
+        head, sep, _ = (ROOT / "examples" / f"mujoco-{task}.toml").read_text().partition("\n[plant.options]\n")
+        assert sep, "examples/mujoco-{task}.toml has no [plant.options] table"
+        stem = Path(prefix).name
+        head = head.replace(f'name = "mujoco-{task}"', f'name = "{stem}-{task}"')
+        head = head.replace(f"examples/mujoco-{task}.toml", f"{prefix}-{task}.toml")
+        head = head.replace(f"examples/mujoco-{task}-calibrated.toml",
+                            f"{prefix}-candidate{'' if task == '2d' else '-tilt'}.toml")
+        text = (f"# Candidate {name} of examples/mujoco_design_study.py (docs/mujoco.md, the design study), written by\n"
+                f"#   python examples/mujoco_design_study.py --only {name} --write-configs {prefix}\n" + head + "\n" + block)
+        path = ROOT / f"{prefix}-{task}.toml"
+        path.write_text(text)
+        out.append(path)
+    return out
+
+
 def paper_score(doc: dict, key: str, targets: list) -> tuple[int, int]:
     keys = {tuple(t) for t in targets}
     recs = [r for r in doc[key]["records"] if tuple(r["target"]) in keys]
@@ -260,14 +297,25 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "mujoco"))
     ap.add_argument("--holds", action="store_true",
                     help="only: drift and 3x payload at each paper target, with the committed calibrated tables")
+    ap.add_argument("--holds-configs", nargs=2, metavar=("TILT", "TWO_D"),
+                    default=["examples/mujoco-tilt-calibrated.toml", "examples/mujoco-2d-calibrated.toml"],
+                    help="the calibrated tilt and 2-D configs for --holds (default: the v2 ones)")
+    ap.add_argument("--holds-name", default="target-holds", help="--holds writes OUT/<name>.json")
+    ap.add_argument("--write-configs", metavar="PREFIX",
+                    help="only: write the first --only candidate as PREFIX-2d.toml and PREFIX-tilt.toml (every hand "
+                         "option explicit, the paper planner with Table 1; calibrate them with postgrasp calibrate)")
     args = ap.parse_args(argv)
     from postgrasp.reach import reach_png
 
     outdir = Path(args.out)
     names = args.only or list(CANDIDATES)
+    if args.write_configs:
+        for path in write_configs(names[0], args.write_configs):
+            print(f"wrote {path}")
+        return 0
     if args.holds:
-        rows = target_holds(ROOT / "examples" / "mujoco-tilt-calibrated.toml", TILT_TARGETS)
-        rows += target_holds(ROOT / "examples" / "mujoco-2d-calibrated.toml", TARGETS_2D)
+        rows = target_holds(ROOT / args.holds_configs[0], TILT_TARGETS)
+        rows += target_holds(ROOT / args.holds_configs[1], TARGETS_2D)
         print("| target | converged (steps) | pose (tilt, rotation, twist) | references | drift in 2 s | holds 3x mass |")
         print("|---|---|---|---|---|---|")
         for r in rows:
@@ -276,7 +324,7 @@ def main(argv=None) -> int:
                 continue
             print(f"| {r['target']} | {'yes' if r['success'] else 'no'} ({r['steps']}) | {r['pose']} | "
                   f"{[round(m) for m in r['motors']]} | {r['drift_2s']:.4f}° | {'yes' if r['holds_3x'] else 'no'} |")
-        (outdir / "target-holds.json").write_text(json.dumps(rows, indent=1) + "\n")
+        (outdir / f"{args.holds_name}.json").write_text(json.dumps(rows, indent=1) + "\n")
         return 0
     study_path = outdir / "design-study.json"
     study = json.loads(study_path.read_text()) if study_path.exists() else {}

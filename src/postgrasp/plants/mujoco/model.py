@@ -123,6 +123,9 @@ class HandParams:
     settle_tol: float = 0.002
     settle_min: float = 0.04
     settle_max: float = 1.0
+    # --- how many consecutive windows must each change by less than settle_tol (1: the first quiet window
+    #     ends the settle; more: a slow oscillation turning inside one window is not taken for rest)
+    settle_windows: int = 1
     # --- whether links of different fingers collide with each other (the first hand's did; they never
     #     touched in its workspace, but the opposed-middle hand's ring and middle would)
     finger_collisions: bool = False
@@ -191,6 +194,8 @@ class HandParams:
             bad("solver_iterations", "must be >= 1")
         if not self.flex_range[0] < self.flex_range[1]:
             bad("flex_range", "must be (lower, upper) with lower < upper")
+        if self.settle_windows < 1:
+            bad("settle_windows", "must be >= 1")
         if self.settle_min > self.settle_max:
             bad("settle_min", "must be <= settle_max")
 

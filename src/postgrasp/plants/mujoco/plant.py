@@ -269,12 +269,14 @@ class MujocoPlant:
         win = max(1, int(round(p.settle_window / p.timestep)))
         tmin, tmax = p.settle_min, p.settle_max
         t = 0.0
+        quiet = 0
         prev = self._angles_raw()
         while True:
             self._step(win)
             t += win * p.timestep
             cur = self._angles_raw()
-            if t >= tmin - 1e-12 and np.max(np.abs(cur - prev)) < p.settle_tol:
+            quiet = quiet + 1 if np.max(np.abs(cur - prev)) < p.settle_tol else 0
+            if t >= tmin - 1e-12 and quiet >= p.settle_windows:
                 return t, False
             if t >= tmax - 1e-12:
                 return t, True
@@ -340,13 +342,15 @@ class MujocoPlant:
         p = self.params
         win = max(1, int(round(p.settle_window / p.timestep)))
         t = 0.0
+        quiet = 0
         prev = self._quat()
         while True:
             self._step(win)
             t += win * p.timestep
             cur = self._quat()
             change = 2 * math.degrees(math.acos(min(1.0, abs(float(np.dot(cur, prev))))))
-            if t >= p.settle_min and change < p.settle_tol:
+            quiet = quiet + 1 if change < p.settle_tol else 0
+            if t >= p.settle_min and quiet >= p.settle_windows:
                 return t, False
             if t >= 2 * p.settle_max:
                 return t, True
