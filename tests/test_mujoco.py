@@ -293,3 +293,31 @@ def test_committed_calibrated_table_matches_a_fresh_calibration(calibrated):
     _, res = calibrated  # 6 starts here, 20 for the committed one: same signs where the effect is clear
     clear = np.abs(committed) > 0.3
     assert np.all(np.sign(res.mu[clear]) == np.sign(committed[clear]))
+
+
+def test_settle_windows_needs_consecutive_quiet_windows():
+    with pytest.raises(pg.ConfigError, match=r"plant\.options\.settle_windows"):
+        MujocoPlant.from_config(mujoco_config(settle_windows=0))
+    assert HandParams().settle_windows == 1  # the default hand's settle test is unchanged
+    times = {}
+    for n in (1, 3):
+        p = make_plant(mujoco_config("2d", settle_windows=n), seed=0)
+        p.reset()
+        times[n] = [p.apply(a).info["settle_time"] for a in (1, 1, 5, 3)]
+    win = HandParams().settle_window
+    assert all(t >= 3 * win - 1e-9 for t in times[3])
+    assert all(t3 >= t1 - 1e-9 for t1, t3 in zip(times[1], times[3]))
+
+
+def test_v3_candidate_reaches_the_targets_v2_misses():
+    """examples/mujoco-v3-candidate.toml (docs/mujoco.md, the reach study) converges on [20, 0] and [-15, -10]."""
+    from postgrasp.io.config import load_config
+
+    cfg = load_config("examples/mujoco-v3-candidate.toml")
+    assert cfg.plant.options["settle_windows"] == 3
+    planner = pg.Planner(cfg)
+    plant = make_plant(cfg, seed=0)
+    for target, seed in (([-15.0, -10.0], 1), ([20.0, 0.0], 2)):
+        ep = pg.run_episode(planner, plant, target, seed=seed)
+        assert ep.success, (target, ep.errors)
+        assert np.all(ep.motors >= 0) and np.all(ep.motors <= 90)
