@@ -248,6 +248,24 @@ def target_holds(path: Path, targets: list, seed: int = 1) -> list[dict]:
     return out
 
 
+def summary_row(name: str, rec: dict) -> str:
+    """candidate | thumb stroke tilt (+ / -) | worst drift at a stroke end | strokes lost | payload | paper 2-D | tilt"""
+    st = rec["strokes"]
+
+    def end(key):
+        r = st[key]
+        tilt = f"{r['path'][-1][0]:+.1f}" if r["path"] else "—"
+        return tilt + (f" (lost at step {len(r['path']) + 1})" if r["lost"] else "")
+
+    kept = {k: r["drift_2s"] for k, r in st.items() if not r["lost"]}
+    worst = max(kept, key=kept.get)
+    lost = [k.split(" (")[0] for k, r in st.items() if r["lost"]]
+    score = lambda key: f"{rec[key][0]}/{rec[key][1]}" if key in rec else "—"  # noqa: E731
+    return (f"| {name} | {end('thumb +')} / {end('thumb −')} | {kept[worst]:.4f}° ({worst.split(' (')[0]}) | "
+            f"{', '.join(lost) if lost else 'none'} | {rec['grasp']['payload_held']:g}× | {score('paper_2d')} | "
+            f"{score('paper_tilt')} |")
+
+
 def _toml(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -301,6 +319,8 @@ def main(argv=None) -> int:
                     default=["examples/mujoco-tilt-calibrated.toml", "examples/mujoco-2d-calibrated.toml"],
                     help="the calibrated tilt and 2-D configs for --holds (default: the v2 ones)")
     ap.add_argument("--holds-name", default="target-holds", help="--holds writes OUT/<name>.json")
+    ap.add_argument("--summary", action="store_true",
+                    help="only: print the study table's rows for the --only candidates from OUT/design-study.json")
     ap.add_argument("--write-configs", metavar="PREFIX",
                     help="only: write the first --only candidate as PREFIX-2d.toml and PREFIX-tilt.toml (every hand "
                          "option explicit, the paper planner with Table 1; calibrate them with postgrasp calibrate)")
@@ -309,6 +329,11 @@ def main(argv=None) -> int:
 
     outdir = Path(args.out)
     names = args.only or list(CANDIDATES)
+    if args.summary:
+        study = json.loads((outdir / "design-study.json").read_text())
+        for name in names:
+            print(summary_row(name, study[name]))
+        return 0
     if args.write_configs:
         for path in write_configs(names[0], args.write_configs):
             print(f"wrote {path}")
