@@ -2,6 +2,8 @@
 the grasp margin info["margin"] and the per-finger normal forces (thumb, index, middle, ring, pinky).
 
     python examples/mujoco_probe.py CONFIG ACTIONS      # ACTIONS: e.g. 8x13 or 8,8,2,10x5 (action indices)
+    python examples/mujoco_probe.py CONFIG ACTIONS --hold 2   # then hold the references: the pose change
+                                                              # (true tilt, rotation, twist) every 0.25 s
 
 Used by the heavy-object study of docs/mujoco.md (step 0 is the grasp itself)."""
 import sys
@@ -19,8 +21,14 @@ def parse(text: str) -> list[int]:
 
 
 def main() -> None:
-    cfg = load_config(sys.argv[1])
-    seq = parse(sys.argv[2]) if len(sys.argv) > 2 else []
+    args = sys.argv[1:]
+    hold = 0.0
+    if "--hold" in args:
+        i = args.index("--hold")
+        hold = float(args[i + 1])
+        del args[i : i + 2]
+    cfg = load_config(args[0])
+    seq = parse(args[1]) if len(args) > 1 else []
     plant = make_plant(cfg, 0)
     obs = plant.reset(0)
 
@@ -37,6 +45,13 @@ def main() -> None:
             print(f"{k:3d} a{a}: {e}")
             return
         show(k, f"a{a}", obs)
+    if hold > 0:
+        a0 = plant.angles()
+        for j in range(int(round(hold / 0.25))):
+            plant.hold(0.25)
+            d = (plant.angles() - a0) * 1000
+            print(f"hold {0.25 * (j + 1):.2f} s: pose change (tilt, rotation, twist) "
+                  + " ".join(f"{float(x):+.2f}" for x in d) + " millidegrees")
 
 
 if __name__ == "__main__":
