@@ -16,6 +16,14 @@ examples/mujoco-hand-v1.toml).  For each candidate the script measures
     python examples/mujoco_design_study.py                      # every candidate, 1 trial
     python examples/mujoco_design_study.py --only v2 --trials 5 # one candidate
     python examples/mujoco_design_study.py --strokes-only       # only step 1 (fast)
+    python examples/mujoco_design_study.py --summary --only A B # the docs table's rows from design-study.json
+    python examples/mujoco_design_study.py --only soft-mid10-settle3 --write-configs examples/mujoco-v3
+                                                                # a candidate as full configs (to calibrate)
+    python examples/mujoco_design_study.py --holds [--holds-configs TILT 2D --holds-name NAME]
+                                                                # drift and 3x payload at each paper target
+
+The reach study (docs/mujoco.md, "The reach study (v2 -> v3 candidate)") adds candidates on top of v2
+(``V2`` below); its result is soft-mid10-settle3, examples/mujoco-v3-candidate.toml.
 
 Outputs: docs/mujoco/design-<candidate>-{2d,tilt}.png and .json, and
 docs/mujoco/design-study.json (every number of the study).
