@@ -146,6 +146,12 @@ CANDIDATES["soft-mid10-window"] = {**CANDIDATES["soft-mid10"], "settle_window": 
 # the v2 settle test (40 ms windows, 0.002 deg) but three quiet windows in a row (new field settle_windows)
 CANDIDATES["soft-mid10-settle3"] = {**CANDIDATES["soft-mid10"], "settle_windows": 3}
 CANDIDATES["v2-settle3"] = {**V2, "settle_windows": 3}
+# neighbours of the v3 candidate (is it a knife edge?): the middle at 8 and 12 mm, paddle tendons 500 N/m
+CANDIDATES["soft-mid8-settle3"] = {**CANDIDATES["soft-mid10-settle3"], "base_x": [0.0, -0.033, 0.008, 0.021, 0.038]}
+CANDIDATES["soft-mid12-settle3"] = {**CANDIDATES["soft-mid10-settle3"], "base_x": [0.0, -0.033, 0.012, 0.021, 0.038]}
+CANDIDATES["soft500-mid10-settle3"] = {**CANDIDATES["soft-mid10-settle3"],
+                                       "tendon_stiffness": [1200.0, 500.0, 1200.0, 500.0, 500.0],
+                                       "tendon_offset": [-0.0078, -0.0079, -0.0078, -0.0079, -0.0079]}
 
 STROKES = {"thumb +": 1, "thumb −": 4, "index +": 2, "index −": 5, "middle +": 3, "middle −": 6,
            "a7 (thumb +, index −)": 7, "a8 (thumb −, index +)": 8, "a9 (index +, middle −)": 9,
