@@ -16,6 +16,14 @@ examples/mujoco-hand-v1.toml).  For each candidate the script measures
     python examples/mujoco_design_study.py                      # every candidate, 1 trial
     python examples/mujoco_design_study.py --only v2 --trials 5 # one candidate
     python examples/mujoco_design_study.py --strokes-only       # only step 1 (fast)
+    python examples/mujoco_design_study.py --summary --only A B # the docs table's rows from design-study.json
+    python examples/mujoco_design_study.py --only soft-mid10-settle3 --write-configs examples/mujoco-v3
+                                                                # a candidate as full configs (to calibrate)
+    python examples/mujoco_design_study.py --holds [--holds-configs TILT 2D --holds-name NAME]
+                                                                # drift and 3x payload at each paper target
+
+The reach study (docs/mujoco.md, "The reach study (v2 -> v3 candidate)") adds candidates on top of v2
+(``V2`` below); its result is soft-mid10-settle3, examples/mujoco-v3-candidate.toml.
 
 Outputs: docs/mujoco/design-<candidate>-{2d,tilt}.png and .json, and
 docs/mujoco/design-study.json (every number of the study).
@@ -91,6 +99,59 @@ CANDIDATES["stiff-abd-pair"] = {**CANDIDATES["opposed-middle"], "abduction_stiff
 CANDIDATES["pair-spool"] = {**CANDIDATES["stiff-abd-pair"], "spool_radius": [0.0075, 0.005, 0.0075, 0.005, 0.005]}
 CANDIDATES["thumb-spool"] = {**CANDIDATES["stiff-abd-pair"], "spool_radius": [0.0075, 0.005, 0.005, 0.005, 0.005]}
 CANDIDATES["drop30"] = {**CANDIDATES["opposed-middle"], "drop_distance": 0.03}
+
+# --- the reach study (issue #13 item 1: [20, 0], [-15, -10] and the creep at the stroke ends), on v2
+V2 = CANDIDATES["stiff-abd-pair"]
+# the middle finger off the rotation axis (+x / -x): flexing it then also turns the object
+CANDIDATES["middle-plus6"] = {**V2, "base_x": [0.0, -0.033, 0.006, 0.021, 0.038]}
+CANDIDATES["middle-minus6"] = {**V2, "base_x": [0.0, -0.033, -0.006, 0.021, 0.038]}
+# moderate thumb spools
+CANDIDATES["thumb-spool-6"] = {**V2, "spool_radius": [0.006, 0.005, 0.005, 0.005, 0.005]}
+CANDIDATES["thumb-spool-6.5"] = {**V2, "spool_radius": [0.0065, 0.005, 0.005, 0.005, 0.005]}
+# more noslip iterations / a tighter tolerance against the creep at the stroke ends
+CANDIDATES["v2-noslip150"] = {**V2, "noslip_iterations": 150}
+CANDIDATES["v2-noslip-tol"] = {**V2, "noslip_iterations": 150, "noslip_tolerance": 1e-10}
+CANDIDATES["v2-solver100"] = {**V2, "solver_iterations": 100, "noslip_iterations": 150}
+# the paddle tips slide over the +y face's upper edge at about -8 deg (negative tilt lowers that edge):
+# a taller object (the top 10 mm higher, or 5 mm each way), shorter paddles (tips lower on the face)
+CANDIDATES["tall-object"] = {**V2, "object_size": [0.08, 0.05, 0.05], "object_pos": [0.0, 0.0, 0.075]}
+CANDIDATES["tall-object-c"] = {**V2, "object_size": [0.08, 0.05, 0.05]}
+CANDIDATES["short-paddles"] = {**V2, "link_lengths": [THUMB_LINKS, [0.03, 0.022, 0.013], THUMB_LINKS, [0.03, 0.022, 0.013], [0.03, 0.022, 0.013]]}
+# softer, longer-reaching support springs (ring, pinky: half the stiffness, the same force at the grasp)
+CANDIDATES["soft-long-support"] = {**V2, "tendon_stiffness": [1200.0, 1000.0, 1200.0, 500.0, 500.0],
+                                   "tendon_offset": [-0.0078, -0.005, -0.0078, -0.0076, -0.0076]}
+# the pinky (x = 38 mm, 2 mm inside the box's +x end) is the first contact lost at negative tilt:
+# a wider object, or ring and pinky moved inwards
+CANDIDATES["wide-object"] = {**V2, "object_size": [0.09, 0.05, 0.04]}
+CANDIDATES["wide-object-100"] = {**V2, "object_size": [0.10, 0.05, 0.04]}
+CANDIDATES["inner-support"] = {**V2, "base_x": [0.0, -0.033, 0.0, 0.016, 0.030]}
+# what really loses the paddles at negative tilt: they press with only 2-3 deg of MCP travel left before
+# their free equilibrium (tendon against spring), and the object backs off 4 mm in -y when the thumb
+# relaxes.  Softer paddle tendons with a longer pre-stretch (the same force at the grasp, 2.5x the travel)
+PADDLE_SOFT = {"tendon_stiffness": [1200.0, 1000.0, 1200.0, 400.0, 400.0],
+               "tendon_offset": [-0.0078, -0.005, -0.0078, -0.0088, -0.0088]}
+CANDIDATES["soft-support"] = {**V2, **PADDLE_SOFT}
+CANDIDATES["soft-paddles"] = {**V2, "tendon_stiffness": [1200.0, 400.0, 1200.0, 400.0, 400.0],
+                              "tendon_offset": [-0.0078, -0.0088, -0.0078, -0.0088, -0.0088]}
+CANDIDATES["soft-paddles-mcp"] = {**CANDIDATES["soft-paddles"],
+                                  "flex_stiffness": [[0.02, 0.3, 0.3], [0.02, 0.3, 0.3], [0.02, 0.3, 0.3], [0.02, 0.3, 0.3], [0.02, 0.3, 0.3]]}
+# soft paddles with the middle off the axis at +x: flexing it tilts the object negative *and* turns it negative
+CANDIDATES["soft-mid6"] = {**CANDIDATES["soft-paddles"], "base_x": [0.0, -0.033, 0.006, 0.021, 0.038]}
+CANDIDATES["soft-mid10"] = {**CANDIDATES["soft-paddles"], "base_x": [0.0, -0.033, 0.010, 0.021, 0.038]}
+# the drift left at soft-mid10's stroke ends is a slow oscillation (period ~0.25 s) that the settle test
+# (pose change between two window ends) misses at a turning point: more joint damping, or longer windows
+CANDIDATES["soft-mid10-damp"] = {**CANDIDATES["soft-mid10"], "flex_damping": 0.012}
+CANDIDATES["soft-mid10-damp2"] = {**CANDIDATES["soft-mid10"], "flex_damping": 0.012, "abduction_damping": 0.012}
+CANDIDATES["soft-mid10-window"] = {**CANDIDATES["soft-mid10"], "settle_window": 0.08, "settle_tol": 0.004}
+# the v2 settle test (40 ms windows, 0.002 deg) but three quiet windows in a row (new field settle_windows)
+CANDIDATES["soft-mid10-settle3"] = {**CANDIDATES["soft-mid10"], "settle_windows": 3}
+CANDIDATES["v2-settle3"] = {**V2, "settle_windows": 3}
+# neighbours of the v3 candidate (is it a knife edge?): the middle at 8 and 12 mm, paddle tendons 500 N/m
+CANDIDATES["soft-mid8-settle3"] = {**CANDIDATES["soft-mid10-settle3"], "base_x": [0.0, -0.033, 0.008, 0.021, 0.038]}
+CANDIDATES["soft-mid12-settle3"] = {**CANDIDATES["soft-mid10-settle3"], "base_x": [0.0, -0.033, 0.012, 0.021, 0.038]}
+CANDIDATES["soft500-mid10-settle3"] = {**CANDIDATES["soft-mid10-settle3"],
+                                       "tendon_stiffness": [1200.0, 500.0, 1200.0, 500.0, 500.0],
+                                       "tendon_offset": [-0.0078, -0.0079, -0.0078, -0.0079, -0.0079]}
 
 STROKES = {"thumb +": 1, "thumb −": 4, "index +": 2, "index −": 5, "middle +": 3, "middle −": 6,
            "a7 (thumb +, index −)": 7, "a8 (thumb −, index +)": 8, "a9 (index +, middle −)": 9,
@@ -201,6 +262,58 @@ def target_holds(path: Path, targets: list, seed: int = 1) -> list[dict]:
     return out
 
 
+def summary_row(name: str, rec: dict) -> str:
+    """candidate | thumb stroke tilt (+ / -) | worst drift at a stroke end | strokes lost | payload | paper 2-D | tilt"""
+    st = rec["strokes"]
+
+    def end(key):
+        r = st[key]
+        tilt = f"{r['path'][-1][0]:+.1f}" if r["path"] else "—"
+        return tilt + (f" (lost at step {len(r['path']) + 1})" if r["lost"] else "")
+
+    kept = {k: r["drift_2s"] for k, r in st.items() if not r["lost"]}
+    worst = max(kept, key=kept.get)
+    lost = [k.split(" (")[0] for k, r in st.items() if r["lost"]]
+    score = lambda key: f"{rec[key][0]}/{rec[key][1]}" if key in rec else "—"  # noqa: E731
+    return (f"| {name} | {end('thumb +')} / {end('thumb −')} | {kept[worst]:.4f}° ({worst.split(' (')[0]}) | "
+            f"{', '.join(lost) if lost else 'none'} | {rec['grasp']['payload_held']:g}× | {score('paper_2d')} | "
+            f"{score('paper_tilt')} |")
+
+
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(v)
+
+
+def write_configs(name: str, prefix: str) -> list[Path]:
+    """A candidate as full configs: examples/mujoco-{2d,tilt}.toml with the candidate's every hand option."""
+    from postgrasp.plants.mujoco import HandParams
+
+    v1 = load_config(ROOT / "examples" / "mujoco-hand-v1.toml").plant.options
+    opts = HandParams.from_options({**v1, **CANDIDATES[name]}).as_options()
+    block = "[plant.options]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in opts.items())
+    out = []
+    for task in ("2d", "tilt"):
+        head, sep, _ = (ROOT / "examples" / f"mujoco-{task}.toml").read_text().partition("\n[plant.options]\n")
+        assert sep, "examples/mujoco-{task}.toml has no [plant.options] table"
+        stem = Path(prefix).name
+        head = head.replace(f'name = "mujoco-{task}"', f'name = "{stem}-{task}"')
+        head = head.replace(f"examples/mujoco-{task}.toml", f"{prefix}-{task}.toml")
+        head = head.replace(f"examples/mujoco-{task}-calibrated.toml",
+                            f"{prefix}-candidate{'' if task == '2d' else '-tilt'}.toml")
+        text = (f"# Candidate {name} of examples/mujoco_design_study.py (docs/mujoco.md, the design study), written by\n"
+                f"#   python examples/mujoco_design_study.py --only {name} --write-configs {prefix}\n" + head + "\n" + block)
+        path = ROOT / f"{prefix}-{task}.toml"
+        path.write_text(text)
+        out.append(path)
+    return out
+
+
 def paper_score(doc: dict, key: str, targets: list) -> tuple[int, int]:
     keys = {tuple(t) for t in targets}
     recs = [r for r in doc[key]["records"] if tuple(r["target"]) in keys]
@@ -216,14 +329,32 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "mujoco"))
     ap.add_argument("--holds", action="store_true",
                     help="only: drift and 3x payload at each paper target, with the committed calibrated tables")
+    ap.add_argument("--holds-configs", nargs=2, metavar=("TILT", "TWO_D"),
+                    default=["examples/mujoco-tilt-calibrated.toml", "examples/mujoco-2d-calibrated.toml"],
+                    help="the calibrated tilt and 2-D configs for --holds (default: the v2 ones)")
+    ap.add_argument("--holds-name", default="target-holds", help="--holds writes OUT/<name>.json")
+    ap.add_argument("--summary", action="store_true",
+                    help="only: print the study table's rows for the --only candidates from OUT/design-study.json")
+    ap.add_argument("--write-configs", metavar="PREFIX",
+                    help="only: write the first --only candidate as PREFIX-2d.toml and PREFIX-tilt.toml (every hand "
+                         "option explicit, the paper planner with Table 1; calibrate them with postgrasp calibrate)")
     args = ap.parse_args(argv)
     from postgrasp.reach import reach_png
 
     outdir = Path(args.out)
     names = args.only or list(CANDIDATES)
+    if args.summary:
+        study = json.loads((outdir / "design-study.json").read_text())
+        for name in names:
+            print(summary_row(name, study[name]))
+        return 0
+    if args.write_configs:
+        for path in write_configs(names[0], args.write_configs):
+            print(f"wrote {path}")
+        return 0
     if args.holds:
-        rows = target_holds(ROOT / "examples" / "mujoco-tilt-calibrated.toml", TILT_TARGETS)
-        rows += target_holds(ROOT / "examples" / "mujoco-2d-calibrated.toml", TARGETS_2D)
+        rows = target_holds(ROOT / args.holds_configs[0], TILT_TARGETS)
+        rows += target_holds(ROOT / args.holds_configs[1], TARGETS_2D)
         print("| target | converged (steps) | pose (tilt, rotation, twist) | references | drift in 2 s | holds 3x mass |")
         print("|---|---|---|---|---|---|")
         for r in rows:
@@ -232,7 +363,7 @@ def main(argv=None) -> int:
                 continue
             print(f"| {r['target']} | {'yes' if r['success'] else 'no'} ({r['steps']}) | {r['pose']} | "
                   f"{[round(m) for m in r['motors']]} | {r['drift_2s']:.4f}° | {'yes' if r['holds_3x'] else 'no'} |")
-        (outdir / "target-holds.json").write_text(json.dumps(rows, indent=1) + "\n")
+        (outdir / f"{args.holds_name}.json").write_text(json.dumps(rows, indent=1) + "\n")
         return 0
     study_path = outdir / "design-study.json"
     study = json.loads(study_path.read_text()) if study_path.exists() else {}
