@@ -2,11 +2,11 @@
 
 What it does, every step a real command in its own process:
 
-1. ``postgrasp twin --plant mujoco`` (the default MuJoCo hand v2, planner ``examples/mujoco-2d.toml``,
+1. ``postgrasp twin --plant mujoco`` (the default MuJoCo hand v2, planner ``examples/mujoco-v2-2d.toml``,
    noise 0.1°) as a subprocess, the example hand config pointed at its pty;
 2. ``postgrasp hand calibrate --starts N --seed S`` through the emulated servos and the UDP stream
    (``--probe-start walk``, the default; ``--probe-start restore`` to measure the old path);
-3. ``postgrasp calibrate --config examples/mujoco-2d.toml --starts N --seed S``: the offline table
+3. ``postgrasp calibrate --config examples/mujoco-v2-2d.toml --starts N --seed S``: the offline table
    (the simulator's snapshots) with the same plan;
 4. the noise floor: the offline calibration against itself with another seed (seed S+1: other walks
    and other observation noise), so "within the noise" has a number;
@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from servo_emulator import TwinProcess, example_hand_dict, free_udp_port  # noqa: E402
 
-PLANNER = ROOT / "examples" / "mujoco-2d.toml"
+PLANNER = ROOT / "examples" / "mujoco-v2-2d.toml"
 #: docs/mujoco.md's in-reach 2-D targets ([−15, −10] slips, [20, 0] is out of reach).
 TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0))
 

@@ -23,7 +23,7 @@ examples/mujoco-hand-v1.toml).  For each candidate the script measures
                                                                 # drift and 3x payload at each paper target
 
 The reach study (docs/mujoco.md, "The reach study (v2 -> v3 candidate)") adds candidates on top of v2
-(``V2`` below); its result is soft-mid10-settle3, examples/mujoco-v3-candidate.toml.
+(``V2`` below); its result is soft-mid10-settle3, examples/mujoco-2d-calibrated.toml.
 
 Outputs: docs/mujoco/design-<candidate>-{2d,tilt}.png and .json, and
 docs/mujoco/design-study.json (every number of the study).
@@ -291,7 +291,7 @@ def _toml(v) -> str:
 
 
 def write_configs(name: str, prefix: str) -> list[Path]:
-    """A candidate as full configs: examples/mujoco-{2d,tilt}.toml with the candidate's every hand option."""
+    """A candidate as full configs: examples/mujoco-v2-{2d,tilt}.toml with the candidate's every hand option."""
     from postgrasp.plants.mujoco import HandParams
 
     v1 = load_config(ROOT / "examples" / "mujoco-hand-v1.toml").plant.options
@@ -330,7 +330,7 @@ def main(argv=None) -> int:
     ap.add_argument("--holds", action="store_true",
                     help="only: drift and 3x payload at each paper target, with the committed calibrated tables")
     ap.add_argument("--holds-configs", nargs=2, metavar=("TILT", "TWO_D"),
-                    default=["examples/mujoco-tilt-calibrated.toml", "examples/mujoco-2d-calibrated.toml"],
+                    default=["examples/mujoco-v2-tilt-calibrated.toml", "examples/mujoco-v2-2d-calibrated.toml"],
                     help="the calibrated tilt and 2-D configs for --holds (default: the v2 ones)")
     ap.add_argument("--holds-name", default="target-holds", help="--holds writes OUT/<name>.json")
     ap.add_argument("--summary", action="store_true",

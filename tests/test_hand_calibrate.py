@@ -212,7 +212,7 @@ def test_on_the_mujoco_hand_every_probe_walked_to_its_start_matches_the_offline_
     from postgrasp.plants import make_plant
 
     quiet = tmp_path / "quiet.toml"
-    quiet.write_text((ROOT / "examples" / "mujoco-2d.toml").read_text().replace("noise_sd = 0.1", "noise_sd = 0.0"))
+    quiet.write_text((ROOT / "examples" / "mujoco-v2-2d.toml").read_text().replace("noise_sd = 0.1", "noise_sd = 0.0"))
     cfg = load_config(quiet)
     data = example_hand_dict("/dev/null", free_udp_port())
     data["motors"]["backend"] = "plant"

@@ -14,7 +14,7 @@ V2 = sorted(p.name for p in (ROOT / "examples").glob("mujoco-*-v2-*.toml"))
 @pytest.mark.parametrize("name", V2)
 def test_v2_heavy_config_is_the_default_hand_with_another_mass(name):
     cfg = load_config(ROOT / "examples" / name)
-    base = load_config(ROOT / "examples" / ("mujoco-tilt-calibrated.toml" if "-tilt-" in name else "mujoco-2d-calibrated.toml"))
+    base = load_config(ROOT / "examples" / ("mujoco-v2-tilt-calibrated.toml" if "-tilt-" in name else "mujoco-v2-2d-calibrated.toml"))
     opts, ref = dict(cfg.plant.options), dict(base.plant.options)
     mass = {"100g": 0.1, "250g": 0.25}[name.split("-v2-")[1][:4]]
     assert opts.pop("object_mass") == pytest.approx(mass)

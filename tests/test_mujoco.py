@@ -3,6 +3,8 @@
 import subprocess
 import sys
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -59,7 +61,11 @@ def test_options_round_trip_and_the_mjcf_loads():
 
     cfg = mujoco_config("2d", **p.as_options())
     assert HandParams.from_options(loads_config(dump_config(cfg)).plant.options) == p
-    assert HandParams.from_options(load_config("examples/mujoco-2d.toml").plant.options) == HandParams()
+    assert HandParams.from_options(load_config("examples/mujoco-2d.toml").plant.options) == HandParams()  # v3
+    v2 = HandParams.from_options(load_config("examples/mujoco-v2-2d.toml").plant.options)
+    assert v2 == replace(HandParams(), base_x=(0.0, -0.033, 0.0, 0.021, 0.038), settle_windows=1,
+                         tendon_offset=(-0.0078, -0.005, -0.0078, -0.005, -0.005),
+                         tendon_stiffness=(1200.0, 1000.0, 1200.0, 1000.0, 1000.0))
     m = mujoco.MjModel.from_xml_string(build_mjcf(p))
     assert m.ntendon == 5 and m.nu == 5
     # eq. (1): tendon length is A_i . q_i
@@ -244,7 +250,7 @@ def test_cli_model_export(tmp_path, capsys):
 
 def test_cli_calibrate_mujoco_writes_a_config(tmp_path):
     out = tmp_path / "t.toml"
-    assert main(["calibrate", "--config", "examples/mujoco-tilt.toml", "--starts", "2", "--walk", "2",
+    assert main(["calibrate", "--config", "examples/mujoco-v2-tilt.toml", "--starts", "2", "--walk", "2",
                  "--out", str(out), "--quiet"]) == 0
     cfg = pg.io.config.load_config(out) if hasattr(pg, "io") else None
     from postgrasp.io.config import load_config
@@ -272,7 +278,7 @@ def test_cli_render_writes_a_png(tmp_path):
 
 def test_cli_reach(tmp_path, capsys):
     out = tmp_path / "r.json"
-    assert main(["reach", "--config", "examples/mujoco-tilt-calibrated.toml", "--target", "3", "--trials", "2",
+    assert main(["reach", "--config", "examples/mujoco-v2-tilt-calibrated.toml", "--target", "3", "--trials", "2",
                  "--out", str(out), "--quiet"]) == 0
     import json
 
@@ -287,7 +293,7 @@ def test_cli_reach(tmp_path, capsys):
 
 def test_cli_simulate_on_the_hand_with_a_plot(tmp_path):
     png = tmp_path / "ep.png"
-    assert main(["simulate", "--config", "examples/mujoco-2d-calibrated.toml", "--target", "4", "8",
+    assert main(["simulate", "--config", "examples/mujoco-v2-2d-calibrated.toml", "--target", "4", "8",
                  "--plot", str(png)]) == 0
     assert png.stat().st_size > 1000
 
@@ -295,7 +301,7 @@ def test_cli_simulate_on_the_hand_with_a_plot(tmp_path):
 def test_closed_loop_2d_converges_with_the_committed_calibrated_table():
     from postgrasp.io.config import load_config
 
-    cfg = load_config("examples/mujoco-2d-calibrated.toml")
+    cfg = load_config("examples/mujoco-v2-2d-calibrated.toml")
     assert cfg.plant.kind == "mujoco" and cfg.plant.noise_sd == 0.1
     planner = pg.Planner(cfg)
     plant = make_plant(cfg, seed=0)
@@ -308,7 +314,7 @@ def test_closed_loop_2d_converges_with_the_committed_calibrated_table():
 def test_committed_calibrated_table_matches_a_fresh_calibration(calibrated):
     from postgrasp.io.config import load_config
 
-    committed = load_config("examples/mujoco-2d-calibrated.toml").effects.mu
+    committed = load_config("examples/mujoco-v2-2d-calibrated.toml").effects.mu
     _, res = calibrated  # 6 starts here, 20 for the committed one: same signs where the effect is clear
     clear = np.abs(committed) > 0.3
     assert np.all(np.sign(res.mu[clear]) == np.sign(committed[clear]))
@@ -329,10 +335,10 @@ def test_settle_windows_needs_consecutive_quiet_windows():
 
 
 def test_v3_candidate_reaches_the_targets_v2_misses():
-    """examples/mujoco-v3-candidate.toml (docs/mujoco.md, the reach study) converges on [20, 0] and [-15, -10]."""
+    """examples/mujoco-2d-calibrated.toml (docs/mujoco.md, the reach study) converges on [20, 0] and [-15, -10]."""
     from postgrasp.io.config import load_config
 
-    cfg = load_config("examples/mujoco-v3-candidate.toml")
+    cfg = load_config("examples/mujoco-2d-calibrated.toml")
     assert cfg.plant.options["settle_windows"] == 3
     planner = pg.Planner(cfg)
     plant = make_plant(cfg, seed=0)

@@ -8,7 +8,7 @@ from extras import needs
 
 from postgrasp.cli import main
 
-CALIBRATED = "examples/mujoco-2d-calibrated.toml"
+CALIBRATED = "examples/mujoco-v2-2d-calibrated.toml"
 #: What the table-plant reproduce writes; the MuJoCo run writes the same (and, with --calibrate, more).
 TABLE_FILES = {"results.json", "table2.md", "table3.md", "horizon.md", "fig1.png", "fig2.png", "trials.jsonl"}
 
@@ -36,7 +36,7 @@ def _error(capsys, args, tmp_path):
                      marks=needs.mujoco),
         pytest.param(["--plant", "mujoco", "--config", CALIBRATED, "--starts", "5"], "--starts = 5: is for --calibrate",
                      marks=needs.mujoco),
-        pytest.param(["--plant", "mujoco", "--config", "examples/mujoco-tilt-calibrated.toml"], "has pose axes ['tilt']",
+        pytest.param(["--plant", "mujoco", "--config", "examples/mujoco-v2-tilt-calibrated.toml"], "has pose axes ['tilt']",
                      marks=needs.mujoco),
         pytest.param(["--plant", "mujoco", "--config", "no/such.toml"], "no/such.toml",
                      marks=needs.mujoco),
@@ -61,7 +61,7 @@ def test_tilt_config_is_the_shipped_single_axis_table():
     from postgrasp.experiments import tilt_config
     from postgrasp.io.config import load_config
 
-    two, tilt = load_config(CALIBRATED), load_config("examples/mujoco-tilt-calibrated.toml")
+    two, tilt = load_config(CALIBRATED), load_config("examples/mujoco-v2-tilt-calibrated.toml")
     derived = tilt_config(two)
     np.testing.assert_array_equal(derived.effects.mu, tilt.effects.mu)
     assert derived.effects.axes == ("tilt",) and derived.task.threshold == tilt.task.threshold == 1.0

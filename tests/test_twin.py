@@ -56,7 +56,7 @@ def test_sigterm_stops_it_too(tmp_path):
 @pytest.mark.parametrize("change, args, needle", [
     ({}, ["--camera"], "--camera = 'table': renders the MuJoCo hand: needs --plant mujoco"),
     ({"motors": {"backend": "plant"}, "pose_source": {"kind": "plant"}}, [], "the twin emulates Dynamixel servos"),
-    ({}, ["--config", str(ROOT / "examples" / "mujoco-tilt.toml")], "--config = 'mujoco-tilt': has pose axes"),
+    ({}, ["--config", str(ROOT / "examples" / "mujoco-v2-tilt.toml")], "--config = 'mujoco-tilt': has pose axes"),
     ({}, ["--seed", "-1"], "--seed = -1: must be >= 0"),
 ])
 def test_bad_input_is_one_line_exit_2(tmp_path, capsys, change, args, needle):
@@ -102,7 +102,7 @@ def test_the_camera_twin_streams_the_trackers_estimate_and_run_converges(tmp_pat
     pytest.importorskip("cv2")
     data = example_hand_dict("/dev/null", free_udp_port(), safety={"watchdog_ms": 2000.0},
                              runtime={"settle_timeout_ms": 5000.0})
-    data["planner"] = {"file": str(ROOT / "examples" / "mujoco-2d-calibrated.toml")}
+    data["planner"] = {"file": str(ROOT / "examples" / "mujoco-v2-2d-calibrated.toml")}
     with TwinProcess(tmp_path, data, "--camera") as twin:
         r = cli("hand", "check", "--config", twin.hand_path, "--listen", "2")
         assert r.returncode == 0 and "last [0.0, 0.0]°" in r.stdout, r.stdout + r.stderr  # pose zero: the grasp

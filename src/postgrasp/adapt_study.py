@@ -33,8 +33,8 @@ MUJOCO_V1_TABLE = (
     (0.45, -0.3), (1.28, -1.57), (-1.19, 0.78), (0.11, 0.47), (0.04, -0.93),
 )
 
-#: The default (v2) MuJoCo hand's calibrated 2-D table, rounded to 0.001° (examples/mujoco-2d-calibrated.toml,
-#: ``postgrasp calibrate --config examples/mujoco-2d.toml --starts 20``): the oracle of the MuJoCo cell, the
+#: The default (v2) MuJoCo hand's calibrated 2-D table, rounded to 0.001° (examples/mujoco-v2-2d-calibrated.toml,
+#: ``postgrasp calibrate --config examples/mujoco-v2-2d.toml --starts 20``): the oracle of the MuJoCo cell, the
 #: best constant table known for that hand (its effects depend on the state; there is no true table).
 MUJOCO_V2_TABLE = (
     (-0.001, -0.008), (0.56, -0.077), (-0.472, 0.322), (-0.483, 0.077), (-0.495, 0.064), (0.583, -0.559),

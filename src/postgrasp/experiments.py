@@ -89,7 +89,7 @@ def tilt_config(cfg: Config) -> Config:
 
     Everything else (actions, motors, weights, grasp, plant, step limit) is ``cfg``'s; the start,
     threshold and Q are the paper's single-axis task's.  This is how a table calibrated on a plant in
-    2-D serves Table 2 (the same probes' tilt column, as ``examples/mujoco-tilt-calibrated.toml``).
+    2-D serves Table 2 (the same probes' tilt column, as ``examples/mujoco-v2-tilt-calibrated.toml``).
     """
     if cfg.effects.axes != ("tilt", "rotation"):
         raise ConfigError("effects.axes", list(cfg.effects.axes), 'must be ["tilt", "rotation"] (the 2-D task)')

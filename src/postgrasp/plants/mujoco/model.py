@@ -59,7 +59,7 @@ class HandParams:
     # --- palm (fixed, palm up); full sizes x, y, z in m
     palm_size: tuple[float, ...] = (0.11, 0.18, 0.02)
     # --- finger bases on the palm's top face: x and y of each base (m)
-    base_x: tuple[float, ...] = _f5(0.0, -0.033, 0.0, 0.021, 0.038)
+    base_x: tuple[float, ...] = _f5(0.0, -0.033, 0.010, 0.021, 0.038)  # v3: middle at x = +10 mm (v2: 0)
     base_y: tuple[float, ...] = _f5(-0.078, 0.062, 0.078, 0.062, 0.062)
     # --- links: lengths (proximal, middle, distal) per finger (m), radius, mass of each link
     link_lengths: tuple[tuple[float, ...], ...] = (
@@ -95,8 +95,10 @@ class HandParams:
     # optional tendon moment arm at the abduction joint (m; sign = direction; 0 = not routed there):
     # pulling the tendon then also turns the finger about its base's y axis
     abduction_coupling: tuple[float, ...] = _f5(0.0, 0.0, 0.0, 0.0, 0.0)
-    tendon_offset: tuple[float, ...] = _f5(-0.0078, -0.005, -0.0078, -0.005, -0.005)
-    tendon_stiffness: tuple[float, ...] = _f5(1200.0, 1000.0, 1200.0, 1000.0, 1000.0)
+    # v3: softer index, ring and pinky tendons with more pre-stretch (the same force at the grasp, 2.5x the
+    # travel; v2: 1000 N/m, -5 mm)
+    tendon_offset: tuple[float, ...] = _f5(-0.0078, -0.0088, -0.0078, -0.0088, -0.0088)
+    tendon_stiffness: tuple[float, ...] = _f5(1200.0, 400.0, 1200.0, 400.0, 400.0)
     # --- object: "box" (full sizes x, y, z) or "cylinder" (diameter, -, height; axis z), mass (kg),
     #     initial centre (m)
     object_shape: str = "box"
@@ -125,7 +127,7 @@ class HandParams:
     settle_max: float = 1.0
     # --- how many consecutive windows must each change by less than settle_tol (1: the first quiet window
     #     ends the settle; more: a slow oscillation turning inside one window is not taken for rest)
-    settle_windows: int = 1
+    settle_windows: int = 3  # v3 (v1, v2: 1)
     # --- whether links of different fingers collide with each other (the first hand's did; they never
     #     touched in its workspace, but the opposed-middle hand's ring and middle would)
     finger_collisions: bool = False
