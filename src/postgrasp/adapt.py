@@ -66,7 +66,8 @@ from .errors import ConfigError
 from .validation import bounded, number
 
 __all__ = [
-    "EffectModel", "OnlineEffectTable", "JointGaussian", "OnlineSpec", "LEARNERS", "make_learner", "learner_seed",
+    "EffectModel", "OnlineEffectTable", "JointGaussian", "StructuredMixture", "OnlineSpec", "LEARNERS", "STRUCTURES",
+    "make_learner", "learner_seed",
 ]
 
 #: ``optimistic`` turns its optimism on once the mean has missed an observed change by more than this
@@ -78,6 +79,9 @@ _LEARNER_STREAM = 0x1EA5
 
 #: The values of ``[online] method``; "off" plans on the config's table.
 LEARNERS = ("off", "median", "bayes", "thompson", "optimistic")
+
+#: The hypotheses of the Gaussian learners' mixture (``[online] structures``; see the module docstring).
+STRUCTURES = ("joint", "transform", "linear")
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +105,11 @@ class OnlineSpec:
     optimism : float
         ``optimistic``: each action's predicted change is moved towards the target by this many
         of its posterior standard deviations, >= 0.
+    structures : tuple of str
+        The hypotheses of the Gaussian learners' mixture (:data:`STRUCTURES`); must include
+        ``"joint"``. ``("joint",)`` is the single joint Gaussian.
+    structure_sd : float
+        Per-action residual sd of the low-dimensional hypotheses (``transform``, ``linear``), > 0.
     window, min_samples : int
         The median learner's window and the samples it needs before replacing a row.
     prior_cov : ndarray, shape (A, A), optional
@@ -117,6 +126,8 @@ class OnlineSpec:
     surprise: float = 12.0
     explore: float = 0.3
     optimism: float = 0.6
+    structures: tuple = STRUCTURES
+    structure_sd: float = 0.15
     window: int = 9
     min_samples: int = 3
     prior_cov: Any = None
@@ -125,11 +136,11 @@ class OnlineSpec:
         if not isinstance(self.method, str) or self.method not in LEARNERS:
             raise ConfigError("online.method", self.method, f"must be one of {', '.join(LEARNERS)}")
         for f in fields(self):
-            if f.name in ("method", "prior_cov"):
+            if f.name in ("method", "prior_cov", "structures"):
                 continue
             integer = f.name in ("window", "min_samples")
             lo = 1 if integer else None
-            positive = f.name in ("noise_sd", "surprise")
+            positive = f.name in ("noise_sd", "surprise", "structure_sd")
             v = number(f"online.{f.name}", getattr(self, f.name), integer=integer, lo=lo, positive=positive,
                        nonneg=not positive)
             object.__setattr__(self, f.name, v)
@@ -137,10 +148,27 @@ class OnlineSpec:
             raise ConfigError("online.min_samples", self.min_samples, f"must be in 1..{self.window} (online.window)")
         if self.prior_cov is not None:
             object.__setattr__(self, "prior_cov", _spd("online.prior_cov", self.prior_cov))
+        object.__setattr__(self, "structures", _structures(self.structures))
 
     @property
     def enabled(self) -> bool:
         return self.method != "off"
+
+
+def _structures(value) -> tuple:
+    """A tuple of distinct :data:`STRUCTURES` names that includes "joint", or a ConfigError."""
+    name = "online.structures"
+    if isinstance(value, str) or not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise ConfigError(name, value, f"must be a list of names out of {', '.join(STRUCTURES)}")
+    out = tuple(value)
+    bad = [v for v in out if v not in STRUCTURES]
+    if bad:
+        raise ConfigError(name, list(out), f"unknown structure {bad[0]!r} (known: {', '.join(STRUCTURES)})")
+    if len(set(out)) != len(out):
+        raise ConfigError(name, list(out), "names a structure twice")
+    if "joint" not in out:
+        raise ConfigError(name, list(out), 'must include "joint" (the model until the table first misses)')
+    return out
 
 
 def _spd(name: str, value) -> np.ndarray:
@@ -288,10 +316,13 @@ class JointGaussian(EffectModel):
     optimistic : bool
         Plan on the mean made optimistic towards the target (needs ``thompson=False``).
     seed : int, SeedSequence, Generator or None
+    cov : array_like, shape (A, A), optional
+        The prior covariance, replacing both the structured P₀ and ``spec.prior_cov``
+        (:class:`StructuredMixture` builds its hypotheses with it).
     """
 
     def __init__(self, prior, sigma, spec: OnlineSpec | None = None, *, thompson: bool = True,
-                 optimistic: bool = False, seed=None):
+                 optimistic: bool = False, seed=None, cov=None):
         self.prior = np.array(prior, dtype=float)
         sigma = np.asarray(sigma, dtype=float)
         if self.prior.ndim != 2 or sigma.ndim != 2 or sigma.shape[0] != self.prior.shape[0]:
@@ -303,7 +334,9 @@ class JointGaussian(EffectModel):
         self.thompson = bool(thompson)
         self.optimistic = bool(optimistic)
         moves = np.any(sigma != 0, axis=1) | np.any(self.prior != 0, axis=1)
-        if spec.prior_cov is not None:
+        if cov is not None:  # a hypothesis of StructuredMixture: its own prior covariance
+            P0 = np.array(cov, dtype=float)
+        elif spec.prior_cov is not None:
             if spec.prior_cov.shape != (sigma.shape[0],) * 2:
                 raise ConfigError("online.prior_cov", list(spec.prior_cov.shape),
                                   f"must be ({sigma.shape[0]}, {sigma.shape[0]}), one row and column per action")
@@ -327,6 +360,7 @@ class JointGaussian(EffectModel):
         self.P = self.P0.copy()
         self.surprises = 0
         self.missed = 0
+        self.log_evidence = 0.0
 
     def observe(self, action: int, motors, change) -> None:
         a = int(action)
@@ -342,6 +376,8 @@ class JointGaussian(EffectModel):
             P = P + self.P0  # a very surprising step: trust the data again
             S = P[a, a] + self.noise_var
             self.surprises += 1
+        # log N(y; m_a, S I): the evidence StructuredMixture weighs its hypotheses by
+        self.log_evidence = -0.5 * (float(innov @ innov) / S + y.shape[0] * np.log(2.0 * np.pi * S))
         gain = P[:, a] / S
         self.m = self.m + np.outer(gain, innov)
         P = P - np.outer(gain, P[a])
@@ -396,6 +432,133 @@ class JointGaussian(EffectModel):
         return out.replace(online=replace(out.online, prior_cov=self.P.copy()))
 
 
+class StructuredMixture(EffectModel):
+    """A mixture of joint Gaussians, one per hypothesis of the table's structure (see the module docstring).
+
+    Each hypothesis is a :class:`JointGaussian` with its own prior mean and covariance, updated by
+    every step (with its own forgetting and surprise); its weight is its prior weight (equal)
+    times the evidence of the steps it has seen, ∏ N(y_k; m_{a_k}, S_k I). Until the estimate
+    first misses an observed change by more than 3 noise sds the learner is the ``joint``
+    hypothesis alone (a table that keeps predicting right is planned on as the joint model
+    does); from then on the estimate is the mixture's mean, its covariance the mixture's (the
+    weighted covariances plus the spread of the means), and ``optimistic`` leans each action by
+    ``optimism`` of that sd, ``thompson`` samples a hypothesis by weight, then a table from it.
+
+    Parameters
+    ----------
+    prior, sigma, spec, thompson, optimistic, seed
+        As :class:`JointGaussian`.
+    """
+
+    def __init__(self, prior, sigma, spec: OnlineSpec | None = None, *, thompson: bool = True,
+                 optimistic: bool = False, seed=None):
+        self.spec = spec = OnlineSpec() if spec is None else spec
+        joint = JointGaussian(prior, sigma, spec, thompson=thompson, optimistic=optimistic, seed=seed)
+        self.name, self.thompson, self.optimistic = joint.name, joint.thompson, joint.optimistic
+        self.prior = joint.prior
+        sigma = np.asarray(sigma, dtype=float)
+        mu0 = joint.prior
+        moves = np.diag((np.any(sigma != 0, axis=1) | np.any(mu0 != 0, axis=1)).astype(float))
+        eps2 = spec.structure_sd**2
+        self.parts: list[JointGaussian] = []
+        for name in spec.structures:
+            if name == "joint":
+                self.parts.append(joint)
+                continue
+            if name == "transform":  # μ = μ₀Tᵀ: a camera mounted otherwise, a scaled effect
+                mean, cov = mu0, spec.transform_sd**2 * (mu0 @ mu0.T) + eps2 * moves
+            else:  # "linear": μ = σJ around the prior's motor-linear part σJ₀
+                J0 = np.linalg.lstsq(sigma, mu0, rcond=None)[0]
+                mean, cov = sigma @ J0, spec.jacobian_sd**2 * (sigma @ sigma.T) + eps2 * moves
+            self.parts.append(JointGaussian(mean, sigma, spec, thompson=thompson, optimistic=optimistic, cov=cov))
+        self.joint = joint
+        self.noise_var = spec.noise_sd**2
+        self._seed = seed
+        self.reset(seed)
+
+    def reset(self, seed=None) -> None:
+        self.joint.reset(seed)
+        self.rng = self.joint.rng
+        for part in self.parts:
+            if part is not self.joint:
+                part.reset()
+                part.rng = self.rng  # one stream for the learner
+        self.log_weights = np.zeros(len(self.parts))  # equal prior weights
+        self.missed = 0
+
+    @property
+    def surprises(self) -> int:
+        return self.joint.surprises
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The hypotheses' posterior weights, in ``spec.structures`` order (the prior's until the first miss)."""
+        w = np.exp(self.log_weights - self.log_weights.max())
+        return w / w.sum()
+
+    @property
+    def mixed(self) -> bool:
+        """Is the estimate the mixture's (the table has missed), not the joint hypothesis's alone?"""
+        return self.missed > 0
+
+    def observe(self, action: int, motors, change) -> None:
+        a = int(action)
+        y = np.asarray(change, dtype=float).reshape(self.prior.shape[1])
+        innov = y - self.mean()[a]
+        if float(innov @ innov) > _MISSED**2 * y.shape[0] * self.noise_var:
+            self.missed += 1
+        for k, part in enumerate(self.parts):
+            part.observe(a, motors, y)
+            self.log_weights[k] += part.log_evidence
+
+    def mean(self) -> np.ndarray:
+        if not self.mixed:
+            return self.joint.mean()
+        return np.einsum("k,kad->ad", self.weights, np.array([p.m for p in self.parts]))
+
+    @property
+    def P(self) -> np.ndarray:
+        """The (A, A) covariance shared by the axes: Σ w_k (P_k + (m_k − m)(m_k − m)ᵀ / D)."""
+        if not self.mixed:
+            return self.joint.P.copy()
+        m, D = self.mean(), self.prior.shape[1]
+        out = np.zeros_like(self.joint.P)
+        for w, p in zip(self.weights, self.parts):
+            d = p.m - m
+            out += w * (p.P + d @ d.T / D)
+        return 0.5 * (out + out.T)
+
+    def sd(self) -> np.ndarray:
+        s = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        return np.repeat(s[:, None], self.prior.shape[1], axis=1)
+
+    def table(self, error=None) -> np.ndarray:
+        if not self.mixed:
+            return self.joint.table(error)
+        if self.optimistic:
+            out = self.mean()
+            if error is None or self.spec.optimism == 0.0:
+                return out
+            e = np.asarray(error, dtype=float).reshape(out.shape[1])
+            n = float(np.sqrt(e @ e))
+            if n == 0.0:
+                return out
+            return out + self.spec.optimism * np.outer(self.sd()[:, 0], e / n)
+        if not self.thompson or self.spec.explore == 0.0:
+            return self.mean()
+        k = int(self.rng.choice(len(self.parts), p=self.weights))
+        return self.parts[k].table(error)
+
+    def state(self) -> dict:
+        return {**super().state(), "cov": self.P, "surprises": self.surprises,
+                "weights": dict(zip(self.spec.structures, self.weights.tolist()))}
+
+    def learned_config(self, cfg):
+        """As :meth:`JointGaussian.learned_config`: the mixture's mean and covariance (a warm start is one Gaussian)."""
+        out = super().learned_config(cfg)
+        return out.replace(online=replace(out.online, prior_cov=self.P))
+
+
 def make_learner(cfg, method: str | None = None, seed=None) -> EffectModel | None:
     """The learner of a config (``cfg.online``), or of ``method`` when given; None for ``"off"``.
 
@@ -411,8 +574,10 @@ def make_learner(cfg, method: str | None = None, seed=None) -> EffectModel | Non
         raise ConfigError("online.method", name, "online learning needs a constant effect table (no effects.jacobian)")
     if name == "median":
         return OnlineEffectTable(cfg.effects.mu, window=spec.window, min_samples=spec.min_samples)
-    return JointGaussian(cfg.effects.mu, cfg.actions.sigma, spec, thompson=name == "thompson",
-                         optimistic=name == "optimistic", seed=seed)
+    # A warm start (prior_cov, the posterior of an earlier run) is one Gaussian; else the hypotheses' mixture.
+    cls = JointGaussian if spec.prior_cov is not None or spec.structures == ("joint",) else StructuredMixture
+    return cls(cfg.effects.mu, cfg.actions.sigma, spec, thompson=name == "thompson",
+               optimistic=name == "optimistic", seed=seed)
 
 
 def learner_seed(seed):
