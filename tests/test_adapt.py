@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import postgrasp as pg
-from postgrasp.adapt import JointGaussian, OnlineEffectTable, OnlineSpec, learner_seed, make_learner
+from postgrasp.adapt import (JointGaussian, OnlineEffectTable, OnlineSpec, StructuredMixture, learner_seed,
+                             make_learner)
 from postgrasp.errors import ConfigError
 from postgrasp.io.config import config_to_dict, dump_config, load_config, loads_config
 
@@ -119,6 +120,11 @@ def test_online_section_round_trips_with_a_learned_covariance():
         ({"method": "bayes", "prior_cov": [[1.0, 2.0], [2.0, 1.0]]}, "online.prior_cov"),  # not positive definite
         ({"method": "bayes", "prior_cov": [[1.0, 0.5], [0.4, 1.0]]}, "online.prior_cov"),  # not symmetric
         ({"method": "bayes", "prior_cov": [1.0, 2.0]}, "online.prior_cov"),
+        ({"method": "bayes", "structures": ["joint", "camera"]}, "online.structures"),
+        ({"method": "bayes", "structures": ["transform", "linear"]}, "online.structures"),  # no "joint"
+        ({"method": "bayes", "structures": ["joint", "joint"]}, "online.structures"),
+        ({"method": "bayes", "structures": "joint"}, "online.structures"),
+        ({"method": "bayes", "structure_sd": 0.0}, "online.structure_sd"),
     ],
 )
 def test_bad_online_settings_name_the_field(kwargs, field):
@@ -246,3 +252,102 @@ def test_the_optimistic_learner_fixes_a_mirrored_table_and_leaves_a_correct_one_
     fixed = pg.run_episode(pg.Planner(CFG), pg.TablePlant(CFG), (10.0, 5.0), seed=1)
     opt = pg.run_episode(pg.Planner(cfg), pg.TablePlant(CFG), (10.0, 5.0), seed=1)
     assert opt.success and opt.steps <= fixed.steps + 1
+
+
+# ----------------------------------------------------------------------------- the hypotheses' mixture
+
+LINEAR = SIGMA @ np.array([[0.9, -0.4, -0.4, 0.0, 0.0], [0.0, 1.1, 0.35, 0.0, 0.0]]).T  # μ = σJ: motor-linear
+
+
+def _observe(model, truth, acts, seed=0, sd=0.1):
+    rng = np.random.default_rng(seed)
+    for a in acts:
+        model.observe(int(a), np.full(5, 45.0), truth[a] + rng.normal(0.0, sd, 2))
+
+
+def test_the_default_gaussian_learners_are_the_mixture_and_a_warm_start_or_joint_alone_is_one_gaussian():
+    for method in ("bayes", "thompson", "optimistic"):
+        model = make_learner(CFG.replace(online=OnlineSpec(method=method)))
+        assert isinstance(model, StructuredMixture) and model.name == method
+        assert [type(p) for p in model.parts] == [JointGaussian] * 3
+    alone = make_learner(CFG.replace(online=OnlineSpec(method="bayes", structures=("joint",))))
+    warm = make_learner(CFG.replace(online=OnlineSpec(method="bayes", prior_cov=np.eye(11))))
+    assert type(alone) is JointGaussian and type(warm) is JointGaussian
+
+
+def test_the_mixture_is_the_joint_model_until_the_table_misses():
+    """Steps the prior table predicts leave the mixture exactly the joint Gaussian (no harm with a right table)."""
+    for method in ("bayes", "thompson", "optimistic"):
+        spec = OnlineSpec(method=method)
+        mix = make_learner(CFG.replace(online=spec), seed=4)
+        one = JointGaussian(MU, SIGMA, spec, thompson=method == "thompson", optimistic=method == "optimistic", seed=4)
+        error = np.array([3.0, 4.0])
+        for a in (1, 2, 9, 7):
+            mix.observe(a, np.full(5, 45.0), MU[a] + 0.05)
+            one.observe(a, np.full(5, 45.0), MU[a] + 0.05)
+            assert mix.missed == 0 and not mix.mixed
+            np.testing.assert_array_equal(mix.mean(), one.mean())
+            np.testing.assert_array_equal(mix.P, one.P)
+            np.testing.assert_array_equal(mix.table(error=error), one.table(error=error))
+        mix.observe(2, np.full(5, 45.0), MIRROR[2])  # a miss: the mixture from now on
+        assert mix.mixed and not np.array_equal(mix.mean(), one.mean())
+
+
+@pytest.mark.parametrize("truth, winner", [(MIRROR, "transform"), (LINEAR, "linear")])
+def test_the_hypothesis_that_explains_the_steps_takes_the_weight_and_corrects_untried_actions(truth, winner):
+    spec = OnlineSpec(method="bayes")
+    mix = make_learner(CFG.replace(online=spec))
+    one = JointGaussian(MU, SIGMA, spec, thompson=False)
+    acts = (9, 8, 3, 2)  # the three motors, and one more step
+    untried = [a for a in range(1, 11) if a not in acts]
+    err = lambda m: np.abs(m.mean()[untried] - truth[untried]).max()  # noqa: E731
+    for seed in range(3):
+        mix.reset()
+        one.reset()
+        _observe(mix, truth, acts, seed=seed)
+        _observe(one, truth, acts, seed=seed)
+        w = dict(zip(spec.structures, mix.weights))
+        assert w[winner] > 0.9, w
+        assert err(mix) < 0.75 * err(one)  # the untried actions are predicted better
+    assert np.all(mix.mean()[0] == 0.0) and np.all(mix.table(error=np.ones(2))[0] == 0.0)
+
+
+def test_the_mixture_covariance_is_its_second_moment_and_the_optimism_uses_its_sd():
+    spec = OnlineSpec(method="optimistic")
+    mix = make_learner(CFG.replace(online=spec))
+    _observe(mix, MIRROR, (2, 9))
+    w, D = mix.weights, 2
+    m = sum(wk * p.m for wk, p in zip(w, mix.parts))
+    P = sum(wk * (p.P + (p.m - m) @ (p.m - m).T / D) for wk, p in zip(w, mix.parts))
+    np.testing.assert_allclose(mix.mean(), m, atol=1e-12)
+    np.testing.assert_allclose(mix.P, P, atol=1e-12)
+    error = np.array([3.0, 4.0])
+    np.testing.assert_allclose(mix.table(error=error), m + 0.6 * np.outer(np.sqrt(np.diag(P)), error / 5.0), atol=1e-12)
+    np.testing.assert_allclose(mix.sd()[:, 0], np.sqrt(np.diag(P)), atol=1e-12)
+    state = mix.state()
+    assert set(state["weights"]) == set(spec.structures) and state["cov"].shape == (11, 11)
+
+
+def test_the_mixture_thompson_samples_follow_the_seeding_contract_and_save_model_round_trips():
+    model = make_learner(CFG.replace(online=OnlineSpec(method="thompson")))
+    draws = []
+    for _ in range(2):
+        model.reset(seed=5)
+        _observe(model, MIRROR, (2, 9, 1))
+        assert model.mixed
+        draws.append([model.table() for _ in range(4)])
+    for x, y in zip(*draws):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(draws[0][0], draws[0][1])
+    back = loads_config(dump_config(model.learned_config(CFG)))
+    np.testing.assert_allclose(back.online.prior_cov, model.P, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(back.effects.mu, model.mean(), rtol=1e-12, atol=1e-12)
+    assert back.online.structures == CFG.online.structures
+    assert type(make_learner(back)) is JointGaussian  # a warm start: the posterior as one Gaussian
+
+
+def test_structures_round_trip_through_a_config_file():
+    cfg = CFG.replace(online=OnlineSpec(method="bayes", structures=("joint", "linear"), structure_sd=0.2))
+    back = loads_config(dump_config(cfg))
+    assert back.online.structures == ("joint", "linear") and back.online.structure_sd == 0.2
+    assert [p.name for p in make_learner(back).parts] == ["bayes", "bayes"]

@@ -112,6 +112,8 @@ TOPICS: dict[str, dict] = {
             "sd": {"type": "array", "items": _NUMS, "description": "its sd per entry, degrees (null: none)"},
             "cov": {"type": "array", "items": _NUMS, "description": "the (A, A) covariance shared by the axes"},
             "surprises": {"type": "integer"},
+            "weights": {"type": "object", "additionalProperties": _NUM,
+                        "description": "the structural hypotheses' posterior weights (online.structures)"},
         },
         "required": ["k", "method", "mean", "sd"],
     },
