@@ -485,6 +485,7 @@ class StructuredMixture(EffectModel):
                 part.rng = self.rng  # one stream for the learner
         self.log_weights = np.zeros(len(self.parts))  # equal prior weights
         self.missed = 0
+        self._moments = None  # (weights, mean, covariance) of the mixture, computed once per update
 
     @property
     def surprises(self) -> int:
@@ -492,9 +493,18 @@ class StructuredMixture(EffectModel):
 
     @property
     def weights(self) -> np.ndarray:
-        """The hypotheses' posterior weights, in ``spec.structures`` order (the prior's until the first miss)."""
-        w = np.exp(self.log_weights - self.log_weights.max())
-        return w / w.sum()
+        """The hypotheses' posterior weights, in ``spec.structures`` order."""
+        return self._mix()[0].copy()
+
+    def _mix(self):
+        if self._moments is None:
+            w = np.exp(self.log_weights - self.log_weights.max())
+            w = w / w.sum()
+            m = sum(wk * p.m for wk, p in zip(w, self.parts))
+            D = m.shape[1]
+            P = sum(wk * (p.P + (p.m - m) @ (p.m - m).T / D) for wk, p in zip(w, self.parts))
+            self._moments = (w, m, 0.5 * (P + P.T))
+        return self._moments
 
     @property
     def mixed(self) -> bool:
@@ -510,23 +520,19 @@ class StructuredMixture(EffectModel):
         for k, part in enumerate(self.parts):
             part.observe(a, motors, y)
             self.log_weights[k] += part.log_evidence
+        self._moments = None
 
     def mean(self) -> np.ndarray:
         if not self.mixed:
             return self.joint.mean()
-        return np.einsum("k,kad->ad", self.weights, np.array([p.m for p in self.parts]))
+        return self._mix()[1].copy()
 
     @property
     def P(self) -> np.ndarray:
         """The (A, A) covariance shared by the axes: Σ w_k (P_k + (m_k − m)(m_k − m)ᵀ / D)."""
         if not self.mixed:
             return self.joint.P.copy()
-        m, D = self.mean(), self.prior.shape[1]
-        out = np.zeros_like(self.joint.P)
-        for w, p in zip(self.weights, self.parts):
-            d = p.m - m
-            out += w * (p.P + d @ d.T / D)
-        return 0.5 * (out + out.T)
+        return self._mix()[2].copy()
 
     def sd(self) -> np.ndarray:
         s = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
@@ -536,17 +542,18 @@ class StructuredMixture(EffectModel):
         if not self.mixed:
             return self.joint.table(error)
         if self.optimistic:
-            out = self.mean()
+            _, out, P = self._mix()
+            out = out.copy()
             if error is None or self.spec.optimism == 0.0:
                 return out
             e = np.asarray(error, dtype=float).reshape(out.shape[1])
             n = float(np.sqrt(e @ e))
             if n == 0.0:
                 return out
-            return out + self.spec.optimism * np.outer(self.sd()[:, 0], e / n)
+            return out + self.spec.optimism * np.outer(np.sqrt(np.clip(np.diag(P), 0.0, None)), e / n)
         if not self.thompson or self.spec.explore == 0.0:
             return self.mean()
-        k = int(self.rng.choice(len(self.parts), p=self.weights))
+        k = int(self.rng.choice(len(self.parts), p=self._mix()[0]))
         return self.parts[k].table(error)
 
     def state(self) -> dict:
