@@ -12,13 +12,14 @@ Learners (``[online] method``, ``simulate --online METHOD``):
     :class:`OnlineEffectTable`: per action, the median of its last observed
     changes. An action the planner never chooses is never corrected.
 ``bayes``
-    :class:`JointGaussian`, planning on the posterior mean.
+    A Gaussian model of the table (:class:`StructuredMixture` of :class:`JointGaussian`
+    hypotheses, below), planning on the posterior mean.
 ``thompson``
-    :class:`JointGaussian`, planning on one posterior sample per decision
+    The Gaussian model, planning on one posterior sample per decision
     (Thompson sampling): it explores where the model is uncertain, in
     proportion to that uncertainty.
 ``optimistic``
-    :class:`JointGaussian`, planning on the posterior mean with each action's
+    The Gaussian model, planning on the posterior mean with each action's
     predicted change moved towards the target by ``optimism`` of its posterior
     standard deviations (optimism in the face of uncertainty, aimed at the
     goal): an untried action that might help is tried, a known one is rated
@@ -50,6 +51,32 @@ slowly drifting truth); an observation whose normalised innovation
 change: trust the data again). ``explore`` scales the Thompson sample's
 deviation from the mean (1 = a full posterior sample). ``prior_cov`` replaces
 P₀ (e.g. the posterior of an earlier run, written by ``--save-model``).
+
+The hypotheses' mixture
+-----------------------
+The joint model's prior is broad because it has to cover every way a table can be
+wrong, so it learns one action at a time. The common ways are low-dimensional, and a
+step that fits one of them says far more about the untried actions. ``[online]
+structures`` (default ``("joint", "transform", "linear")``) mixes the joint model with
+such hypotheses, each a joint Gaussian (:class:`JointGaussian`, same noise, forgetting
+and surprise) with a few parameters and per-action residuals of sd ε = ``structure_sd``
+(0.15°):
+
+- ``transform``: μ = μ₀Tᵀ, T ~ N(I, τ_T²) entrywise: P₀ = τ_T² μ₀μ₀ᵀ + ε² I (a camera
+  mounted otherwise, the table rotated or scaled in the pose plane; 4 numbers in 2-D).
+- ``linear``: the effect is linear in the motor increment, μ = σJ, with J around the
+  prior table's least-squares motor-linear part J₀ = argmin ‖σJ − μ₀‖: prior mean σJ₀,
+  P₀ = τ_J² σσᵀ + ε² I (a physical hand to first order; D·M numbers, the motors' columns
+  of J: one step of each motor direction determines the whole table).
+
+:class:`StructuredMixture` updates every hypothesis with every step and weighs them by
+their evidence ∏ N(y_k; m_{a_k}, S_k I) (equal prior weights): a hypothesis that keeps
+predicting the steps takes the weight, and its sharp predictions correct the untried
+actions at once. The estimate is the mixture's mean and covariance (the weighted
+covariances plus the spread of the means); until the estimate first misses an observed
+change (by more than 3 noise sds) it is the joint hypothesis alone, so a correct table is
+planned on exactly as by the joint model. ``structures = ["joint"]`` is the joint model
+alone; a warm start (``prior_cov``) is one Gaussian.
 
 Seeding follows Gymnasium's contract: ``reset(seed=s)`` re-seeds and restarts
 from the prior, ``reset()`` restarts and continues the stream.
