@@ -524,13 +524,16 @@ class StructuredMixture(EffectModel):
         return self._mix()[0].copy()
 
     def _mix(self):
+        """(weights, mean, per-action variance = diag of :attr:`P`), computed once per update."""
         if self._moments is None:
             w = np.exp(self.log_weights - self.log_weights.max())
-            w = w / w.sum()
-            m = sum(wk * p.m for wk, p in zip(w, self.parts))
-            D = m.shape[1]
-            P = sum(wk * (p.P + (p.m - m) @ (p.m - m).T / D) for wk, p in zip(w, self.parts))
-            self._moments = (w, m, 0.5 * (P + P.T))
+            w /= w.sum()
+            ms = np.array([p.m for p in self.parts])  # (K, A, D)
+            m = np.tensordot(w, ms, axes=1)
+            d = ms - m
+            spread = (d * d).sum(axis=2) / m.shape[1]  # (K, A)
+            var = w @ (np.array([p.P.diagonal() for p in self.parts]) + spread)
+            self._moments = (w, m, np.clip(var, 0.0, None))
         return self._moments
 
     @property
@@ -559,17 +562,22 @@ class StructuredMixture(EffectModel):
         """The (A, A) covariance shared by the axes: Σ w_k (P_k + (m_k − m)(m_k − m)ᵀ / D)."""
         if not self.mixed:
             return self.joint.P.copy()
-        return self._mix()[2].copy()
+        w, m, _ = self._mix()
+        D = m.shape[1]
+        P = sum(wk * (p.P + (p.m - m) @ (p.m - m).T / D) for wk, p in zip(w, self.parts))
+        return 0.5 * (P + P.T)
 
     def sd(self) -> np.ndarray:
-        s = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        if not self.mixed:
+            return self.joint.sd()
+        s = np.sqrt(self._mix()[2])
         return np.repeat(s[:, None], self.prior.shape[1], axis=1)
 
     def table(self, error=None) -> np.ndarray:
         if not self.mixed:
             return self.joint.table(error)
         if self.optimistic:
-            _, out, P = self._mix()
+            _, out, var = self._mix()
             out = out.copy()
             if error is None or self.spec.optimism == 0.0:
                 return out
@@ -577,7 +585,7 @@ class StructuredMixture(EffectModel):
             n = float(np.sqrt(e @ e))
             if n == 0.0:
                 return out
-            return out + self.spec.optimism * np.outer(np.sqrt(np.clip(np.diag(P), 0.0, None)), e / n)
+            return out + self.spec.optimism * np.outer(np.sqrt(var), e / n)
         if not self.thompson or self.spec.explore == 0.0:
             return self.mean()
         k = int(self.rng.choice(len(self.parts), p=self._mix()[0]))

@@ -40,8 +40,8 @@ def register(sub, parser_class, formatter_class) -> None:
     s.add_argument("--plant", metavar="KIND", help="override the config's plant kind: table or mujoco (default: the config's)")
     s.add_argument("--plot", metavar="PNG", help="write the episode figure")
     s.add_argument("--online", nargs="?", const="optimistic", metavar="METHOD",
-                   help="learn the effect table online: optimistic (default; the joint model, exploring towards the "
-                        "target), thompson (exploring by posterior samples), bayes "
+                   help="learn the effect table online: optimistic (default; the Gaussian model, "
+                        "the joint model mixed with [online] structures, exploring towards the target), thompson (exploring by posterior samples), bayes "
                         "(its mean), median (per action) or off; default: the config's [online] method")
     s.add_argument("--save-model", metavar="TOML",
                    help="write the learned table (and its covariance) as a config, to start the next run warm")
