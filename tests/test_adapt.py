@@ -215,13 +215,13 @@ def test_a_learned_table_of_the_wrong_shape_is_a_config_error():
 
 
 def test_the_mujoco_oracle_table_is_the_committed_calibration():
-    """The MuJoCo cell's oracle is examples/mujoco-v2-2d-calibrated.toml's table (rounded to 0.001°)."""
+    """The MuJoCo cell's oracle is examples/mujoco-2d-calibrated.toml's table (the default v3 hand) (rounded to 0.001°)."""
     from pathlib import Path
 
-    from postgrasp.adapt_study import MUJOCO_V2_TABLE
+    from postgrasp.adapt_study import MUJOCO_TABLE
 
-    cal = load_config(Path(__file__).parent.parent / "examples" / "mujoco-v2-2d-calibrated.toml")
-    assert np.abs(np.array(MUJOCO_V2_TABLE) - cal.effects.mu).max() <= 5e-4
+    cal = load_config(Path(__file__).parent.parent / "examples" / "mujoco-2d-calibrated.toml")
+    assert np.abs(np.array(MUJOCO_TABLE) - cal.effects.mu).max() <= 5e-4
 
 
 def test_the_optimistic_table_leans_each_action_towards_the_target_by_its_sd_once_the_mean_misses():

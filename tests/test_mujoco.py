@@ -80,7 +80,7 @@ def test_grasp_flags_at_the_reference_grasp(plant):
     info = obs.info
     assert info["fingers_in_contact"] == 5 and info["in_contact"].all()
     assert not info["palm_contact"]
-    assert np.all(info["normal_force"] > 0.2) and np.all(info["tension"] > 0.5)
+    assert np.all(info["normal_force"] > 0.05) and np.all(info["tension"] > 0.5)  # v3's pinky: 0.085 N
     assert info["margin"] > 1.0  # friction capacity is more than twice the weight
     assert obs.pose.shape == (2,) and info["angles"].shape == (3,)
     np.testing.assert_allclose(info["angles"], 0.0, atol=1e-9)  # the reference pose
@@ -177,16 +177,17 @@ def test_calibrated_effects_signs_and_magnitudes(calibrated):
     assert res.kept.tolist() == [6] * 11
     assert abs(mu[0]).max() < 0.15  # the zero action
     # tilt: thumb and middle are an antagonistic pair (the thumb tilts the object one way, the curled
-    # middle the other); the index tilts it like the middle; opposites are opposite
+    # middle the other); the index tilts it like the middle, weakly; opposites are opposite
     assert 0.3 < mu[1, 0] < 1.5 and -1.5 < mu[4, 0] < -0.3
     assert -1.2 < mu[3, 0] < -0.25 and 0.25 < mu[6, 0] < 1.2
-    assert -1.2 < mu[2, 0] < -0.2 and 0.2 < mu[5, 0] < 1.5
+    assert -0.8 < mu[2, 0] < -0.05 and 0.1 < mu[5, 0] < 1.0
     assert mu[7, 0] > mu[1, 0] and mu[8, 0] < mu[4, 0]  # thumb and index combine
-    assert abs(mu[9, 0]) < 0.4 and abs(mu[10, 0]) < 0.4  # index vs middle: little tilt
-    # in-plane rotation: the index turns the object, thumb and middle (the pivot at x = 0) barely do
-    assert 0.1 < mu[2, 1] < 2.5 and -2.5 < mu[5, 1] < -0.25
+    # index against middle: v3's middle (at x = +10 mm) tilts more than the index, so the pair tilts
+    assert mu[9, 0] > 0.2 and mu[10, 0] < -0.1
+    # in-plane rotation: the index turns the object, against the middle; the thumb little, the middle alone barely
+    assert 0.05 < mu[2, 1] < 2.5 and -2.5 < mu[5, 1] < -0.15
     assert mu[10, 1] < -0.2 and mu[9, 1] - mu[10, 1] > 0.25  # index against middle turns it
-    assert abs(mu[1, 1]) < 0.3 and abs(mu[4, 1]) < 0.3
+    assert abs(mu[1, 1]) < 0.45 and abs(mu[4, 1]) < 0.45
     assert abs(mu[3, 1]) < 0.25 and abs(mu[6, 1]) < 0.25
     # grasp margin: the thumb carries it
     assert res.margin_effect[1] > 0.2 and res.margin_effect[4] < -0.2
@@ -323,7 +324,7 @@ def test_committed_calibrated_table_matches_a_fresh_calibration(calibrated):
 def test_settle_windows_needs_consecutive_quiet_windows():
     with pytest.raises(pg.ConfigError, match=r"plant\.options\.settle_windows"):
         MujocoPlant.from_config(mujoco_config(settle_windows=0))
-    assert HandParams().settle_windows == 1  # the default hand's settle test is unchanged
+    assert HandParams().settle_windows == 3  # the default hand (v3); v1 and v2 configs pin 1
     times = {}
     for n in (1, 3):
         p = make_plant(mujoco_config("2d", settle_windows=n), seed=0)

@@ -101,7 +101,7 @@ def test_a_tiny_run_writes_the_table_reproduce_files_and_any_worker_count_gives_
         out = tmp_path / f"w{workers}"
         rc = main(["reproduce", "--plant", "mujoco", "--config", CALIBRATED, "--trials", "1", "--quiet",
                    "--workers", str(workers), "--out", str(out)])
-        assert rc == 1  # [20, 0] is out of the hand's reach, [-15, -10] slips: reported, not dropped
+        assert rc == 1  # on v2 (CALIBRATED) [20, 0] is out of reach and [-15, -10] slips: reported, not dropped
         assert {p.name for p in out.iterdir()} == TABLE_FILES
         runs[workers] = _doc(out)
     assert runs[1] == runs[2]

@@ -23,7 +23,7 @@ from .experiments import _stat
 from .problem import Config, EffectTable
 from .trials import TrialResult, TrialSpec, config_trials
 
-__all__ = ["MISMATCHES", "STUDY_LEARNERS", "TARGETS", "MUJOCO_TARGETS", "MUJOCO_V2_TABLE", "mismatch_truth", "adapt_specs",
+__all__ = ["MISMATCHES", "STUDY_LEARNERS", "TARGETS", "MUJOCO_TARGETS", "MUJOCO_TABLE", "mismatch_truth", "adapt_specs",
            "adapt_summary"]
 
 #: The first MuJoCo hand's calibrated 2-D table (``postgrasp calibrate --plant mujoco --starts 20 --walk 4
@@ -33,12 +33,12 @@ MUJOCO_V1_TABLE = (
     (0.45, -0.3), (1.28, -1.57), (-1.19, 0.78), (0.11, 0.47), (0.04, -0.93),
 )
 
-#: The default (v2) MuJoCo hand's calibrated 2-D table, rounded to 0.001° (examples/mujoco-v2-2d-calibrated.toml,
-#: ``postgrasp calibrate --config examples/mujoco-v2-2d.toml --starts 20``): the oracle of the MuJoCo cell, the
+#: The default (v3) MuJoCo hand's calibrated 2-D table, rounded to 0.001° (examples/mujoco-2d-calibrated.toml,
+#: ``postgrasp calibrate --config examples/mujoco-2d.toml --starts 20``): the oracle of the MuJoCo cell, the
 #: best constant table known for that hand (its effects depend on the state; there is no true table).
-MUJOCO_V2_TABLE = (
-    (-0.001, -0.008), (0.56, -0.077), (-0.472, 0.322), (-0.483, 0.077), (-0.495, 0.064), (0.583, -0.559),
-    (0.585, -0.06), (1.043, -0.782), (-1.029, 0.382), (0.088, 0.198), (0.034, -0.431),
+MUJOCO_TABLE = (
+    (-0.003, -0.008), (0.916, -0.258), (-0.239, 0.169), (-0.752, 0.056), (-0.803, 0.134), (0.383, -0.313),
+    (0.829, -0.064), (1.251, -0.658), (-1.077, 0.223), (0.546, 0.09), (-0.412, -0.356),
 )
 
 #: The mismatches of the table plant, in report order, with what each models.
@@ -59,10 +59,10 @@ STUDY_LEARNERS = ("off", "median", "bayes", "thompson", "optimistic", "oracle")
 #: The in-reach targets of the table-plant study (examples/online_updating.py's).
 TARGETS = ((4.0, 8.0), (5.0, -8.0), (-5.0, 8.0), (6.0, 0.0), (0.0, 12.0), (-12.0, 0.0), (10.0, 5.0), (-10.0, -8.0))
 
-#: Targets on the MuJoCo hand that the default (v2) hand reaches with its calibrated table: the paper's
-#: three in-reach 2-D targets and three more (docs/mujoco.md, "In reach"; negative tilt with zero or
-#: negative rotation slips).
-MUJOCO_TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0), (10.0, 0.0), (5.0, -3.0), (-5.0, 3.0))
+#: Targets on the MuJoCo hand: the paper's five 2-D targets (the default v3 hand reaches them all with its
+#: calibrated table, docs/mujoco.md) and three smaller ones of "In reach".
+MUJOCO_TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0), (-15.0, -10.0), (20.0, 0.0), (10.0, 0.0), (5.0, -3.0),
+                  (-5.0, 3.0))
 
 DRIFT_STEP = 3
 
@@ -99,7 +99,7 @@ def mismatch_truth(name: str, cfg: Config) -> dict:
 def _cell_config(cfg: Config, mismatch: str, learner: str) -> Config:
     if mismatch == "mujoco":
         plant = replace(cfg.plant, kind="mujoco", options={}, effect_error=0.0)
-        truth = np.array(MUJOCO_V2_TABLE)  # the oracle: the hand's calibrated table
+        truth = np.array(MUJOCO_TABLE)  # the oracle: the hand's calibrated table
         if truth.shape != cfg.effects.mu.shape:
             raise ConfigError("mismatch", mismatch, "needs the paper's 11 actions and 2 axes")
     else:
