@@ -347,3 +347,46 @@ def test_v3_candidate_reaches_the_targets_v2_misses():
         ep = pg.run_episode(planner, plant, target, seed=seed)
         assert ep.success, (target, ep.errors)
         assert np.all(ep.motors >= 0) and np.all(ep.motors <= 90)
+
+
+def test_cli_calibrate_per_finger_margin_minimums_and_a_state_model(tmp_path, capsys):
+    from postgrasp.io.config import load_config
+
+    out = tmp_path / "fingers.toml"
+    base = ["calibrate", "--plant", "mujoco", "--preset", "paper-tilt", "--starts", "3", "--walk", "6", "--quiet",
+            "--margin-key", "normal_force"]
+    assert main([*base, "--margin-min", "0.6", "0.1", "0.4", "0.1", "-1", "--margin-bandwidth", "5",
+                 "--spread", "20", "--out", str(out)]) == 0
+    g = load_config(out).grasp
+    assert g.margin_min.tolist() == [0.6, 0.1, 0.4, 0.1, -1.0] and g.margin_key == "normal_force"
+    assert g.margin_anchors.shape == (3, 5) and g.margin_anchor_effect.shape == (3, 11, 5) and g.margin_bandwidth == 5.0
+    capsys.readouterr()
+    assert main([*base, "--margin-min", "0.6", "0.1", "0.4", "--out", str(tmp_path / "bad.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "--margin-min" in err and "one per margin quantity" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "bad.toml").exists()
+
+
+def test_probing_on_threads_is_the_one_by_one_calibration_to_the_bit():
+    class OneByOne(MujocoPlant):
+        """The same plant without the batch capability: calibrate restores and applies one by one."""
+        probe = property(lambda self: (_ for _ in ()).throw(AttributeError("probe")))
+
+    cfg = mujoco_config("2d", noise=0.1)
+    threaded = calibrate(MujocoPlant.from_config(cfg, seed=0), cfg, starts=3, walk=3, seed=0)
+    serial = calibrate(OneByOne.from_config(cfg, seed=0), cfg, starts=3, walk=3, seed=0)
+    for name in ("samples", "margin_samples", "mu", "margin_effect", "start_motors"):
+        np.testing.assert_array_equal(getattr(threaded, name), getattr(serial, name), err_msg=name)
+    # probe() itself: each action's observation as restore + apply gives it, and the plant left at the state
+    p, q = MujocoPlant.from_config(cfg, seed=3), MujocoPlant.from_config(cfg, seed=3)
+    p.reset(), q.reset()
+    st = p.save_state()
+    got = p.probe(st, [1, 4, 7, 0], threads=2)
+    for a, obs in zip([1, 4, 7, 0], got):
+        q.restore_state(st)  # the same hand, built twice: the snapshot is valid for both
+        ref = q.apply(a)
+        np.testing.assert_array_equal(obs.pose, ref.pose)
+        assert obs.info["normal_force"].tolist() == ref.info["normal_force"].tolist()
+    np.testing.assert_array_equal(p.save_state().physics, st.physics)
+    with pytest.raises(pg.PlantError, match="action index"):
+        p.probe(st, [11])

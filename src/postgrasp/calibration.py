@@ -366,11 +366,15 @@ def calibrate(
         smotors[n] = np.asarray(start_obs.motors, dtype=float)
         state = plant.save_state() if snap else None
         feas = _feasible(np.asarray(start_obs.motors, dtype=float), incr, cfg.motors)
+        # A plant that probes many actions from one state at once (the MuJoCo hand: its physics on
+        # threads) gives what restoring and applying one by one gives, to the bit.
+        batch = iter(plant.probe(state, np.flatnonzero(feas))) if (snap and hasattr(plant, "probe")) else None
         for a in range(A):
             if not feas[a]:
                 continue
             if snap:
-                plant.restore_state(state)
+                if batch is None:
+                    plant.restore_state(state)
                 before = start_obs
             else:
                 try:
@@ -379,7 +383,9 @@ def calibrate(
                     continue
             probes[a] += 1
             try:
-                after = plant.apply(a)
+                after = plant.apply(a) if batch is None else next(batch)
+                if isinstance(after, PlantError):
+                    raise after
             except PlantError:
                 if isinstance(before.info, dict) and margin_key in before.info:
                     lost[n][a] = np.atleast_1d(np.asarray(before.info[margin_key], dtype=float))

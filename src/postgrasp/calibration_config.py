@@ -114,6 +114,9 @@ def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin",
         raise ConfigError("margin_min", minimum, "the plant reports no grasp margin to model")
     eff = np.where(np.isfinite(eff), eff, 0.0).reshape(eff.shape[0], -1)
     K = eff.shape[1]
+    gmin = np.asarray(minimum, dtype=float).reshape(-1)
+    if gmin.size not in (1, K):
+        raise ConfigError("margin_min", gmin.tolist(), f"must be one number or {K}, one per margin quantity")
     state = {}
     if bandwidth is not None:
         samples = np.asarray(res.margin_samples, dtype=float)
@@ -127,7 +130,7 @@ def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin",
         support=cfg.grasp.support,
         floor=cfg.grasp.floor,
         margin_effect=eff,
-        margin_min=np.broadcast_to(np.asarray(minimum, dtype=float), (K,)).copy(),
+        margin_min=np.broadcast_to(gmin, (K,)).copy(),
         margin_scale=np.broadcast_to(np.asarray(scale, dtype=float), (K,)).copy(),
         margin_key=key,
         **state,

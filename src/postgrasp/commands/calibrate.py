@@ -39,9 +39,10 @@ def register(sub, parser_class, formatter_class) -> None:
                    "P_stab keeps the predicted margin above G (plants that report a margin)")
     c.add_argument("--floor-relative", type=float, default=0.2, metavar="R",
                    help="floor only the motors whose margin sensitivity is at least R times the largest (default 0.2)")
-    c.add_argument("--margin-min", type=float, metavar="G",
+    c.add_argument("--margin-min", type=float, nargs="+", metavar="G",
                    help="also write a predictive grasp margin ([grasp] margin_effect = the identified per-action "
-                   "margin changes) so that P_stab keeps the predicted margin above G (plants that report a margin)")
+                   "margin changes) so that P_stab keeps the predicted margin above G (plants that report a margin); "
+                   "one G for every margin quantity or one per quantity (e.g. per finger with normal_force)")
     c.add_argument("--margin-key", default="margin", metavar="KEY",
                    help="the observation entry holding the margin(s), e.g. normal_force for per-finger forces "
                    "(default margin)")
@@ -90,13 +91,15 @@ def cmd_calibrate(args) -> int:
               + "; floors " + ", ".join(f"{cfg.actions.motors[j]} {f:.1f}°" for j, f in zip(floor.support, floor.floor)))
     if args.margin_min is not None:
         try:
-            grasp = res.margin_model(new, args.margin_min, args.margin_scale, key=args.margin_key,
+            grasp = res.margin_model(new, args.margin_min[0] if len(args.margin_min) == 1 else args.margin_min,
+                                     args.margin_scale, key=args.margin_key,
                                      bandwidth=args.margin_bandwidth)
         except ConfigError as exc:
             raise ConfigError("--margin-min", args.margin_min, exc.reason) from None
         new = new.replace(grasp=grasp, name=f"{new.name}-margin")
         print(f"# {args.margin_key} at the grasp (first entry) {res.margin_start[0]:.3f}; predictive P_stab keeps "
-              f"the predicted {args.margin_key} above {args.margin_min:g} (scale {args.margin_scale:g})")
+              f"the predicted {args.margin_key} above {' '.join(f'{g:g}' for g in args.margin_min)} "
+              f"(scale {args.margin_scale:g})")
     walks = f"walks of {args.walk}" + ("" if args.spread is None else f" towards goals within ±{args.spread:g}°")
     print(f"# {cfg.plant.kind} plant, {args.starts} start states ({walks}), seed {args.seed}: "
           f"{int(res.probes.sum())} probes in {res.seconds:.1f} s")

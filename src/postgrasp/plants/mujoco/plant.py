@@ -8,6 +8,7 @@ which carry their unit in their name (newtons, seconds, millimetres).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import ClassVar
@@ -359,10 +360,20 @@ class MujocoPlant:
     # ------------------------------------------------------------------ observation
 
     def _observe(self, draw: bool) -> Observation:
+        noise = self.rng.normal(0.0, self.noise_sd, size=3) if (draw and self.noise_sd > 0) else np.zeros(3)
+        return self._with_noise(self._measure(), noise)
+
+    def _with_noise(self, measured: tuple, noise: np.ndarray) -> Observation:
+        """The observation of a :meth:`_measure` with the observation noise ``noise`` (3,) added."""
+        info, refs = measured
+        seen = info["angles"] + noise
+        info["angles_observed"] = seen
+        return Observation(seen[self._sel].copy(), refs, info)
+
+    def _measure(self) -> tuple[dict, np.ndarray]:
+        """Everything an observation reports but the noise: ``(info, references)``."""
         p = self.params
         ang = self.angles()
-        noise = self.rng.normal(0.0, self.noise_sd, size=3) if (draw and self.noise_sd > 0) else np.zeros(3)
-        seen = ang + noise
         forces, use, palm = self._contacts()
         in_contact = forces > CONTACT_FORCE
         disp = (self._pos() - self._xref) * 1000.0
@@ -381,7 +392,7 @@ class MujocoPlant:
         info = {
             "step": self.steps,
             "angles": ang,
-            "angles_observed": seen,
+            "angles_observed": None,  # set by _with_noise
             "axes3": AXES3,
             "tension": self.data.actuator_force.copy(),
             "normal_force": forces,
@@ -396,7 +407,7 @@ class MujocoPlant:
             "settle_timeout": bool(self._timeout),
             "sim_time": float(self.data.time),
         }
-        return Observation(seen[self._sel].copy(), self.refs.copy(), info)
+        return info, self.refs.copy()
 
     # ------------------------------------------------------------------ Plant protocol
 
@@ -443,6 +454,13 @@ class MujocoPlant:
     def _move(self, increment: np.ndarray, field: str, action: str) -> Observation:
         if self._grasp is None:
             self.reset()
+        self._move_physics(increment, field, action)
+        self._last = self._observe(draw=True)
+        self._check_grasp(self._last, action)
+        return self._last
+
+    def _move_physics(self, increment: np.ndarray, field: str, action: str) -> None:
+        """Ramp and settle (no observation); PlantError for references out of range or an unstable step."""
         new = self.refs + increment
         if not self.motor_range.contains(new):
             raise PlantError(
@@ -456,14 +474,75 @@ class MujocoPlant:
         if self._bad_count() > bad0 or not np.all(np.isfinite(self.data.qpos)):
             raise PlantError(f"the simulation became unstable during {action} at step {self.steps + 1}; reset the plant")
         self.steps += 1
-        self._last = self._observe(draw=True)
-        info = self._last.info
+
+    def _check_grasp(self, obs: Observation, action: str) -> None:
+        info = obs.info
         if info["displacement"] > 1000 * self.params.drop_distance or not info["in_contact"][0] or info["fingers_in_contact"] < 2:
             raise PlantError(
-                f"grasp lost after {action} at step {self.steps}: object moved {info['displacement']:.1f} mm, "
+                f"grasp lost after {action} at step {info['step']}: object moved {info['displacement']:.1f} mm, "
                 f"finger normal forces {np.round(info['normal_force'], 3).tolist()} N"
             )
-        return self._last
+
+    def probe(self, state: PlantState, actions, threads: int = 2) -> list:
+        """Each of ``actions`` applied once from ``state``: what ``restore_state(state)`` then
+        ``apply(a)`` gives for each ``a`` in turn, to the bit, the observation noise drawn in the
+        same order, with the physics of the probes on ``threads`` threads (one ``MjData`` each;
+        MuJoCo steps without holding the GIL).
+
+        Returns, per action, its :class:`Observation` or the :class:`PlantError` that ``apply``
+        would raise.  The plant is left at ``state``.
+        """
+        import threading
+
+        acts = [int(a) for a in actions]
+        A = self.increments.shape[0]
+        for a in acts:
+            if not 0 <= a < A:
+                raise PlantError(f"action = {a!r}: must be an action index in 0..{A - 1}")
+        workers = self._workers(max(1, min(int(threads), len(acts))))
+        measured: list = [None] * len(acts)
+
+        def run(w, idx):
+            for i in idx:
+                w.restore_state(state)
+                try:
+                    w._move_physics(self.increments[acts[i]], f"action = {acts[i]}", f"action {acts[i]}")
+                    measured[i] = w._measure()
+                except PlantError as exc:
+                    measured[i] = exc
+
+        jobs = [threading.Thread(target=run, args=(w, range(k, len(acts), len(workers)))) for k, w in enumerate(workers)]
+        for j in jobs:
+            j.start()
+        for j in jobs:
+            j.join()
+        out = []
+        for a, m in zip(acts, measured):  # the noise in the order apply() would draw it
+            if isinstance(m, PlantError):
+                out.append(m)
+                continue
+            noise = self.rng.normal(0.0, self.noise_sd, size=3) if self.noise_sd > 0 else np.zeros(3)
+            obs = self._with_noise(m, noise)
+            try:
+                self._check_grasp(obs, f"action {a}")
+                out.append(obs)
+            except PlantError as exc:
+                out.append(exc)
+        self.restore_state(state)
+        return out
+
+    def _workers(self, n: int) -> list["MujocoPlant"]:
+        """``n`` copies of this plant sharing its model, each with its own ``MjData`` (kept for reuse)."""
+        pool = self.__dict__.setdefault("_pool", [])
+        while len(pool) < n:
+            w = copy.copy(self)
+            w.data = self._mj.MjData(self.model)
+            w._f6 = np.zeros(6)
+            w.__dict__.pop("_pool", None)
+            pool.append(w)
+        for w in pool[:n]:  # what the grasp and the reference frame are now
+            w._grasp, w._qref, w._qref_conj, w._xref = self._grasp, self._qref, self._qref_conj, self._xref
+        return pool[:n]
 
     # ------------------------------------------------------------------ extras
 
