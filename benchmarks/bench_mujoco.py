@@ -3,8 +3,8 @@
 
 Baselines measured in the same run: the raw ``mj_step`` rate of the same model at constant references
 (so the per-action time can be read as "simulated seconds per action" times the machine's physics
-speed), and the protocol and the calibration with 1 worker (the speed-ups are against it; the results
-of every worker count are checked to be identical).
+speed), the protocol with 1 worker and the calibration with its probes one by one (the speed-ups are
+against them; the results are checked to be identical).
 
     python benchmarks/bench_mujoco.py                  # 200 actions, a 20-start calibration, the protocol
     python benchmarks/bench_mujoco.py --actions 100 --starts 10 --trials 1 --rounds 3 --json out.json
@@ -24,6 +24,12 @@ from postgrasp.calibration import calibrate
 from postgrasp.executors import run_specs
 from postgrasp.experiments import paper_protocol, protocol_configs
 from postgrasp.plants.mujoco.plant import MujocoPlant
+
+
+class OneByOne(MujocoPlant):
+    """The hand without its batch probe: calibrate restores and applies one probe at a time (the baseline)."""
+
+    probe = property(lambda self: (_ for _ in ()).throw(AttributeError("probe")))
 
 
 def mujoco_config():
@@ -106,15 +112,16 @@ def main() -> None:
     establish = time.perf_counter() - t0
     rate = physics_rate(plant)
     acts = action_times(plant, args.actions)
-    t0 = time.perf_counter()
-    res = calibrate(MujocoPlant.from_config(cfg, seed=0), cfg, starts=args.starts, walk=4, seed=0)
-    cal = time.perf_counter() - t0
-    cal_times = [cal]
-    for _ in range(args.rounds - 1):
+    cal_times, serial_times, identical = [], [], True
+    for _ in range(args.rounds):  # alternating: threaded probes (the default), then one by one (the baseline)
         t0 = time.perf_counter()
-        calibrate(MujocoPlant.from_config(cfg, seed=0), cfg, starts=args.starts, walk=4, seed=0)
+        res = calibrate(MujocoPlant.from_config(cfg, seed=0), cfg, starts=args.starts, walk=4, seed=0)
         cal_times.append(time.perf_counter() - t0)
-    cal = float(np.median(cal_times))
+        t0 = time.perf_counter()
+        one = calibrate(OneByOne.from_config(cfg, seed=0), cfg, starts=args.starts, walk=4, seed=0)
+        serial_times.append(time.perf_counter() - t0)
+        identical &= bool(np.array_equal(res.samples, one.samples, equal_nan=True))
+    cal, cal_serial = float(np.median(cal_times)), float(np.median(serial_times))
     repro = reproduce_speedup(res.to_config(cfg), args.trials, args.rounds)
     doc = {
         "machine": platform.platform(),
@@ -127,15 +134,18 @@ def main() -> None:
         "per_action_vs_physics": acts["median_ms"] / 1000 * rate,
         "calibration": {"starts": args.starts, "probes": int(res.probes.sum()), "seconds": cal,
                         "ms_per_probe": 1000 * cal / max(1, int(res.probes.sum())), "rounds": cal_times,
-                        "workers": 1, "note": "serial: the calibration does not use the executors"},
+                        "one_by_one_seconds": cal_serial, "one_by_one_rounds": serial_times,
+                        "speedup": cal_serial / cal, "identical": identical,
+                        "note": "the probes of each start state on 2 threads (MujocoPlant.probe) against one by one"},
         "reproduce": repro,
     }
     print(f"physics: {rate:,.0f} mj_step/s at dt = {plant.params.timestep * 1000:g} ms; establishing the grasp {establish:.2f} s")
     print(f"per action: median {acts['median_ms']:.1f} ms, p95 {acts['p95_ms']:.1f} ms, max {acts['max_ms']:.1f} ms "
           f"over {acts['actions']} actions ({acts['mean_simulated_s']:.2f} s simulated on average, "
           f"{acts['settle_timeouts']} settle timeouts); = {doc['per_action_vs_physics']:.0f} physics steps of wall time")
-    print(f"calibration: {args.starts} starts, {doc['calibration']['probes']} probes in {cal:.1f} s "
-          f"({doc['calibration']['ms_per_probe']:.1f} ms per probe incl. walks; median of {args.rounds}, serial)")
+    print(f"calibration: {args.starts} starts, {doc['calibration']['probes']} probes in {cal:.2f} s with the probes on "
+          f"2 threads, {cal_serial:.2f} s one by one (medians of {args.rounds}): speed-up {cal_serial / cal:.2f}x, "
+          f"tables identical: {identical}")
     print(f"reproduce --plant mujoco protocol, {repro['trials_per_target']} trial(s) per target ({repro['episodes']} "
           f"episodes): 1 worker {repro['median_1_worker_s']:.1f} s, 2 workers {repro['median_2_workers_s']:.1f} s "
           f"(medians of {args.rounds}): speed-up {repro['speedup']:.2f}x, results identical: {repro['identical']}; "
