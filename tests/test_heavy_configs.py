@@ -30,3 +30,35 @@ def test_v2_heavy_results_totals():
     assert totals("heavy-v2-tilt-250g-own") == (60, 20)
     assert totals("heavy-v2-tilt-250g-margin-model") == (70, 10)
     assert totals("heavy-v2-tilt-100g-table40") == (80, 0)
+
+
+V3 = sorted(p.name for p in (ROOT / "examples").glob("mujoco-*-v3-*.toml"))
+
+
+@pytest.mark.parametrize("name", V3)
+def test_v3_heavy_config_is_the_default_hand_with_another_mass(name):
+    from postgrasp.plants.mujoco import HandParams
+
+    cfg = load_config(ROOT / "examples" / name)
+    opts = dict(cfg.plant.options)
+    mass = {"100g": 0.1, "250g": 0.25}[name.split("-v3-")[1][:4]]
+    assert opts.pop("object_mass") == pytest.approx(mass)
+    ref = HandParams().as_options()
+    ref.pop("object_mass")
+    assert HandParams.from_options({**opts, "object_mass": mass}) == HandParams.from_options({**ref, "object_mass": mass})
+
+
+def test_v3_heavy_results_totals():
+    def totals(*stems):
+        out = [0, 0]
+        for stem in stems:
+            records = json.loads((ROOT / "docs" / "mujoco" / f"{stem}.json").read_text())["records"]
+            out[0] += sum(r["success"] for r in records)
+            out[1] += sum(r["outcome"] == "slip" for r in records)
+        return tuple(out)
+    # docs/mujoco.md, "Grasp margin", on the default hand (v3): per mass, tilt + 2-D
+    assert totals("heavy-v3-tilt-100g-own", "heavy-v3-100g-own") == (160, 0)
+    assert totals("heavy-v3-tilt-250g-own", "heavy-v3-250g-own") == (130, 30)
+    assert totals("heavy-v3-tilt-250g-margin-walk10", "heavy-v3-250g-margin-walk10") == (130, 30)
+    assert totals("heavy-v3-tilt-250g-finger-margin", "heavy-v3-250g-finger-margin") == (120, 0)
+    assert totals("heavy-v3-tilt-250g-finger-state", "heavy-v3-250g-finger-state") == (118, 15)
