@@ -196,3 +196,29 @@ def test_spread_walks_head_for_goals_across_the_workspace():
         calibrate(pg.TablePlant(cfg), cfg, starts=2, spread=0.0)
     assert e.value.field == "spread"
     assert main(["calibrate", "--plant", "table", "--starts", "2", "--spread", "-3", "--quiet"]) == 2
+
+
+def test_a_motor_linear_table_is_recovered_from_spread_starts(tmp_path):
+    from postgrasp.calibration_config import motor_linear_table
+
+    base = pg.paper_config("2d")
+    rng = np.random.default_rng(4)
+    J = np.zeros((11, 2, 5))
+    J[1:, :, :3] = rng.normal(0, 0.01, (10, 2, 3))  # the three moving motors: 0.01° of effect per degree
+    truth = base.replace(effects=pg.EffectTable(base.effects.mu, jacobian=J, reference=base.motors.initial),
+                         plant=pg.PlantSpec(kind="table", effect_error=0.0, noise_sd=0.02))
+    res = calibrate(pg.TablePlant(truth, seed=0), truth, starts=40, walk=20, seed=1, spread=25.0)
+    fit = motor_linear_table(res, base, ridge=0.0)
+    assert not fit.constant
+    np.testing.assert_allclose(fit.reference, base.motors.initial)
+    np.testing.assert_allclose(fit.mu, base.effects.mu, atol=0.03)
+    np.testing.assert_allclose(fit.jacobian[:, :, :3], J[:, :, :3], atol=0.003)
+    assert np.all(fit.jacobian[:, :, 3:] == 0)  # ring and pinky never move: no slope
+    # through the CLI: the written config plans with the state-dependent table; a bad ridge is exit 2
+    out = tmp_path / "jac.toml"
+    assert main(["calibrate", "--plant", "table", "--preset", "paper-2d", "--starts", "12", "--walk", "12",
+                 "--spread", "20", "--jacobian", "--out", str(out), "--quiet"]) == 0
+    cal = load_config(out)
+    assert cal.effects.jacobian.shape == (11, 2, 5) and cal.name.endswith("-jacobian")
+    assert pg.Planner(cal).plan([0.0, 0.0], [45.0] * 5, [5.0, 3.0]).actions
+    assert main(["calibrate", "--plant", "table", "--starts", "3", "--jacobian", "-1", "--quiet"]) == 2

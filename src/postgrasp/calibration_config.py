@@ -12,14 +12,56 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ConfigError
-from .problem import Config, GraspFloor
+from .problem import Config, EffectTable, GraspFloor
 
-__all__ = ["to_config", "config_text", "margin_sensitivity", "grasp_floor", "margin_model"]
+__all__ = ["to_config", "config_text", "margin_sensitivity", "grasp_floor", "margin_model", "motor_linear_table"]
 
 
 def to_config(res, cfg: Config, name: str | None = None) -> Config:
     """``cfg`` with its effect table replaced by the identified one."""
     return cfg.replace(effects=res.table(), name=name or f"{cfg.name}-calibrated")
+
+
+def motor_linear_table(res, cfg: Config, ridge: float = 1.0) -> EffectTable:
+    """A state-dependent table from the probes: per action, the effect linear in the references.
+
+    For each action a and pose axis d, the changes observed from the start states (m_n its references)
+    are fitted by least squares, Δs ≈ μ_a + J_a (m_n − m_0), m_0 the grasp's references (start 0):
+    ``[effects] jacobian`` and ``reference``, which every search plans with exactly (the effect of each
+    action at the references it starts from).  ``ridge`` ≥ 0 shrinks J towards 0: it is added, times
+    the number of probes, to the diagonal of the slopes' normal equations (references in degrees), so
+    the default 1 is mild where the starts span ±10° or more and strong where they span little; motors
+    no start moved get J = 0, and an action with fewer probes than slopes + 2 keeps its median.
+
+    Raises
+    ------
+    ConfigError
+        The result has no start references (an older result), or a ridge that is negative.
+    """
+    if not (np.isfinite(ridge) and ridge >= 0):
+        raise ConfigError("jacobian", ridge, "the ridge must be a number >= 0")
+    starts = np.asarray(res.start_motors, dtype=float)
+    if starts.ndim != 2 or starts.shape[0] != res.samples.shape[0] or not np.isfinite(starts[0]).all():
+        raise ConfigError("jacobian", ridge, "the calibration recorded no start references to fit a Jacobian to")
+    m0 = starts[0]
+    X = starts - m0[None, :]
+    moved = np.flatnonzero(np.ptp(np.where(np.isfinite(X), X, 0.0), axis=0) > 0)
+    A, D = res.mu.shape
+    M = starts.shape[1]
+    mu = np.array(res.mu, dtype=float)
+    jac = np.zeros((A, D, M))
+    for a in range(A):
+        for d in range(D):
+            y = res.samples[:, a, d]
+            ok = np.isfinite(y) & np.isfinite(X).all(axis=1)
+            if ok.sum() < moved.size + 2 or not np.any(cfg.actions.increments[a] != 0):
+                continue  # too few probes for a slope (or the null action): the median stands
+            Z = np.column_stack([np.ones(int(ok.sum())), X[ok][:, moved]])
+            P = np.diag([0.0] + [ridge * ok.sum()] * moved.size)
+            beta = np.linalg.solve(Z.T @ Z + P, Z.T @ y[ok])
+            mu[a, d] = beta[0]
+            jac[a, d, moved] = beta[1:]
+    return EffectTable(mu, axes=res.axes, jacobian=jac, reference=m0)
 
 
 def config_text(res, new: Config, command: str) -> str:

@@ -52,6 +52,10 @@ def register(sub, parser_class, formatter_class) -> None:
                    help="with --margin-min: a state-dependent margin model, every start state an anchor with the "
                    "changes observed there, averaged by a Gaussian kernel of width B degrees of motor reference "
                    "at each decision ([grasp] margin_anchors)")
+    c.add_argument("--jacobian", type=float, nargs="?", const=1.0, metavar="RIDGE",
+                   help="write a state-dependent table: each action's effect linear in the motor references, "
+                   "fitted to the probes of the start states ([effects] jacobian; ridge RIDGE, default 1); "
+                   "use with --walk/--spread so that the starts span the workspace")
     c.add_argument("--json", metavar="JSON", help="write the calibration statistics")
     c.add_argument("--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=cmd_calibrate)
@@ -79,6 +83,13 @@ def cmd_calibrate(args) -> int:
     cfg = load_config_args(args)
     res, new = calibrate_config(cfg, starts=args.starts, walk=args.walk, seed=args.seed, spread=args.spread,
                                 progress=Progress("calibrate", not args.quiet, unit="start"), margin_key=args.margin_key)
+    if args.jacobian is not None:
+        from ..calibration_config import motor_linear_table
+
+        try:
+            new = new.replace(effects=motor_linear_table(res, cfg, args.jacobian), name=f"{new.name}-jacobian")
+        except ConfigError as exc:
+            raise ConfigError("--jacobian", args.jacobian, exc.reason) from None
     if args.grasp_floor is not None:
         try:
             floor = res.grasp_floor(cfg, args.grasp_floor, relative=args.floor_relative)
