@@ -330,8 +330,8 @@ def main(argv=None) -> int:
     ap.add_argument("--holds", action="store_true",
                     help="only: drift and 3x payload at each paper target, with the committed calibrated tables")
     ap.add_argument("--holds-configs", nargs=2, metavar=("TILT", "TWO_D"),
-                    default=["examples/mujoco-v2-tilt-calibrated.toml", "examples/mujoco-v2-2d-calibrated.toml"],
-                    help="the calibrated tilt and 2-D configs for --holds (default: the v2 ones)")
+                    default=["examples/mujoco-tilt-calibrated.toml", "examples/mujoco-2d-calibrated.toml"],
+                    help="the calibrated tilt and 2-D configs for --holds (default: the default hand's)")
     ap.add_argument("--holds-name", default="target-holds", help="--holds writes OUT/<name>.json")
     ap.add_argument("--summary", action="store_true",
                     help="only: print the study table's rows for the --only candidates from OUT/design-study.json")
