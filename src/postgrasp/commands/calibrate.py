@@ -73,6 +73,8 @@ def cmd_calibrate(args) -> int:
     check_counts(args, positive=("starts",), nonneg=("walk", "seed"))
     if args.margin_scale <= 0:
         raise ConfigError("--margin-scale", args.margin_scale, "must be > 0")
+    if args.jacobian is not None and not (args.jacobian >= 0 and np.isfinite(args.jacobian)):
+        raise ConfigError("--jacobian", args.jacobian, "the ridge must be a number >= 0")
     if args.spread is not None and not (args.spread > 0 and np.isfinite(args.spread)):
         raise ConfigError("--spread", args.spread, "must be a number > 0 (degrees)")
     if args.margin_bandwidth is not None:
