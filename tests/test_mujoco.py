@@ -390,3 +390,19 @@ def test_probing_on_threads_is_the_one_by_one_calibration_to_the_bit():
     np.testing.assert_array_equal(p.save_state().physics, st.physics)
     with pytest.raises(pg.PlantError, match="action index"):
         p.probe(st, [11])
+
+
+def test_simulate_writes_the_episode_up_to_a_lost_grasp(tmp_path, capsys):
+    """A physics plant losing the object is an outcome of the run, not bad input: the episode is written."""
+    import json
+
+    out, png = tmp_path / "ep.json", tmp_path / "ep.png"
+    rc = main(["simulate", "--config", "examples/mujoco-tilt-v3-250g.toml", "--target", "-15", "--seed", "4",
+               "--out", str(out), "--plot", str(png)])
+    assert rc == 1
+    text = capsys.readouterr().out
+    assert "FAILED (error: grasp lost after action" in text
+    doc = json.loads(out.read_text())
+    assert doc["stop"]["reason"] == "error" and doc["stop"]["message"].startswith("grasp lost")
+    assert not doc["metrics"]["success"] and len(doc["actions"]) == len(doc["poses"]) - 1 >= 5
+    assert png.stat().st_size > 0

@@ -53,6 +53,9 @@ class Episode:
     threshold : float
     sigma : ndarray, shape (A, M)
         The action set's σ (for energies and switches).
+    message : str
+        Why the episode stopped, when a back-end stopped it (reason ``"error"``: e.g. the
+        plant's "grasp lost ..."); empty otherwise.
     """
 
     target: np.ndarray
@@ -66,6 +69,7 @@ class Episode:
     reason: str
     threshold: float
     sigma: np.ndarray
+    message: str = ""
 
     @property
     def steps(self) -> int:
@@ -78,7 +82,8 @@ class Episode:
         return np.linalg.norm(self.target - self.poses, axis=1)
 
     @classmethod
-    def from_steps(cls, steps: Sequence, target, reason: str, threshold: float, sigma, terms: bool = True) -> "Episode":
+    def from_steps(cls, steps: Sequence, target, reason: str, threshold: float, sigma, terms: bool = True,
+                   message: str = "") -> "Episode":
         """The episode of ``steps`` s_0..s_K: the decisions of all but the last step (whose outcome
         was not observed, or which ended the episode).
 
@@ -92,6 +97,8 @@ class Episode:
         terms : bool
             Assemble the per-term costs (else ``terms`` has shape (0, n_terms)); a
             decision without them (a scripted action) has a row of NaN.
+        message : str
+            Why a back-end stopped it (reason ``"error"``).
         """
         n = max(0, len(steps) - 1)
         decided = steps[:n]
@@ -113,6 +120,7 @@ class Episode:
             reason=str(reason),
             threshold=threshold,
             sigma=sigma,
+            message=str(message),
         )
 
 
@@ -191,7 +199,8 @@ def run_episodes(
                 keep_plans=False)
     loop.begin(targets, plant_side.start(seeds))
     tracks = loop.run()
-    return [Episode.from_steps(tr.steps, tr.target, tr.reason, rules.threshold, cfg.actions.sigma, record_terms)
+    return [Episode.from_steps(tr.steps, tr.target, tr.reason, rules.threshold, cfg.actions.sigma, record_terms,
+                               tr.message if tr.reason == "error" else "")
             for tr in tracks]
 
 

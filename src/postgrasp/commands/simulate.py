@@ -121,7 +121,9 @@ def cmd_simulate(args) -> int:
                 logger.model(k, learner.state())
 
     try:
-        ep = run_episode(planner, plant, target, seed=args.seed, on_step=step, online=learner or "off")
+        # A plant that fails (the MuJoCo hand losing its grasp) ends the episode: an outcome, written like any other.
+        ep = run_episode(planner, plant, target, seed=args.seed, on_step=step, online=learner or "off",
+                         stop_on_plant_error=True)
     except BaseException as exc:
         if logger is not None:
             logger.finish("error", f"{exc.__class__.__name__}: {exc}")
@@ -131,7 +133,7 @@ def cmd_simulate(args) -> int:
         logger.finish_episode(ep)
     stop_live(live)
     m = episode_metrics(ep)
-    ending = "success" if m.success else f"FAILED ({ep.reason.replace('_', ' ')})"
+    ending = "success" if m.success else f"FAILED ({ep.reason.replace('_', ' ')}{': ' + ep.message if ep.message else ''})"
     print(f"# {ending}: {plural(m.steps, 'step')}, final error {m.final_error:.3f}°, "
           f"average error {m.average_error:.3f}°, action energy {m.action_energy:g}, "
           f"{plural(m.switches, 'switch', 'switches')}")
@@ -142,6 +144,7 @@ def cmd_simulate(args) -> int:
             "seed": args.seed,
             "target": list(map(float, target)),
             "metrics": m.as_dict(),
+            "stop": {"reason": ep.reason, "message": ep.message},
             "poses": ep.poses.tolist(),
             "motors": ep.motors.tolist(),
             "actions": ep.actions.tolist(),

@@ -232,6 +232,8 @@ class EpisodeLogger:
     def finish_episode(self, episode) -> None:
         """:meth:`finish` for a simulated episode."""
         m = f"{episode.reason} after {episode.steps} steps, final error {float(episode.errors[-1]):.3f}°"
+        if getattr(episode, "message", ""):
+            m += f": {episode.message}"
         self.finish(episode.reason, m, episode)
 
     def close(self) -> None:
