@@ -3,7 +3,7 @@
 
 Baselines measured in the same run: the raw ``mj_step`` rate of the same model at constant references
 (so the per-action time can be read as "simulated seconds per action" times the machine's physics
-speed), the protocol with 1 worker and the calibration with its probes one by one (the speed-ups are
+speed), the protocol with 1 worker and the calibration with its walks and probes one by one (the speed-ups are
 against them; the results are checked to be identical).
 
     python benchmarks/bench_mujoco.py                  # 200 actions, a 20-start calibration, the protocol
@@ -27,9 +27,10 @@ from postgrasp.plants.mujoco.plant import MujocoPlant
 
 
 class OneByOne(MujocoPlant):
-    """The hand without its batch probe: calibrate restores and applies one probe at a time (the baseline)."""
+    """The hand without its batch walks and probes: calibrate walks and probes one at a time (the baseline)."""
 
     probe = property(lambda self: (_ for _ in ()).throw(AttributeError("probe")))
+    walk_physics = property(lambda self: (_ for _ in ()).throw(AttributeError("walk_physics")))
 
 
 def mujoco_config():
@@ -136,15 +137,16 @@ def main() -> None:
                         "ms_per_probe": 1000 * cal / max(1, int(res.probes.sum())), "rounds": cal_times,
                         "one_by_one_seconds": cal_serial, "one_by_one_rounds": serial_times,
                         "speedup": cal_serial / cal, "identical": identical,
-                        "note": "the probes of each start state on 2 threads (MujocoPlant.probe) against one by one"},
+                        "note": "the walks (two start states at a time, MujocoPlant.walk_physics) and the probes of each "
+                                "start state (MujocoPlant.probe) on 2 threads, against one by one"},
         "reproduce": repro,
     }
     print(f"physics: {rate:,.0f} mj_step/s at dt = {plant.params.timestep * 1000:g} ms; establishing the grasp {establish:.2f} s")
     print(f"per action: median {acts['median_ms']:.1f} ms, p95 {acts['p95_ms']:.1f} ms, max {acts['max_ms']:.1f} ms "
           f"over {acts['actions']} actions ({acts['mean_simulated_s']:.2f} s simulated on average, "
           f"{acts['settle_timeouts']} settle timeouts); = {doc['per_action_vs_physics']:.0f} physics steps of wall time")
-    print(f"calibration: {args.starts} starts, {doc['calibration']['probes']} probes in {cal:.2f} s with the probes on "
-          f"2 threads, {cal_serial:.2f} s one by one (medians of {args.rounds}): speed-up {cal_serial / cal:.2f}x, "
+    print(f"calibration: {args.starts} starts, {doc['calibration']['probes']} probes in {cal:.2f} s with the walks and "
+          f"probes on 2 threads, {cal_serial:.2f} s one by one (medians of {args.rounds}): speed-up {cal_serial / cal:.2f}x, "
           f"tables identical: {identical}")
     print(f"reproduce --plant mujoco protocol, {repro['trials_per_target']} trial(s) per target ({repro['episodes']} "
           f"episodes): 1 worker {repro['median_1_worker_s']:.1f} s, 2 workers {repro['median_2_workers_s']:.1f} s "

@@ -369,8 +369,9 @@ def test_cli_calibrate_per_finger_margin_minimums_and_a_state_model(tmp_path, ca
 
 def test_probing_on_threads_is_the_one_by_one_calibration_to_the_bit():
     class OneByOne(MujocoPlant):
-        """The same plant without the batch capability: calibrate restores and applies one by one."""
+        """The same plant without the batch capabilities: calibrate walks, restores and applies one by one."""
         probe = property(lambda self: (_ for _ in ()).throw(AttributeError("probe")))
+    walk_physics = property(lambda self: (_ for _ in ()).throw(AttributeError("walk_physics")))
 
     cfg = mujoco_config("2d", noise=0.1)
     threaded = calibrate(MujocoPlant.from_config(cfg, seed=0), cfg, starts=3, walk=3, seed=0)
@@ -406,3 +407,27 @@ def test_simulate_writes_the_episode_up_to_a_lost_grasp(tmp_path, capsys):
     assert doc["stop"]["reason"] == "error" and doc["stop"]["message"].startswith("grasp lost")
     assert not doc["metrics"]["success"] and len(doc["actions"]) == len(doc["poses"]) - 1 >= 5
     assert png.stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_walking_on_threads_is_the_one_by_one_calibration_even_where_walks_lose_the_grasp():
+    class OneByOne(MujocoPlant):
+        probe = property(lambda self: (_ for _ in ()).throw(AttributeError("probe")))
+        walk_physics = property(lambda self: (_ for _ in ()).throw(AttributeError("walk_physics")))
+
+    failed = []
+
+    class Counting(MujocoPlant):
+        def replay(self, walk):
+            try:
+                return super().replay(walk)
+            except pg.PlantError as exc:
+                failed.append(str(exc))
+                raise
+
+    cfg = mujoco_config("tilt", noise=0.1, object_mass=0.25)
+    fast = calibrate(Counting.from_config(cfg, seed=0), cfg, starts=10, walk=30, seed=0, spread=30.0)
+    slow = calibrate(OneByOne.from_config(cfg, seed=0), cfg, starts=10, walk=30, seed=0, spread=30.0)
+    assert failed and "grasp lost" in failed[0]  # a walk lost the object: the next walk replaced it
+    for name in ("samples", "margin_samples", "start_motors", "kept", "probes", "timeouts"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), err_msg=name)

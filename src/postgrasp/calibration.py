@@ -343,13 +343,23 @@ def calibrate(
     plant_seed = int(plant_seeds.generate_state(1)[0])
     obs0 = plant.reset(seed=plant_seed)
     motors0 = np.asarray(obs0.motors, dtype=float)
+    # A plant that can run the walks' physics on threads and replay them (the MuJoCo hand) walks two
+    # start states at a time; the replay draws the noise in the one-by-one order: the same bits.
+    walks = _walks_ahead(plant, walk_rng, motors0, incr, cfg.motors, walk, spread) \
+        if (snap and hasattr(plant, "walk_physics")) else None
     n = 0
     attempts = 0
     while n < starts:
         attempts += 1
         if attempts > 4 * starts + 10:
             raise PlantError(f"calibration could not reach {starts} start states (the grasp was lost on the way)")
-        seq = [] if n == 0 else _walk(walk_rng, motors0, incr, cfg.motors, walk, spread)
+        ahead = None
+        if n == 0:
+            seq = []
+        elif walks is None:
+            seq = _walk(walk_rng, motors0, incr, cfg.motors, walk, spread)
+        else:
+            seq, ahead = next(walks)
 
         def goto() -> object:
             o = plant.reset()
@@ -358,13 +368,16 @@ def calibrate(
             return o
 
         try:
-            start_obs = goto()
+            if ahead is None:
+                start_obs = goto()
+                state = plant.save_state() if snap else None
+            else:
+                start_obs, state = plant.replay(ahead)
         except PlantError:
             continue
         m_before = start_obs.info.get(margin_key, np.nan) if isinstance(start_obs.info, dict) else np.nan
         mstart[n] = np.atleast_1d(np.asarray(m_before, dtype=float))[0]
         smotors[n] = np.asarray(start_obs.motors, dtype=float)
-        state = plant.save_state() if snap else None
         feas = _feasible(np.asarray(start_obs.motors, dtype=float), incr, cfg.motors)
         # A plant that probes many actions from one state at once (the MuJoCo hand: its physics on
         # threads) gives what restoring and applying one by one gives, to the bit.
@@ -418,6 +431,13 @@ def calibrate(
     return CalibrationResult.from_samples(samples, kept, probes, cfg.effects.axes, cfg.actions.names, starts,
                                           time.perf_counter() - t0, margin_effect=meff, margin_start=mstart,
                                           timeouts=timeouts, start_motors=smotors, margin_samples=dm)
+
+
+def _walks_ahead(plant, rng, motors0, incr, motor_range, length, spread, batch: int = 2):
+    """The walks of start states 1, 2, ... (drawn in the one-by-one order) with their physics, ``batch`` at a time."""
+    while True:
+        seqs = [_walk(rng, motors0, incr, motor_range, length, spread) for _ in range(batch)]
+        yield from zip(seqs, plant.walk_physics(seqs, threads=batch))
 
 
 def calibrate_config(

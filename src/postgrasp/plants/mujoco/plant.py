@@ -51,6 +51,12 @@ _GRASPS: dict[tuple, tuple] = {}
 
 
 
+def _copy_measure(m: tuple) -> tuple:
+    """A measurement whose info dict can be completed (noise) without touching the stored one."""
+    info, refs = m
+    return dict(info), refs
+
+
 @dataclass(frozen=True)
 class PlantState:
     """A snapshot of the plant (physics state, references, step counter, last observation)."""
@@ -530,6 +536,67 @@ class MujocoPlant:
                 out.append(exc)
         self.restore_state(state)
         return out
+
+    def walk_physics(self, walks, threads: int = 2) -> list:
+        """The physics of each walk of ``walks`` (action sequences) from the reset grasp, on threads.
+
+        Nothing is observed and no noise is drawn: :meth:`replay` turns one result into what
+        ``reset()`` then ``apply(a)`` for each ``a`` would have given, to the bit (calibration's
+        start states, :func:`~postgrasp.calibration.calibrate`).
+        """
+        import threading
+
+        if self._grasp is None:
+            self.reset()
+        self.model.body_mass[self._obj] = self._mass0  # as reset() sets it
+        seqs = [[int(a) for a in w] for w in walks]
+        workers = self._workers(max(1, min(int(threads), len(seqs))))
+        out: list = [None] * len(seqs)
+
+        def run(w, idx):
+            for i in idx:
+                w.restore_state(self._grasp)
+                steps = [w._measure()]
+                fail = None
+                for a in seqs[i]:
+                    try:
+                        w._move_physics(self.increments[a], f"action = {a}", f"action {a}")
+                    except PlantError as exc:  # before an observation: nothing drawn
+                        fail = exc
+                        break
+                    steps.append(w._measure())
+                    info = steps[-1][0]
+                    if info["displacement"] > 1000 * w.params.drop_distance or not info["in_contact"][0] \
+                            or info["fingers_in_contact"] < 2:
+                        break  # replay() draws its noise and raises the grasp-lost error
+                out[i] = (seqs[i], steps, fail, w.save_state())
+
+        jobs = [threading.Thread(target=run, args=(w, range(k, len(seqs), len(workers)))) for k, w in enumerate(workers)]
+        for j in jobs:
+            j.start()
+        for j in jobs:
+            j.join()
+        return out
+
+    def replay(self, walk) -> tuple[Observation, PlantState]:
+        """What ``reset()`` and then ``apply(a)`` for each action of a :meth:`walk_physics` result give:
+        the last observation (the noise drawn in the same order) and ``save_state()`` at the walk's end,
+        or the same PlantError if the walk failed; the plant is left at the walk's end."""
+        seq, steps, fail, end = walk
+        obs = self._with_noise(_copy_measure(steps[0]), self._draw())  # the reset's observation
+        self.restore_state(self._grasp)
+        self._last = obs
+        for a, m in zip(seq, steps[1:]):
+            obs = self._with_noise(_copy_measure(m), self._draw())
+            self._check_grasp(obs, f"action {a}")
+        if fail is not None:
+            raise fail
+        state = PlantState(end.physics, end.refs, end.steps, obs)
+        self.restore_state(state)
+        return obs, state
+
+    def _draw(self) -> np.ndarray:
+        return self.rng.normal(0.0, self.noise_sd, size=3) if self.noise_sd > 0 else np.zeros(3)
 
     def _workers(self, n: int) -> list["MujocoPlant"]:
         """``n`` copies of this plant sharing its model, each with its own ``MjData`` (kept for reuse)."""
