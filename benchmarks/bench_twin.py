@@ -2,7 +2,7 @@
 
 What it does, every step a real command in its own process:
 
-1. ``postgrasp twin --plant mujoco`` (the default MuJoCo hand v2, planner ``examples/mujoco-v2-2d.toml``,
+1. ``postgrasp twin --plant mujoco`` (the MuJoCo hand v2, the default when this was measured, planner ``examples/mujoco-v2-2d.toml``,
    noise 0.1°) as a subprocess, the example hand config pointed at its pty;
 2. ``postgrasp hand calibrate --starts N --seed S`` through the emulated servos and the UDP stream
    (``--probe-start walk``, the default; ``--probe-start restore`` to measure the old path);
