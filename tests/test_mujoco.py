@@ -367,12 +367,14 @@ def test_cli_calibrate_per_finger_margin_minimums_and_a_state_model(tmp_path, ca
     assert not (tmp_path / "bad.toml").exists()
 
 
-def test_probing_on_threads_is_the_one_by_one_calibration_to_the_bit():
-    class OneByOne(MujocoPlant):
-        """The same plant without the batch capabilities: calibrate walks, restores and applies one by one."""
-        probe = property(lambda self: (_ for _ in ()).throw(AttributeError("probe")))
+class OneByOne(MujocoPlant):
+    """The same plant without the batch capabilities: calibrate walks, restores and applies one by one."""
+
+    probe = property(lambda self: (_ for _ in ()).throw(AttributeError("probe")))
     walk_physics = property(lambda self: (_ for _ in ()).throw(AttributeError("walk_physics")))
 
+
+def test_probing_on_threads_is_the_one_by_one_calibration_to_the_bit():
     cfg = mujoco_config("2d", noise=0.1)
     threaded = calibrate(MujocoPlant.from_config(cfg, seed=0), cfg, starts=3, walk=3, seed=0)
     serial = calibrate(OneByOne.from_config(cfg, seed=0), cfg, starts=3, walk=3, seed=0)
@@ -411,10 +413,6 @@ def test_simulate_writes_the_episode_up_to_a_lost_grasp(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_walking_on_threads_is_the_one_by_one_calibration_even_where_walks_lose_the_grasp():
-    class OneByOne(MujocoPlant):
-        probe = property(lambda self: (_ for _ in ()).throw(AttributeError("probe")))
-        walk_physics = property(lambda self: (_ for _ in ()).throw(AttributeError("walk_physics")))
-
     failed = []
 
     class Counting(MujocoPlant):

@@ -9,7 +9,7 @@ from ..errors import ConfigError
 
 EXAMPLES = """examples:
   postgrasp calibrate --plant mujoco --starts 20 --out table.toml
-  postgrasp calibrate --config examples/mujoco-v2-2d.toml --starts 20 --out examples/mujoco-v2-2d-calibrated.toml
+  postgrasp calibrate --config examples/mujoco-2d.toml --starts 20 --out examples/mujoco-2d-calibrated.toml
   postgrasp calibrate --plant table --preset paper-2d --starts 50 --out table-plant.toml
 """
 

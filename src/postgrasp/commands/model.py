@@ -14,7 +14,7 @@ from ..errors import ConfigError, PlantError
 
 EXAMPLES = """examples:
   postgrasp model export hand.xml                       # default hand, settled grasp as keyframe
-  postgrasp model export hand.xml --config examples/mujoco-v2-2d.toml
+  postgrasp model export hand.xml --config examples/mujoco-2d.toml
   python -m mujoco.viewer --mjcf=hand.xml               # then load keyframe 'grasp'
   postgrasp model check                                 # drift at constant references, payload held
 """

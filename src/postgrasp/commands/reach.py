@@ -12,8 +12,8 @@ from ..cliutil import Outputs, Progress, add_source_args, check_counts, load_con
 from ..errors import ConfigError
 
 EXAMPLES = """examples:
-  postgrasp reach --config examples/mujoco-v2-2d-calibrated.toml --target 4 -1 --target -4 1 --trials 10
-  postgrasp reach --config examples/mujoco-v2-tilt-calibrated.toml --grid -12 12 2 --trials 1 --out reach.json
+  postgrasp reach --config examples/mujoco-2d-calibrated.toml --target 4 -1 --target -4 1 --trials 10
+  postgrasp reach --config examples/mujoco-tilt-calibrated.toml --grid -12 12 2 --trials 1 --out reach.json
 """
 
 

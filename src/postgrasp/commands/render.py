@@ -14,7 +14,7 @@ from ..errors import ConfigError
 
 EXAMPLES = """examples:
   postgrasp render --out grasp.png
-  postgrasp render --config examples/mujoco-v2-2d.toml --actions a1 a1 a7 --out after.png
+  postgrasp render --config examples/mujoco-2d.toml --actions a1 a1 a7 --out after.png
   postgrasp render --markers --poses 200 --out frames/        # tracking-camera frames, truth.jsonl, intrinsics.toml
   postgrasp render --board charuco:7x5:0.03:0.022 --poses 15 --out board/
 """

@@ -32,7 +32,7 @@ DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 
 EXAMPLES_BASELINES = """examples:
   postgrasp study baselines --out runs/b                                  # table plant, paper's 2-D targets
-  postgrasp study baselines --plant mujoco --config examples/mujoco-v2-2d-calibrated.toml --workers 2
+  postgrasp study baselines --plant mujoco --config examples/mujoco-2d-calibrated.toml --workers 2
 
 Writes DIR/baselines.json, .md and .png; finished trials are saved in DIR/trials.jsonl
 as they finish, and rerunning the same command resumes.

@@ -51,6 +51,17 @@ _GRASPS: dict[tuple, tuple] = {}
 
 
 
+def _on_threads(workers: list, n: int, run) -> None:
+    """``run(worker, indices)`` for jobs 0..n−1 dealt round-robin to ``workers``, one thread each."""
+    import threading
+
+    jobs = [threading.Thread(target=run, args=(w, range(k, n, len(workers)))) for k, w in enumerate(workers)]
+    for j in jobs:
+        j.start()
+    for j in jobs:
+        j.join()
+
+
 def _copy_measure(m: tuple) -> tuple:
     """A measurement whose info dict can be completed (noise) without touching the stored one."""
     info, refs = m
@@ -366,8 +377,7 @@ class MujocoPlant:
     # ------------------------------------------------------------------ observation
 
     def _observe(self, draw: bool) -> Observation:
-        noise = self.rng.normal(0.0, self.noise_sd, size=3) if (draw and self.noise_sd > 0) else np.zeros(3)
-        return self._with_noise(self._measure(), noise)
+        return self._with_noise(self._measure(), self._draw() if draw else np.zeros(3))
 
     def _with_noise(self, measured: tuple, noise: np.ndarray) -> Observation:
         """The observation of a :meth:`_measure` with the observation noise ``noise`` (3,) added."""
@@ -481,9 +491,14 @@ class MujocoPlant:
             raise PlantError(f"the simulation became unstable during {action} at step {self.steps + 1}; reset the plant")
         self.steps += 1
 
+    def _grasp_lost(self, info: dict) -> bool:
+        """The object moved more than ``drop_distance``, or the thumb or all but one finger let go."""
+        return bool(info["displacement"] > 1000 * self.params.drop_distance or not info["in_contact"][0]
+                    or info["fingers_in_contact"] < 2)
+
     def _check_grasp(self, obs: Observation, action: str) -> None:
         info = obs.info
-        if info["displacement"] > 1000 * self.params.drop_distance or not info["in_contact"][0] or info["fingers_in_contact"] < 2:
+        if self._grasp_lost(info):
             raise PlantError(
                 f"grasp lost after {action} at step {info['step']}: object moved {info['displacement']:.1f} mm, "
                 f"finger normal forces {np.round(info['normal_force'], 3).tolist()} N"
@@ -498,8 +513,6 @@ class MujocoPlant:
         Returns, per action, its :class:`Observation` or the :class:`PlantError` that ``apply``
         would raise.  The plant is left at ``state``.
         """
-        import threading
-
         acts = [int(a) for a in actions]
         A = self.increments.shape[0]
         for a in acts:
@@ -517,18 +530,13 @@ class MujocoPlant:
                 except PlantError as exc:
                     measured[i] = exc
 
-        jobs = [threading.Thread(target=run, args=(w, range(k, len(acts), len(workers)))) for k, w in enumerate(workers)]
-        for j in jobs:
-            j.start()
-        for j in jobs:
-            j.join()
+        _on_threads(workers, len(acts), run)
         out = []
         for a, m in zip(acts, measured):  # the noise in the order apply() would draw it
             if isinstance(m, PlantError):
                 out.append(m)
                 continue
-            noise = self.rng.normal(0.0, self.noise_sd, size=3) if self.noise_sd > 0 else np.zeros(3)
-            obs = self._with_noise(m, noise)
+            obs = self._with_noise(m, self._draw())
             try:
                 self._check_grasp(obs, f"action {a}")
                 out.append(obs)
@@ -544,8 +552,6 @@ class MujocoPlant:
         ``reset()`` then ``apply(a)`` for each ``a`` would have given, to the bit (calibration's
         start states, :func:`~postgrasp.calibration.calibrate`).
         """
-        import threading
-
         if self._grasp is None:
             self.reset()
         self.model.body_mass[self._obj] = self._mass0  # as reset() sets it
@@ -565,17 +571,11 @@ class MujocoPlant:
                         fail = exc
                         break
                     steps.append(w._measure())
-                    info = steps[-1][0]
-                    if info["displacement"] > 1000 * w.params.drop_distance or not info["in_contact"][0] \
-                            or info["fingers_in_contact"] < 2:
+                    if w._grasp_lost(steps[-1][0]):
                         break  # replay() draws its noise and raises the grasp-lost error
                 out[i] = (seqs[i], steps, fail, w.save_state())
 
-        jobs = [threading.Thread(target=run, args=(w, range(k, len(seqs), len(workers)))) for k, w in enumerate(workers)]
-        for j in jobs:
-            j.start()
-        for j in jobs:
-            j.join()
+        _on_threads(workers, len(seqs), run)
         return out
 
     def replay(self, walk) -> tuple[Observation, PlantState]:
