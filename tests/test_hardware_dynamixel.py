@@ -145,12 +145,13 @@ def test_reads_survive_corrupted_and_lost_packets(backend, emu):
 def test_silent_servo_raises_after_bounded_retries(backend, emu):
     b, _ = backend
     b.open()
+    before = b.reconnects  # a loaded machine may have made open() reconnect once already
     emu.silent.add(4)
     t0 = time.monotonic()
     with pytest.raises(MotorCommError, match=r"sync read\) failed after 9 attempts \(2 retries, 2 reconnections\)"):
         b.read()
     assert time.monotonic() - t0 < 1.0
-    assert b.reconnects == 2
+    assert b.reconnects - before == 2
     emu.silent.clear()
     b.read()  # the reconnected port works
 
