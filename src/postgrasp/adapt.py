@@ -93,7 +93,8 @@ from .errors import ConfigError
 from .validation import bounded, number
 
 __all__ = [
-    "EffectModel", "OnlineEffectTable", "JointGaussian", "StructuredMixture", "OnlineSpec", "LEARNERS", "STRUCTURES",
+    "EffectModel", "OnlineEffectTable", "JointGaussian", "StructuredMixture", "MotorLinearGaussian", "OnlineSpec",
+    "LEARNERS", "MODELS", "STRUCTURES",
     "make_learner", "learner_seed",
 ]
 
@@ -106,6 +107,9 @@ _LEARNER_STREAM = 0x1EA5
 
 #: The values of ``[online] method``; "off" plans on the config's table.
 LEARNERS = ("off", "median", "bayes", "thompson", "optimistic")
+
+#: The values of ``[online] model``: what the Gaussian learners learn (see :class:`OnlineSpec`).
+MODELS = ("auto", "table", "motor_linear")
 
 #: The hypotheses of the Gaussian learners' mixture (``[online] structures``; see the module docstring).
 STRUCTURES = ("joint", "transform", "linear")
@@ -137,6 +141,13 @@ class OnlineSpec:
         ``"joint"``. ``("joint",)`` is the single joint Gaussian.
     structure_sd : float
         Per-action residual sd of the low-dimensional hypotheses (``transform``, ``linear``), > 0.
+    model : str
+        What the Gaussian learners learn (:data:`MODELS`): ``"table"``, a constant table; ``"motor_linear"``,
+        a state-dependent one, μ_a(m) = μ_a + J_a (m − m_ref) (:class:`MotorLinearGaussian`); ``"auto"``
+        (default), the kind of the config's table (``motor_linear`` when ``[effects] jacobian`` is given).
+    gradient_sd : float
+        ``motor_linear``: the prior scale τ_G of the slopes J (degrees of pose change per degree of
+        reference), >= 0.
     window, min_samples : int
         The median learner's window and the samples it needs before replacing a row.
     prior_cov : ndarray, shape (A, A), optional
@@ -155,6 +166,8 @@ class OnlineSpec:
     optimism: float = 0.6
     structures: tuple = STRUCTURES
     structure_sd: float = 0.15
+    model: str = "auto"
+    gradient_sd: float = 0.01
     window: int = 9
     min_samples: int = 3
     prior_cov: Any = None
@@ -162,8 +175,10 @@ class OnlineSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.method, str) or self.method not in LEARNERS:
             raise ConfigError("online.method", self.method, f"must be one of {', '.join(LEARNERS)}")
+        if not isinstance(self.model, str) or self.model not in MODELS:
+            raise ConfigError("online.model", self.model, f"must be one of {', '.join(MODELS)}")
         for f in fields(self):
-            if f.name in ("method", "prior_cov", "structures"):
+            if f.name in ("method", "prior_cov", "structures", "model"):
                 continue
             integer = f.name in ("window", "min_samples")
             lo = 1 if integer else None
@@ -235,11 +250,12 @@ class EffectModel:
         """Record one executed step: ``action`` from references ``motors`` (M,) changed the pose by ``change`` (D,)."""
         raise NotImplementedError
 
-    def table(self, error=None) -> np.ndarray:
-        """The table (A, D) to plan the next decision on.
+    def table(self, error=None, motors=None):
+        """The table to plan the next decision on: an (A, D) array, or an EffectTable (a state-dependent model).
 
         ``error`` (D,), when the loop knows it, is that decision's pose error s_d − s_k: a
-        learner that aims its exploration at the target uses it; the others ignore it.
+        learner that aims its exploration at the target uses it; ``motors`` (M,), the decision's
+        references, a state-dependent learner evaluates its uncertainty at; the others ignore them.
         """
         return self.mean()
 
@@ -417,7 +433,7 @@ class JointGaussian(EffectModel):
         s = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
         return np.repeat(s[:, None], self.m.shape[1], axis=1)
 
-    def table(self, error=None) -> np.ndarray:
+    def table(self, error=None, motors=None) -> np.ndarray:
         if self.optimistic:
             return self._optimistic(error)
         if not self.thompson or self.spec.explore == 0.0:
@@ -573,7 +589,7 @@ class StructuredMixture(EffectModel):
         s = np.sqrt(self._mix()[2])
         return np.repeat(s[:, None], self.prior.shape[1], axis=1)
 
-    def table(self, error=None) -> np.ndarray:
+    def table(self, error=None, motors=None) -> np.ndarray:
         if not self.mixed:
             return self.joint.table(error)
         if self.optimistic:
@@ -601,6 +617,202 @@ class StructuredMixture(EffectModel):
         return out.replace(online=replace(out.online, prior_cov=self.P))
 
 
+class MotorLinearGaussian(EffectModel):
+    """A Gaussian model of a state-dependent table, learned from every step (``[online] model = "motor_linear"``).
+
+    The effect of action a from references m is μ_a(m) = μ_a + J_a (m − m_ref), the model of
+    ``[effects] jacobian`` (a calibration's ``--jacobian`` fit). For each pose axis the parameters
+    θ = (μ_1 … μ_A, J_1[:, moved] … J_A[:, moved]) (F = A (1 + M') numbers, M' the motors some action
+    moves) share one (F, F) covariance Σ (Σ ⊗ I_D, as the joint model's P); a step of action a from m
+    observes φᵀθ + ε with φ = (e_a, e_a ⊗ (m − m_ref)), ε ~ N(0, r), and the Kalman update is exact,
+    O(F·M').
+
+    Prior: the mean is the config's table (its μ and J when it has ``jacobian``, else J = 0 around
+    m_ref = ``motors.initial``); the covariance is block-diagonal, the joint model's P₀ for μ and
+    τ_G² (σσᵀ + diag(moves)) ⊗ I_M' for the slopes (τ_G = ``gradient_sd``): the slope of action a in
+    motor j is G_j σ_a plus its own, so a slope seen on one action informs every action that moves the
+    same motors, as the joint model's Jacobian term does for μ. Forgetting, surprise, ``thompson``
+    (a posterior sample of θ) and ``optimistic`` (each action's change at the decision's references
+    moved towards the target by ``optimism`` of its predictive sd, once the mean has missed) are the
+    joint model's. :meth:`table` is an :class:`~postgrasp.problem.EffectTable` with ``jacobian``: the
+    search plans on the state-dependent model exactly, action by action along each sequence.
+
+    Parameters
+    ----------
+    prior : EffectTable
+        The starting table (constant or motor-linear).
+    sigma : array_like, shape (A, M)
+    reference : array_like, shape (M,)
+        m_ref for a constant prior (ignored when ``prior`` has a jacobian: its own reference).
+    spec, thompson, optimistic, seed
+        As :class:`JointGaussian`. ``spec.prior_cov`` of shape (F, F) (an earlier run's posterior)
+        replaces Σ₀; of shape (A, A) it replaces P₀, the μ block.
+    """
+
+    def __init__(self, prior, sigma, reference, spec: OnlineSpec | None = None, *, thompson: bool = True,
+                 optimistic: bool = False, seed=None):
+        from .problem import EffectTable
+
+        if not isinstance(prior, EffectTable):
+            prior = EffectTable(prior)
+        self.spec = spec = OnlineSpec() if spec is None else spec
+        if thompson and optimistic:
+            raise ConfigError("online.method", "thompson+optimistic", "a learner samples or is optimistic, not both")
+        self.name = "thompson" if thompson else ("optimistic" if optimistic else "bayes")
+        self.thompson, self.optimistic = bool(thompson), bool(optimistic)
+        self.axes = prior.axes
+        sigma = np.asarray(sigma, dtype=float)
+        A, D = prior.mu.shape
+        M = sigma.shape[1]
+        self.reference = np.array(prior.reference if prior.jacobian is not None else reference, dtype=float)
+        self.moved = np.flatnonzero(np.any(sigma != 0, axis=0))  # the motors whose slopes are learned
+        Mv = self.moved.size
+        self.n_actions, self.n_axes, self.n_motors = A, D, M
+        self.n_params = F = A * (1 + Mv)
+        jac0 = np.zeros((A, D, M)) if prior.jacobian is None else np.array(prior.jacobian, dtype=float)
+        self._jac_fixed = jac0.copy()
+        self._jac_fixed[:, :, self.moved] = 0.0  # the slopes of motors no action moves stay the prior's
+        self.prior = np.concatenate([prior.mu, np.transpose(jac0[:, :, self.moved], (0, 2, 1)).reshape(A * Mv, D)])
+        moves = np.any(sigma != 0, axis=1) | np.any(prior.mu != 0, axis=1)
+        P_mu = (spec.transform_sd**2 * (prior.mu @ prior.mu.T) + spec.jacobian_sd**2 * (sigma @ sigma.T)
+                + spec.residual_sd**2 * np.diag(moves.astype(float)))
+        grad = spec.gradient_sd**2 * (sigma @ sigma.T + np.diag(np.any(sigma != 0, axis=1).astype(float)))
+        S0 = np.zeros((F, F))
+        S0[:A, :A] = P_mu
+        S0[A:, A:] = np.kron(grad, np.eye(Mv))
+        if spec.prior_cov is not None:
+            if spec.prior_cov.shape == (F, F):
+                S0 = spec.prior_cov.copy()
+            elif spec.prior_cov.shape == (A, A):
+                S0[:A, :A] = spec.prior_cov
+            else:
+                raise ConfigError("online.prior_cov", list(spec.prior_cov.shape),
+                                  f"must be ({A}, {A}) or, for the motor-linear model, ({F}, {F})")
+        self.P0 = S0
+        self._moving = np.flatnonzero(np.any(S0 != 0.0, axis=1))
+        self._block = np.ix_(self._moving, self._moving)
+        self._jitter_eye = 1e-12 * max(1.0, float(np.trace(S0))) * np.eye(self._moving.size)
+        self.noise_var = spec.noise_sd**2
+        self._seed = seed
+        self.reset(seed)
+
+    # ------------------------------------------------------------------ features
+
+    def _index(self, a: int) -> np.ndarray:
+        """The parameters action a's effect depends on: μ_a, then its slopes (1 + M',)."""
+        A, Mv = self.n_actions, self.moved.size
+        return np.concatenate([[a], A + a * Mv + np.arange(Mv)])
+
+    def _features(self, motors) -> np.ndarray:
+        """(1, m − m_ref on the moved motors), shape (1 + M',)."""
+        x = np.asarray(motors, dtype=float).reshape(self.n_motors) - self.reference
+        return np.concatenate([[1.0], x[self.moved]])
+
+    def _design(self, motors) -> np.ndarray:
+        """Φ (A, F): row a is φ(a, m), so Φθ is the table at the references ``motors``."""
+        A, Mv = self.n_actions, self.moved.size
+        x = self._features(motors)
+        out = np.zeros((A, self.n_params))
+        out[np.arange(A), np.arange(A)] = 1.0
+        for a in range(A):
+            out[a, A + a * Mv: A + (a + 1) * Mv] = x[1:]
+        return out
+
+    # ------------------------------------------------------------------ the model
+
+    def reset(self, seed=None) -> None:
+        if seed is not None or not hasattr(self, "rng"):
+            self.rng = np.random.default_rng(seed if seed is not None else self._seed)
+        self.theta = self.prior.copy()
+        self.P = self.P0.copy()
+        self.surprises = 0
+        self.missed = 0
+        self.log_evidence = 0.0
+
+    def observe(self, action: int, motors, change) -> None:
+        a = int(action)
+        y = np.asarray(change, dtype=float).reshape(self.n_axes)
+        idx, phi = self._index(a), self._features(motors)
+        P = self.P
+        if self.spec.forget:
+            P = P + self.spec.forget * self.P0
+        innov = y - phi @ self.theta[idx]
+        n2 = float(innov @ innov)
+        if n2 > _MISSED**2 * y.shape[0] * self.noise_var:
+            self.missed += 1
+        Pphi = P[:, idx] @ phi
+        S = float(phi @ Pphi[idx]) + self.noise_var
+        if n2 / (S * y.shape[0]) > self.spec.surprise:
+            P = P + self.P0  # a very surprising step: trust the data again
+            Pphi = P[:, idx] @ phi
+            S = float(phi @ Pphi[idx]) + self.noise_var
+            self.surprises += 1
+        self.log_evidence = -0.5 * (n2 / S + y.shape[0] * np.log(2.0 * np.pi * S))
+        gain = Pphi / S
+        self.theta = self.theta + np.outer(gain, innov)
+        P = P - np.outer(gain, Pphi)
+        self.P = 0.5 * (P + P.T)
+
+    def _effects(self, theta):
+        """The EffectTable of parameters ``theta`` (F, D)."""
+        from .problem import EffectTable
+
+        A, Mv = self.n_actions, self.moved.size
+        jac = self._jac_fixed.copy()
+        jac[:, :, self.moved] = np.transpose(theta[A:].reshape(A, Mv, self.n_axes), (0, 2, 1))
+        return EffectTable(theta[:A].copy(), axes=self.axes, jacobian=jac, reference=self.reference)
+
+    @property
+    def effects(self):
+        """The current estimate as an EffectTable (μ and J)."""
+        return self._effects(self.theta)
+
+    def mean(self) -> np.ndarray:
+        """μ, the estimated table at the reference m_ref (A, D); :attr:`effects` has the slopes too."""
+        return self.theta[: self.n_actions].copy()
+
+    def sd(self) -> np.ndarray:
+        s = np.sqrt(np.clip(np.diag(self.P)[: self.n_actions], 0.0, None))
+        return np.repeat(s[:, None], self.n_axes, axis=1)
+
+    def table(self, error=None, motors=None):
+        """The state-dependent table to plan on (an EffectTable with ``jacobian``).
+
+        ``motors``: the decision's references, where ``optimistic`` evaluates each action's
+        predictive sd (default m_ref).
+        """
+        theta = self.theta
+        if self.optimistic:
+            if error is not None and self.spec.optimism != 0.0 and self.missed:
+                e = np.asarray(error, dtype=float).reshape(self.n_axes)
+                n = float(np.sqrt(e @ e))
+                if n != 0.0:
+                    X = self._design(self.reference if motors is None else motors)
+                    sd = np.sqrt(np.clip(np.einsum("af,fg,ag->a", X, self.P, X), 0.0, None))
+                    theta = theta.copy()
+                    theta[: self.n_actions] += self.spec.optimism * np.outer(sd, e / n)
+        elif self.thompson and self.spec.explore != 0.0:
+            z = self.rng.standard_normal(theta.shape)
+            idx = self._moving
+            P = self.P[self._block]
+            try:
+                L = np.linalg.cholesky(P + self._jitter_eye)
+            except np.linalg.LinAlgError:  # numerically semi-definite: the symmetric square root
+                w, V = np.linalg.eigh(P)
+                L = V * np.sqrt(np.clip(w, 0.0, None))
+            theta = theta.copy()
+            theta[idx] += self.spec.explore * (L @ z[idx])
+        return self._effects(theta)
+
+    def state(self) -> dict:
+        return {**super().state(), "jacobian": self.effects.jacobian, "cov": self.P, "surprises": self.surprises}
+
+    def learned_config(self, cfg):
+        """``cfg`` with the learned state-dependent table (μ, J, m_ref) and Σ as ``online.prior_cov``."""
+        online = replace(cfg.online, method=self.name, model="motor_linear", prior_cov=self.P.copy())
+        return cfg.replace(effects=self.effects, online=online)
+
+
 def make_learner(cfg, method: str | None = None, seed=None) -> EffectModel | None:
     """The learner of a config (``cfg.online``), or of ``method`` when given; None for ``"off"``.
 
@@ -612,8 +824,13 @@ def make_learner(cfg, method: str | None = None, seed=None) -> EffectModel | Non
         raise ConfigError("online.method", name, f"must be one of {', '.join(LEARNERS)}")
     if name == "off":
         return None
+    kind = spec.model if spec.model != "auto" else ("table" if cfg.effects.constant else "motor_linear")
+    if kind == "motor_linear" and name != "median":
+        return MotorLinearGaussian(cfg.effects, cfg.actions.sigma, cfg.motors.initial, spec,
+                                   thompson=name == "thompson", optimistic=name == "optimistic", seed=seed)
     if not cfg.effects.constant:
-        raise ConfigError("online.method", name, "online learning needs a constant effect table (no effects.jacobian)")
+        raise ConfigError("online.method", name, 'learns a constant table; this config\'s table is motor-linear '
+                          '(effects.jacobian): use a Gaussian learner with online.model = "motor_linear"')
     if name == "median":
         return OnlineEffectTable(cfg.effects.mu, window=spec.window, min_samples=spec.min_samples)
     # A warm start (prior_cov, the posterior of an earlier run) is one Gaussian; else the hypotheses' mixture.

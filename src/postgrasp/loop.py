@@ -303,9 +303,23 @@ class PlannerPolicy:
         return (plan.first, plan)
 
     def use_effects(self, mu) -> None:
-        """Plan with the constant effect table ``mu`` from now on (rebuilds the planner if it changed)."""
-        if not np.array_equal(mu, self.planner.cfg.effects.mu):
-            self.planner = self.planner.with_effects(mu)
+        """Plan with the effect table ``mu`` from now on (rebuilds the planner if it changed).
+
+        ``mu``: a constant table (A, D), or an :class:`~postgrasp.problem.EffectTable` (a state-dependent one).
+        """
+        if _same_effects(mu, self.planner.cfg.effects):
+            return
+        self.planner = self.planner.with_effects(mu)
+
+
+def _same_effects(new, effects) -> bool:
+    """Is ``new`` (an (A, D) table or an EffectTable) the table ``effects`` already is?"""
+    if isinstance(new, np.ndarray) or not hasattr(new, "mu"):
+        return effects.constant and np.array_equal(new, effects.mu)
+    if new.constant != effects.constant or not np.array_equal(new.mu, effects.mu):
+        return False
+    return new.constant or (np.array_equal(new.jacobian, effects.jacobian)
+                            and np.array_equal(new.reference, effects.reference))
 
 
 class ScriptedPolicy:
@@ -369,7 +383,7 @@ class EffectLearner:
 
     def learn(self, step: Step, outcome: Step, policy: Policy, target: np.ndarray) -> None:
         self.model.observe(step.action, step.refs, outcome.pose - step.pose)
-        policy.use_effects(self.model.table(error=np.asarray(target, dtype=float) - outcome.pose))
+        policy.use_effects(self.model.table(error=np.asarray(target, dtype=float) - outcome.pose, motors=outcome.refs))
         if self.on_learn is not None:
             self.on_learn(step, self.model)
 

@@ -109,7 +109,10 @@ class Planner:
         self.search = make_search(self.model, cfg.search if search is None else search)
 
     def with_effects(self, mu) -> "Planner":
-        """A planner for the same problem with the constant effect table ``mu`` (A, D) (online updating).
+        """A planner for the same problem with the effect table ``mu`` (online updating).
+
+        ``mu``: a constant table (A, D), or an :class:`~postgrasp.problem.EffectTable` (e.g. a
+        state-dependent one, :class:`~postgrasp.adapt.MotorLinearGaussian`).
 
         The cost terms and the rest of the config are shared; the search is
         rebound to the new table (:meth:`~postgrasp.search.SearchMethod.rebind`:
@@ -119,8 +122,8 @@ class Planner:
         """
         from .problem import EffectTable
 
-        eff = EffectTable(mu, axes=self.cfg.effects.axes)
-        if not self.cfg.effects.constant:
+        eff = mu if isinstance(mu, EffectTable) else EffectTable(mu, axes=self.cfg.effects.axes)
+        if eff.constant != self.cfg.effects.constant:  # another kind of table: a new planner, the config checked
             return Planner(self.cfg.replace(effects=eff), search=self._search_name)
         out = Planner.__new__(Planner)
         out.cfg = self.cfg.with_effects(eff)

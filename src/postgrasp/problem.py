@@ -615,9 +615,15 @@ class Config:
         if self.grasp.state_dependent and self.grasp.margin_anchors.shape[1] != M:
             raise ConfigError("grasp.margin_anchors", _tolist(self.grasp.margin_anchors),
                               f"must have {M} columns, one per motor (got {self.grasp.margin_anchors.shape[1]})")
-        if self.online.prior_cov is not None and self.online.prior_cov.shape[0] != A:
-            raise ConfigError("online.prior_cov", list(self.online.prior_cov.shape),
-                              f"must be ({A}, {A}), one row and column per action")
+        if self.online.prior_cov is not None:
+            n = self.online.prior_cov.shape[0]
+            # The motor-linear model's parameters: μ and the slopes of the motors some action moves.
+            F = A * (1 + int(np.any(self.actions.sigma != 0, axis=0).sum()))
+            linear = self.online.model == "motor_linear" or (self.online.model == "auto" and not self.effects.constant)
+            if n != A and not (linear and n == F):
+                raise ConfigError("online.prior_cov", list(self.online.prior_cov.shape),
+                                  f"must be ({A}, {A}), one row and column per action"
+                                  + (f", or ({F}, {F}) for the motor-linear model" if linear else ""))
 
     @property
     def n_axes(self) -> int:

@@ -190,7 +190,7 @@ _COMMENTS = {
     "task": "Start pose, stop threshold (degrees), step limit and pose-error weight Q.",
     "planner": "Prediction horizon H and search method (auto, exhaustive, branch_and_bound, dp, depth_first, hybrid).",
     "plant": "Simulated plant of eq. (3): kind, max proportional effect error, pose noise s.d. (degrees).",
-    "online": "Online learning of the effect table: method off, median, bayes, thompson or optimistic; the joint model's prior scales, noise, forgetting, surprise, exploration (thompson) and optimism (optimistic), the structural hypotheses mixed with it and their residual sd (docs/method.md).",
+    "online": "Online learning of the effect table: method off, median, bayes, thompson or optimistic; the joint model's prior scales, noise, forgetting, surprise, exploration (thompson) and optimism (optimistic), the structural hypotheses mixed with it and their residual sd; model: table, motor_linear (μ and the motor slopes, gradient_sd their prior scale) or auto (docs/method.md).",
 }
 
 
