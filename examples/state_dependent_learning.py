@@ -44,19 +44,26 @@ def synthetic(gain: float):
     return truth, truth.replace(effects=EffectTable(e.mu, axes=e.axes))
 
 
+def random_walk(cfg, steps: int, seed: int = 0, noise: float = 0.1) -> list:
+    """(action, references, observed change) of a random walk of feasible actions on ``cfg``'s table."""
+    rng = np.random.default_rng(seed)
+    eff, incr, lo, hi = cfg.effects, cfg.actions.increments, cfg.motors.lower, cfg.motors.upper
+    out, m = [], np.array(cfg.motors.initial, dtype=float)
+    for _ in range(steps):
+        ok = np.flatnonzero(np.all((m + incr >= lo) & (m + incr <= hi), axis=1))
+        a = int(rng.choice(ok))
+        out.append((a, m.copy(), eff.delta(m[None], np.array([a]))[0] + noise * rng.standard_normal(eff.mu.shape[1])))
+        m = m + incr[a]
+    return out
+
+
 def prediction(truth, prior, steps: int = 200, block: int = 40, seed: int = 0) -> dict:
     """Mean prediction error (degrees) per block of steps of a random walk, per learner."""
     learners = {"constant table (bayes)": make_learner(prior.replace(online=OnlineSpec(method="bayes"))),
                 "motor-linear (bayes)": make_learner(prior.replace(online=OnlineSpec(method="bayes",
                                                                                      model="motor_linear")))}
-    rng = np.random.default_rng(seed)
-    eff, incr, lo, hi = truth.effects, truth.actions.increments, truth.motors.lower, truth.motors.upper
-    walk, m = [], np.array(truth.motors.initial, dtype=float)
-    for _ in range(steps):
-        ok = np.flatnonzero(np.all((m + incr >= lo) & (m + incr <= hi), axis=1))
-        a = int(rng.choice(ok))
-        walk.append((a, m.copy(), eff.delta(m[None], np.array([a]))[0] + truth.plant.noise_sd * rng.standard_normal(2)))
-        m = m + incr[a]
+    eff = truth.effects
+    walk = random_walk(truth, steps, seed, truth.plant.noise_sd)
     out = {}
     for name, model in learners.items():
         model.reset(seed=seed)

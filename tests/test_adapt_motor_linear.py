@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,9 @@ from postgrasp.io.config import dump_config, load_config, loads_config
 from postgrasp.problem import EffectTable, PlantSpec
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+_spec = importlib.util.spec_from_file_location("state_dependent_learning", EXAMPLES / "state_dependent_learning.py")
+_EXAMPLE = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_EXAMPLE)
 JAC = load_config(EXAMPLES / "mujoco-2d-spread-jacobian.toml")  # the v3 hand's calibrated motor-linear fit
 E = JAC.effects
 CONSTANT = JAC.replace(effects=EffectTable(E.mu, axes=E.axes))  # its μ, no slopes
@@ -22,16 +26,8 @@ TRUTH = JAC.replace(effects=EffectTable(E.mu, axes=E.axes, jacobian=3.0 * E.jaco
 
 
 def _walk(cfg, steps, seed=0, noise=0.1):
-    """(action, references, observed change) of a random walk of feasible actions on ``cfg``'s table."""
-    rng = np.random.default_rng(seed)
-    eff, incr, lo, hi = cfg.effects, cfg.actions.increments, cfg.motors.lower, cfg.motors.upper
-    out, m = [], np.array(cfg.motors.initial, dtype=float)
-    for _ in range(steps):
-        ok = np.flatnonzero(np.all((m + incr >= lo) & (m + incr <= hi), axis=1))
-        a = int(rng.choice(ok))
-        out.append((a, m.copy(), eff.delta(m[None], np.array([a]))[0] + noise * rng.standard_normal(2)))
-        m = m + incr[a]
-    return out
+    """(action, references, observed change) of a random walk of feasible actions (the example's)."""
+    return _EXAMPLE.random_walk(cfg, steps, seed, noise)
 
 
 def _predict(tab, a, m):
@@ -51,7 +47,7 @@ def test_kalman_updates_equal_the_batch_gaussian_posterior_of_mu_and_the_slopes(
     Y = np.array([y for _, _, y in walk])
     S0, r = model.P0, spec.noise_sd**2
     K = S0 @ Hm.T @ np.linalg.inv(Hm @ S0 @ Hm.T + r * np.eye(len(walk)))
-    np.testing.assert_allclose(model.theta, model.prior + K @ (Y - Hm @ model.prior), atol=1e-9)
+    np.testing.assert_allclose(model.m, model.prior + K @ (Y - Hm @ model.prior), atol=1e-9)
     np.testing.assert_allclose(model.P, S0 - K @ Hm @ S0, atol=1e-9)
 
 
@@ -152,7 +148,7 @@ def test_the_learned_config_round_trips_with_its_slopes_and_covariance(tmp_path)
     np.testing.assert_allclose(back.effects.jacobian, model.effects.jacobian, atol=1e-9)
     warm = make_learner(back)
     assert isinstance(warm, MotorLinearGaussian)
-    np.testing.assert_allclose(warm.theta, model.theta, atol=1e-9)
+    np.testing.assert_allclose(warm.m, model.m, atol=1e-9)
     np.testing.assert_allclose(warm.P, model.P, atol=1e-9)
 
 

@@ -343,7 +343,72 @@ class OnlineEffectTable(EffectModel):
         return np.array([len(b) for b in self._buf])
 
 
-class JointGaussian(EffectModel):
+class _Gaussian(EffectModel):
+    """What the Gaussian learners share: the state (mean :attr:`m`, covariance :attr:`P`), its reset,
+    the Kalman step with forgetting and surprise, and a posterior sample.
+
+    A subclass sets ``prior`` (its mean's shape), ``spec``, ``_seed`` and calls :meth:`_use_prior_cov`.
+    """
+
+    def _use_prior_cov(self, P0) -> None:
+        self.P0 = P0
+        self._moving = np.flatnonzero(np.any(P0 != 0.0, axis=1))  # parameters the prior lets move
+        self._block = np.ix_(self._moving, self._moving)
+        self._jitter_eye = 1e-12 * max(1.0, float(np.trace(P0))) * np.eye(self._moving.size)
+        self.noise_var = self.spec.noise_sd**2
+
+    def reset(self, seed=None) -> None:
+        if seed is not None or not hasattr(self, "rng"):
+            self.rng = np.random.default_rng(seed if seed is not None else self._seed)
+        self.m = self.prior.copy()
+        self.P = self.P0.copy()
+        self.surprises = 0
+        self.missed = 0
+        self.log_evidence = 0.0
+
+    def _kalman(self, y: np.ndarray, predicted: np.ndarray, gain_of) -> None:
+        """The exact update from ``y`` (D,), the observed value of the prediction ``predicted``.
+
+        ``gain_of(P)`` -> (P φ, φᵀ P, φᵀ P φ) for the step's features φ (the parameters' weights in
+        the prediction). Forgetting first adds ``forget`` P₀; a very surprising step adds P₀ again.
+        """
+        P = self.P
+        if self.spec.forget:
+            P = P + self.spec.forget * self.P0
+        innov = y - predicted
+        n2 = float(innov @ innov)
+        if n2 > _MISSED**2 * y.shape[0] * self.noise_var:
+            self.missed += 1  # the mean missed by more than the noise explains: the table is wrong
+        col, row, s = gain_of(P)
+        S = s + self.noise_var
+        if n2 / (S * y.shape[0]) > self.spec.surprise:
+            P = P + self.P0  # a very surprising step: trust the data again
+            col, row, s = gain_of(P)
+            S = s + self.noise_var
+            self.surprises += 1
+        # log N(y; prediction, S I): the evidence StructuredMixture weighs its hypotheses by
+        self.log_evidence = -0.5 * (n2 / S + y.shape[0] * np.log(2.0 * np.pi * S))
+        gain = col / S
+        self.m = self.m + np.outer(gain, innov)
+        P = P - np.outer(gain, row)
+        self.P = 0.5 * (P + P.T)
+
+    def _sample(self, mean: np.ndarray) -> np.ndarray:
+        """``mean`` plus ``explore`` times a draw of N(0, P) per axis (parameters P holds at zero stay put)."""
+        z = self.rng.standard_normal(mean.shape)
+        idx = self._moving
+        P = self.P[self._block]
+        try:
+            L = np.linalg.cholesky(P + self._jitter_eye)
+        except np.linalg.LinAlgError:  # numerically semi-definite: the symmetric square root
+            w, V = np.linalg.eigh(P)
+            L = V * np.sqrt(np.clip(w, 0.0, None))
+        out = mean.copy()
+        out[idx] += self.spec.explore * (L @ z[idx])
+        return out
+
+
+class JointGaussian(_Gaussian):
     """A Gaussian model of the whole table, learned from every step (see the module docstring).
 
     Parameters
@@ -387,44 +452,14 @@ class JointGaussian(EffectModel):
         else:
             P0 = (spec.transform_sd**2 * (self.prior @ self.prior.T) + spec.jacobian_sd**2 * (sigma @ sigma.T)
                   + spec.residual_sd**2 * np.diag(moves.astype(float)))
-        self.P0 = P0
-        self._moving = np.flatnonzero(np.any(P0 != 0.0, axis=1))
-        self._jitter = 1e-12 * max(1.0, float(np.trace(P0)))
-        self._jitter_eye = self._jitter * np.eye(self._moving.size)
-        self._block = np.ix_(self._moving, self._moving)
-        self.noise_var = spec.noise_sd**2
+        self._use_prior_cov(P0)
         self._seed = seed
         self.reset(seed)
-
-    def reset(self, seed=None) -> None:
-        if seed is not None or not hasattr(self, "rng"):
-            self.rng = np.random.default_rng(seed if seed is not None else self._seed)
-        self.m = self.prior.copy()
-        self.P = self.P0.copy()
-        self.surprises = 0
-        self.missed = 0
-        self.log_evidence = 0.0
 
     def observe(self, action: int, motors, change) -> None:
         a = int(action)
         y = np.asarray(change, dtype=float).reshape(self.m.shape[1])
-        P = self.P
-        if self.spec.forget:
-            P = P + self.spec.forget * self.P0
-        innov = y - self.m[a]
-        if float(innov @ innov) > _MISSED**2 * y.shape[0] * self.noise_var:
-            self.missed += 1  # the mean missed by more than the noise explains: the table is wrong
-        S = P[a, a] + self.noise_var
-        if float(innov @ innov) / (S * y.shape[0]) > self.spec.surprise:
-            P = P + self.P0  # a very surprising step: trust the data again
-            S = P[a, a] + self.noise_var
-            self.surprises += 1
-        # log N(y; m_a, S I): the evidence StructuredMixture weighs its hypotheses by
-        self.log_evidence = -0.5 * (float(innov @ innov) / S + y.shape[0] * np.log(2.0 * np.pi * S))
-        gain = P[:, a] / S
-        self.m = self.m + np.outer(gain, innov)
-        P = P - np.outer(gain, P[a])
-        self.P = 0.5 * (P + P.T)
+        self._kalman(y, self.m[a], lambda P: (P[:, a], P[a], P[a, a]))  # φ = e_a: action a's row
 
     def mean(self) -> np.ndarray:
         return self.m.copy()
@@ -438,17 +473,7 @@ class JointGaussian(EffectModel):
             return self._optimistic(error)
         if not self.thompson or self.spec.explore == 0.0:
             return self.mean()
-        z = self.rng.standard_normal(self.m.shape)
-        idx = self._moving  # the zero action's row and column stay exactly zero
-        P = self.P[self._block]
-        try:
-            L = np.linalg.cholesky(P + self._jitter_eye)
-        except np.linalg.LinAlgError:  # numerically semi-definite: the symmetric square root
-            w, V = np.linalg.eigh(P)
-            L = V * np.sqrt(np.clip(w, 0.0, None))
-        out = self.m.copy()
-        out[idx] += self.spec.explore * (L @ z[idx])
-        return out
+        return self._sample(self.m)  # the zero action's row and column stay exactly zero
 
     def _optimistic(self, error) -> np.ndarray:
         """The mean, each action's change moved towards the target by ``optimism`` posterior sds.
@@ -617,13 +642,13 @@ class StructuredMixture(EffectModel):
         return out.replace(online=replace(out.online, prior_cov=self.P))
 
 
-class MotorLinearGaussian(EffectModel):
+class MotorLinearGaussian(_Gaussian):
     """A Gaussian model of a state-dependent table, learned from every step (``[online] model = "motor_linear"``).
 
     The effect of action a from references m is μ_a(m) = μ_a + J_a (m − m_ref), the model of
     ``[effects] jacobian`` (a calibration's ``--jacobian`` fit). For each pose axis the parameters
     θ = (μ_1 … μ_A, J_1[:, moved] … J_A[:, moved]) (F = A (1 + M') numbers, M' the motors some action
-    moves) share one (F, F) covariance Σ (Σ ⊗ I_D, as the joint model's P); a step of action a from m
+    moves; :attr:`m`, (F, D)) share one (F, F) covariance Σ (:attr:`P`; Σ ⊗ I_D, as the joint model's P); a step of action a from m
     observes φᵀθ + ε with φ = (e_a, e_a ⊗ (m − m_ref)), ε ~ N(0, r), and the Kalman update is exact,
     O(F·M').
 
@@ -688,11 +713,7 @@ class MotorLinearGaussian(EffectModel):
             else:
                 raise ConfigError("online.prior_cov", list(spec.prior_cov.shape),
                                   f"must be ({A}, {A}) or, for the motor-linear model, ({F}, {F})")
-        self.P0 = S0
-        self._moving = np.flatnonzero(np.any(S0 != 0.0, axis=1))
-        self._block = np.ix_(self._moving, self._moving)
-        self._jitter_eye = 1e-12 * max(1.0, float(np.trace(S0))) * np.eye(self._moving.size)
-        self.noise_var = spec.noise_sd**2
+        self._use_prior_cov(S0)
         self._seed = seed
         self.reset(seed)
 
@@ -720,38 +741,15 @@ class MotorLinearGaussian(EffectModel):
 
     # ------------------------------------------------------------------ the model
 
-    def reset(self, seed=None) -> None:
-        if seed is not None or not hasattr(self, "rng"):
-            self.rng = np.random.default_rng(seed if seed is not None else self._seed)
-        self.theta = self.prior.copy()
-        self.P = self.P0.copy()
-        self.surprises = 0
-        self.missed = 0
-        self.log_evidence = 0.0
-
     def observe(self, action: int, motors, change) -> None:
-        a = int(action)
+        idx, phi = self._index(int(action)), self._features(motors)
         y = np.asarray(change, dtype=float).reshape(self.n_axes)
-        idx, phi = self._index(a), self._features(motors)
-        P = self.P
-        if self.spec.forget:
-            P = P + self.spec.forget * self.P0
-        innov = y - phi @ self.theta[idx]
-        n2 = float(innov @ innov)
-        if n2 > _MISSED**2 * y.shape[0] * self.noise_var:
-            self.missed += 1
-        Pphi = P[:, idx] @ phi
-        S = float(phi @ Pphi[idx]) + self.noise_var
-        if n2 / (S * y.shape[0]) > self.spec.surprise:
-            P = P + self.P0  # a very surprising step: trust the data again
+
+        def gain_of(P):
             Pphi = P[:, idx] @ phi
-            S = float(phi @ Pphi[idx]) + self.noise_var
-            self.surprises += 1
-        self.log_evidence = -0.5 * (n2 / S + y.shape[0] * np.log(2.0 * np.pi * S))
-        gain = Pphi / S
-        self.theta = self.theta + np.outer(gain, innov)
-        P = P - np.outer(gain, Pphi)
-        self.P = 0.5 * (P + P.T)
+            return Pphi, Pphi, float(phi @ Pphi[idx])
+
+        self._kalman(y, phi @ self.m[idx], gain_of)
 
     def _effects(self, theta):
         """The EffectTable of parameters ``theta`` (F, D)."""
@@ -765,11 +763,11 @@ class MotorLinearGaussian(EffectModel):
     @property
     def effects(self):
         """The current estimate as an EffectTable (μ and J)."""
-        return self._effects(self.theta)
+        return self._effects(self.m)
 
     def mean(self) -> np.ndarray:
         """μ, the estimated table at the reference m_ref (A, D); :attr:`effects` has the slopes too."""
-        return self.theta[: self.n_actions].copy()
+        return self.m[: self.n_actions].copy()
 
     def sd(self) -> np.ndarray:
         s = np.sqrt(np.clip(np.diag(self.P)[: self.n_actions], 0.0, None))
@@ -781,7 +779,7 @@ class MotorLinearGaussian(EffectModel):
         ``motors``: the decision's references, where ``optimistic`` evaluates each action's
         predictive sd (default m_ref).
         """
-        theta = self.theta
+        theta = self.m
         if self.optimistic:
             if error is not None and self.spec.optimism != 0.0 and self.missed:
                 e = np.asarray(error, dtype=float).reshape(self.n_axes)
@@ -792,16 +790,7 @@ class MotorLinearGaussian(EffectModel):
                     theta = theta.copy()
                     theta[: self.n_actions] += self.spec.optimism * np.outer(sd, e / n)
         elif self.thompson and self.spec.explore != 0.0:
-            z = self.rng.standard_normal(theta.shape)
-            idx = self._moving
-            P = self.P[self._block]
-            try:
-                L = np.linalg.cholesky(P + self._jitter_eye)
-            except np.linalg.LinAlgError:  # numerically semi-definite: the symmetric square root
-                w, V = np.linalg.eigh(P)
-                L = V * np.sqrt(np.clip(w, 0.0, None))
-            theta = theta.copy()
-            theta[idx] += self.spec.explore * (L @ z[idx])
+            theta = self._sample(theta)
         return self._effects(theta)
 
     def state(self) -> dict:
