@@ -367,6 +367,31 @@ def test_cli_calibrate_per_finger_margin_minimums_and_a_state_model(tmp_path, ca
     assert not (tmp_path / "bad.toml").exists()
 
 
+def test_margin_minimums_of_the_wrong_count_fail_before_any_probe():
+    class Counting(MujocoPlant):  # the probes of a start state go through probe (batched) or apply
+        applied = 0
+
+        def apply(self, action):
+            Counting.applied += 1
+            return super().apply(action)
+
+        def probe(self, state, actions):
+            Counting.applied += len(actions)
+            return super().probe(state, actions)
+
+    cfg = mujoco_config("tilt")
+    plant = Counting.from_config(cfg, seed=0)
+    with pytest.raises(pg.ConfigError) as e:
+        calibrate(plant, cfg, starts=3, walk=6, margin_key="normal_force", margin_min=[0.6, 0.1, 0.4])
+    assert e.value.field == "margin_min" and "must be one number or 5" in e.value.reason
+    with pytest.raises(pg.ConfigError) as e:
+        calibrate(plant, cfg, starts=3, walk=6, margin_key="no_such_margin", margin_min=0.5)
+    assert e.value.field == "margin_min" and "reports no grasp margin" in e.value.reason
+    assert Counting.applied == 0
+    res = calibrate(plant, cfg, starts=1, walk=0, margin_key="normal_force", margin_min=[0.6, 0.1, 0.4, 0.1, -1])
+    assert Counting.applied > 0 and res.margin_effect.shape == (cfg.actions.n_actions, 5)
+
+
 class OneByOne(MujocoPlant):
     """The same plant without the batch capabilities: calibrate walks, restores and applies one by one."""
 

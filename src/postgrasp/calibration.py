@@ -290,6 +290,7 @@ def calibrate(
     progress: Callable[[int, int], None] | None = None,
     margin_key: str = "margin",
     spread: float | None = None,
+    margin_min=None,
 ) -> CalibrationResult:
     """Probe every action from ``starts`` start states and fit the table robustly.
 
@@ -315,10 +316,23 @@ def calibrate(
         each moving motor (``walk`` steps at most) instead of at random: start
         states spread over the workspace, as a state-dependent margin model
         needs (:func:`~postgrasp.calibration_config.margin_model`).
+    margin_min : float or array_like, optional
+        The minimums a margin model of this calibration will be given
+        (``postgrasp calibrate --margin-min``): checked against the margins of
+        the plant's first observation, before any probe, so that a wrong count
+        fails at once (:func:`~postgrasp.calibration_config.check_margin_min`).
 
     Returns
     -------
     CalibrationResult
+
+    Raises
+    ------
+    InputError
+        A bad ``starts``, ``walk`` or ``spread``.
+    ConfigError
+        (``margin_min``) The plant reports no margin under ``margin_key``, or
+        ``margin_min`` is neither one number nor one per margin quantity.
     """
     if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
         raise InputError("starts", starts, "must be an integer >= 1")
@@ -342,6 +356,10 @@ def calibrate(
     snap = isinstance(plant, StatefulPlant)
     plant_seed = int(plant_seeds.generate_state(1)[0])
     obs0 = plant.reset(seed=plant_seed)
+    if margin_min is not None:
+        info = obs0.info if isinstance(obs0.info, dict) else {}
+        calibration_config.check_margin_min(
+            margin_min, np.atleast_1d(np.asarray(info[margin_key])).size if margin_key in info else None)
     motors0 = np.asarray(obs0.motors, dtype=float)
     # A plant that can run the walks' physics on threads and replay them (the MuJoCo hand) walks two
     # start states at a time; the replay draws the noise in the one-by-one order: the same bits.
@@ -448,11 +466,12 @@ def calibrate_config(
     progress: Callable[[int, int], None] | None = None,
     margin_key: str = "margin",
     spread: float | None = None,
+    margin_min=None,
 ) -> tuple[CalibrationResult, Config]:
     """Calibrate ``cfg``'s own plant (``make_plant(cfg, seed)``) and return the result and ``cfg`` with the
     identified table: what ``postgrasp calibrate`` does, and ``postgrasp reproduce --calibrate``."""
     from .plants import make_plant
 
     res = calibrate(make_plant(cfg, seed=seed), cfg, starts=starts, walk=walk, seed=seed, progress=progress,
-                    margin_key=margin_key, spread=spread)
+                    margin_key=margin_key, spread=spread, margin_min=margin_min)
     return res, res.to_config(cfg)

@@ -132,6 +132,25 @@ def grasp_floor(res, cfg: Config, minimum: float, relative: float = 0.2) -> Gras
     return GraspFloor(support=tuple(support), floor=np.array(floor))
 
 
+def check_margin_min(minimum, count: int | None) -> np.ndarray:
+    """The minimums of a predictive margin model of ``count`` margin quantities, one per quantity.
+
+    ``count`` is None when the plant reports no margin.  :func:`calibrate` checks ``--margin-min``
+    with it on the plant's first observation, before any probe; :func:`margin_model` on the result.
+
+    Raises
+    ------
+    ConfigError
+        (``margin_min``) The plant reports no margin, or ``minimum`` is neither one number nor ``count``.
+    """
+    if not count:
+        raise ConfigError("margin_min", minimum, "the plant reports no grasp margin to model")
+    gmin = np.asarray(minimum, dtype=float).reshape(-1)
+    if gmin.size not in (1, count):
+        raise ConfigError("margin_min", gmin.tolist(), f"must be one number or {count}, one per margin quantity")
+    return np.broadcast_to(gmin, (count,)).copy()
+
+
 def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin",
                  bandwidth: float | None = None) -> GraspFloor:
     """``cfg.grasp`` plus a predictive margin: the identified per-action margin changes.
@@ -153,12 +172,10 @@ def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin",
     """
     eff = res.margin_effect
     if not np.any(np.isfinite(eff)):
-        raise ConfigError("margin_min", minimum, "the plant reports no grasp margin to model")
+        check_margin_min(minimum, None)
     eff = np.where(np.isfinite(eff), eff, 0.0).reshape(eff.shape[0], -1)
     K = eff.shape[1]
-    gmin = np.asarray(minimum, dtype=float).reshape(-1)
-    if gmin.size not in (1, K):
-        raise ConfigError("margin_min", gmin.tolist(), f"must be one number or {K}, one per margin quantity")
+    gmin = check_margin_min(minimum, K)
     state = {}
     if bandwidth is not None:
         samples = np.asarray(res.margin_samples, dtype=float)
@@ -172,7 +189,7 @@ def margin_model(res, cfg: Config, minimum, scale=0.25, key: str = "margin",
         support=cfg.grasp.support,
         floor=cfg.grasp.floor,
         margin_effect=eff,
-        margin_min=np.broadcast_to(gmin, (K,)).copy(),
+        margin_min=gmin,
         margin_scale=np.broadcast_to(np.asarray(scale, dtype=float), (K,)).copy(),
         margin_key=key,
         **state,

@@ -83,8 +83,14 @@ def cmd_calibrate(args) -> int:
         if not (args.margin_bandwidth > 0 and np.isfinite(args.margin_bandwidth)):
             raise ConfigError("--margin-bandwidth", args.margin_bandwidth, "must be a number > 0 (degrees)")
     cfg = load_config_args(args)
-    res, new = calibrate_config(cfg, starts=args.starts, walk=args.walk, seed=args.seed, spread=args.spread,
-                                progress=Progress("calibrate", not args.quiet, unit="start"), margin_key=args.margin_key)
+    try:
+        res, new = calibrate_config(cfg, starts=args.starts, walk=args.walk, seed=args.seed, spread=args.spread,
+                                    progress=Progress("calibrate", not args.quiet, unit="start"),
+                                    margin_key=args.margin_key, margin_min=args.margin_min)
+    except ConfigError as exc:
+        if exc.field != "margin_min":
+            raise
+        raise ConfigError("--margin-min", args.margin_min, exc.reason) from None
     if args.jacobian is not None:
         from ..calibration_config import motor_linear_table
 
