@@ -121,6 +121,8 @@ def test_reproduce_sigint_saves_and_says_how_to_resume(tmp_path):
     proc = subprocess.Popen(
         _cli("reproduce", "--repeats", "20", "--quiet", "--out", str(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         text=True,
+        # SIGINT as a terminal delivers it, also when the tests run in the background (which inherits it ignored)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     store = out / "trials.jsonl"
     deadline = time.time() + 120

@@ -363,6 +363,7 @@ def test_sigint_in_process_holds_and_exits(bench):
     import signal
 
     b = bench()
+    before = signal.getsignal(signal.SIGINT)  # the default handler; ignored when the tests run in the background
 
     def interrupt(rec):
         if rec.k == 2:
@@ -372,7 +373,7 @@ def test_sigint_in_process_holds_and_exits(bench):
     assert res.reason == "interrupted" and res.exit_code == 130
     assert "SIGINT received" in res.message
     assert b.emu.goals() == _ticks_of(b.hand, res.held)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
 
 
 def test_plant_backend_runs_the_same_loop(tmp_path):
