@@ -10,7 +10,9 @@ Three measurements, printed as Markdown (docs/results/state_dependent_learning.m
    ``optimistic`` learning a constant table, ``optimistic`` and ``bayes`` learning the motor-linear one
    (slopes from 0), and the oracle planning on the truth; 8 targets x ``--trials``.
 3. **The MuJoCo v3 hand** (``--mujoco``): the calibrated motor-linear table fixed and learned, the
-   calibrated constant table (examples/mujoco-2d-spread-calibrated.toml) fixed and learned; the 8 targets
+   calibrated constant table (examples/mujoco-2d-spread-calibrated.toml) fixed and learned, from the
+   structured prior and from the calibration's own (``--online-prior``,
+   examples/mujoco-2d-spread-calibrated-prior.toml); the 8 targets
    of ``postgrasp study adapt --plant mujoco`` x ``--trials``.
 
     python examples/state_dependent_learning.py [--trials 5] [--gain 1] [--mujoco] [--mujoco-trials 3]
@@ -128,10 +130,13 @@ def main() -> None:
     if args.mujoco:
         jac = load_config(HERE / "mujoco-2d-spread-jacobian.toml")
         con = load_config(HERE / "mujoco-2d-spread-calibrated.toml")
+        pri = load_config(HERE / "mujoco-2d-spread-calibrated-prior.toml")  # the same table, --online-prior
         print(f"\n## 3. The MuJoCo v3 hand ({len(MUJOCO_TARGETS)} targets x {args.mujoco_trials} trials)\n")
         cells = [("fixed motor-linear (calibrated --jacobian)", jac, None),
                  ("optimistic, motor-linear", jac, "optimistic"), ("bayes, motor-linear", jac, "bayes"),
-                 ("fixed constant (calibrated)", con, None), ("optimistic, constant table", con, "optimistic")]
+                 ("fixed constant (calibrated)", con, None), ("optimistic, constant table", con, "optimistic"),
+                 ("optimistic, constant table, the calibration's prior", pri, "optimistic"),
+                 ("bayes, constant table, the calibration's prior", pri, "bayes")]
         print(table(closed_loop(cells, jac, MUJOCO_TARGETS, args.mujoco_trials, 1000)))
     print(f"\n({time.time() - t0:.0f} s)")
 

@@ -222,3 +222,47 @@ def test_a_motor_linear_table_is_recovered_from_spread_starts(tmp_path):
     assert cal.effects.jacobian.shape == (11, 2, 5) and cal.name.endswith("-jacobian")
     assert pg.Planner(cal).plan([0.0, 0.0], [45.0] * 5, [5.0, 3.0]).actions
     assert main(["calibrate", "--plant", "table", "--starts", "3", "--jacobian", "-1", "--quiet"]) == 2
+
+
+def test_online_prior_is_the_spread_and_the_medians_variance_floored_at_the_noise():
+    from postgrasp.calibration import CalibrationResult
+
+    cfg = pg.paper_config("2d")
+    A = cfg.actions.n_actions
+    rng = np.random.default_rng(0)
+    scale = np.linspace(0.0, 1.0, A)[:, None] * np.ones((1, 2))  # a0 (hold) 0, then rising
+    samples = cfg.effects.mu + rng.standard_normal((30, A, 2)) * scale
+    samples[:, 3] = np.nan  # an action that never kept the grasp
+    kept = np.where(np.arange(A) == 3, 0, 30)
+    res = CalibrationResult.from_samples(samples, kept, np.full(A, 30), cfg.effects.axes, cfg.actions.names, 30, 0.0)
+    P = res.online_prior(cfg)
+    raw = res.spread**2 * (1 + np.pi / 60)  # per entry: n = 30 kept probes
+    var = raw.mean(axis=1)
+    assert np.allclose(P, np.diag(np.diag(P)))  # diagonal
+    assert P[0, 0] == 0.0  # the hold: no increment, no effect to learn
+    big = [a for a in range(1, A) if a != 3 and var[a] > cfg.online.noise_sd**2]
+    assert len(big) > 4 and np.allclose(np.diag(P)[big], var[big])
+    assert np.diag(P)[1] == pytest.approx(cfg.online.noise_sd**2)  # a small spread: the noise floor
+    assert P[3, 3] == pytest.approx(np.nanmax(raw))  # no kept probe: the largest variance of an entry
+    gone = CalibrationResult.from_samples(np.full((3, A, 2), np.nan), np.zeros(A), np.full(A, 3), cfg.effects.axes,
+                                          cfg.actions.names, 3, 0.0)
+    with pytest.raises(pg.ConfigError) as e:
+        gone.online_prior(cfg)
+    assert e.value.field == "online_prior"
+
+
+def test_cli_online_prior_writes_a_prior_the_learner_starts_from(tmp_path, capsys):
+    from dataclasses import replace
+
+    from postgrasp.adapt import make_learner
+
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", "--plant", "table", "--preset", "paper-2d", "--starts", "40", "--online-prior",
+                 "--quiet", "--out", str(out)]) == 0
+    assert "# [online] prior_cov from the spread" in capsys.readouterr().out
+    cfg = load_config(out)
+    P = cfg.online.prior_cov
+    assert P.shape == (11, 11) and P[0, 0] == 0.0 and np.all(np.diag(P)[1:] >= cfg.online.noise_sd**2 - 1e-12)
+    learner = make_learner(cfg.replace(online=replace(cfg.online, method="bayes")))
+    assert np.array_equal(learner.P0, P)
+    assert main(["simulate", "--config", str(out), "--target", "15", "-8", "--online", "optimistic"]) == 0

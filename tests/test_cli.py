@@ -134,3 +134,14 @@ def test_simulate_writes_an_mcap_log_that_log_summary_reads(tmp_path):
     assert "success" in q.stdout and "simulate" in q.stdout
     bad = run("simulate", "--preset", "paper-2d", "--target", "10", "5", "--log", str(tmp_path / "x.txt"))
     assert bad.returncode == 2 and "--log" in bad.stderr and not (tmp_path / "x.txt").exists()
+
+
+def test_a_closed_standard_output_is_one_line_exit_141_and_no_file(tmp_path):
+    out = tmp_path / "cal.toml"
+    proc = subprocess.Popen([sys.executable, "-m", "postgrasp", "calibrate", "--plant", "table", "--starts", "3",
+                             "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # as `| head` does once it has its lines
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 141
+    assert err.strip() == "postgrasp calibrate: stopped: its standard output was closed; write the output to a file"
+    assert not out.exists()

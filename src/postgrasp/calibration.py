@@ -232,6 +232,10 @@ class CalibrationResult:
         """See :func:`postgrasp.calibration_config.margin_model`."""
         return calibration_config.margin_model(self, cfg, minimum, scale, key, bandwidth)
 
+    def online_prior(self, cfg: Config) -> np.ndarray:
+        """See :func:`postgrasp.calibration_config.online_prior`."""
+        return calibration_config.online_prior(self, cfg)
+
     def as_dict(self) -> dict:
         """See :func:`postgrasp.calibration_report.as_dict`."""
         return calibration_report.as_dict(self)

@@ -64,6 +64,34 @@ def motor_linear_table(res, cfg: Config, ridge: float = 1.0) -> EffectTable:
     return EffectTable(mu, axes=res.axes, jacobian=jac, reference=m0)
 
 
+def online_prior(res, cfg: Config) -> np.ndarray:
+    """The online learners' prior covariance of the calibrated table, from the calibration's own spread.
+
+    P₀ = diag(s_a²), s_a² the mean over the pose axes of σ²(1 + π/(2n)): σ the spread (scaled MAD) of
+    action a's effect across its n kept probes, how far the effect at another state is from the table,
+    and σ²π/(2n) the variance of their median, how uncertain the entry itself is
+    (``[online] prior_cov``; ``postgrasp calibrate --online-prior``). s_a is at least the learners'
+    noise sd (``cfg.online.noise_sd``), so that a calibration of few starts does not freeze the table;
+    an action without increment keeps a zero row, as in the structured prior; an action without a kept
+    probe takes the largest variance. A learner started on the table then trusts it as far as the
+    calibration measured, instead of the structured prior's scales (docs/method.md).
+
+    Raises
+    ------
+    ConfigError
+        (``online_prior``) No probe kept the grasp: there is no spread to measure.
+    """
+    n = np.asarray(res.kept, dtype=float)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        var = np.asarray(res.spread, dtype=float) ** 2 * (1 + np.pi / (2 * n))
+    finite = np.isfinite(var)
+    if not finite.any():
+        raise ConfigError("online_prior", None, "no probe kept the grasp: there is no spread to measure")
+    var = np.maximum(np.where(finite, var, var[finite].max()).mean(axis=1), cfg.online.noise_sd**2)
+    moves = np.any(cfg.actions.increments != 0, axis=1)
+    return np.diag(np.where(moves, var, 0.0))
+
+
 def config_text(res, new: Config, command: str) -> str:
     """The calibrated config ``new`` as a planner config file, with the identification in comments.
 

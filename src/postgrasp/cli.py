@@ -27,6 +27,8 @@ EXIT_CODES = """exit codes (every command):
        a missing file, or a missing extra (the line names the pip install)
   3    run: a safety stop (watchdog, servo error, deadline); hand check: a problem found
   130  interrupted (Ctrl-C); 143 terminated (SIGTERM)
+  141  standard output closed (e.g. piped into head): the command stopped there; a
+       file it had yet to write (e.g. --out) is not written
 """
 
 
@@ -136,7 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.argv = argv
     func = args.func
     try:
-        return func(args)
+        code = func(args)
+        sys.stdout.flush()  # a closed pipe is reported here, not by Python at exit
+        return code
     except PostgraspError as exc:
         print(f"{command_name(args)}: error: {as_flags(exc)}", file=sys.stderr)
         return 2
@@ -149,6 +153,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{command_name(args)}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error when Python flushes at exit
+        print(f"{command_name(args)}: stopped: its standard output was closed; write the output to a file",
+              file=sys.stderr)
+        return 141
 
 
 if __name__ == "__main__":  # pragma: no cover
