@@ -56,7 +56,7 @@ def twin(tmp_path):
 def test_ten_starts_recover_the_true_table_and_run_converges_with_it(tmp_path, twin):
     out, log = tmp_path / "table.toml", tmp_path / "calib.mcap"
     r = cli("hand", "calibrate", "--config", twin.hand_path, "--starts", "10", "--out", str(out), "--log", str(log),
-            "--quiet")
+            "--quiet", "--online-prior")
     assert r.returncode == 0, r.stderr
     truth = np.array(load_config(TRUTH).plant.options["effects"])
     cfg = load_config(out)
@@ -64,7 +64,10 @@ def test_ten_starts_recover_the_true_table_and_run_converges_with_it(tmp_path, t
     assert err.max() <= 0.15, (err.max(), np.round(cfg.effects.mu, 3).tolist())
     assert not np.allclose(load_config(TRUTH).effects.mu, truth)  # the config's table is not the truth
     text = out.read_text()
-    assert "95% confidence interval" in text and "kept 10/10" in text
+    assert "95% confidence interval" in text and "kept 10/10" in text and "--online-prior" in text.splitlines()[0]
+    P = cfg.online.prior_cov  # the learners' prior from the spread (the twin's noise)
+    assert P[0, 0] == 0.0 and np.all(np.diag(P)[1:] >= cfg.online.noise_sd**2 - 1e-12)
+    assert np.allclose(P, np.diag(np.diag(P))) and np.diag(P).max() < 0.5
     assert re.search(r"# probes kept 1[01]\d/110; rejected: ", r.stdout)
     lg = read_log(log)
     assert lg.complete and len(lg.probes) == 110 and lg.meta["calibration"]["starts"] == 10
@@ -75,8 +78,8 @@ def test_ten_starts_recover_the_true_table_and_run_converges_with_it(tmp_path, t
     fresh.mkdir()
     hand = dict(twin.hand, planner={"file": str(out)})
     with TwinProcess(fresh, hand, "--config", str(TRUTH)) as again:
-        for target in (["15", "-8"], ["-10", "8"], ["10", "5"]):
-            r = cli("run", "--config", again.hand_path, "--target", *target, "--quiet")
+        for target, online in ((["15", "-8"], []), (["-10", "8"], []), (["10", "5"], ["--online"])):
+            r = cli("run", "--config", again.hand_path, "--target", *target, "--quiet", *online)
             assert r.returncode == 0 and "success" in r.stdout, (target, r.stdout, r.stderr)
 
 

@@ -56,13 +56,34 @@ def register(sub, parser_class, formatter_class) -> None:
                    help="write a state-dependent table: each action's effect linear in the motor references, "
                    "fitted to the probes of the start states ([effects] jacobian; ridge RIDGE, default 1); "
                    "use with --walk/--spread so that the starts span the workspace")
-    c.add_argument("--online-prior", action="store_true",
-                   help="also write the online learners' prior from the calibration ([online] prior_cov: each "
-                   "action's spread across the start states and its median's variance), so that learning from this table trusts it "
-                   "as far as the calibration measured")
+    add_online_prior_arg(c)
     c.add_argument("--json", metavar="JSON", help="write the calibration statistics")
     c.add_argument("--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=cmd_calibrate)
+
+
+def add_online_prior_arg(parser) -> None:
+    """``--online-prior`` of ``calibrate`` and ``hand calibrate``."""
+    parser.add_argument("--online-prior", action="store_true",
+                        help="also write the online learners' prior from the calibration ([online] prior_cov: each "
+                        "action's spread across the start states and its median's variance), so that learning from "
+                        "this table trusts it as far as the calibration measured")
+
+
+def with_online_prior(args, res, new):
+    """``new`` with ``[online] prior_cov`` from the calibration ``res`` when ``--online-prior`` is given (and a
+    line saying so); otherwise ``new``."""
+    if not args.online_prior:
+        return new
+    from dataclasses import replace
+
+    import numpy as np
+
+    new = new.replace(online=replace(new.online, prior_cov=res.online_prior(new)))
+    sd = np.sqrt(np.diag(new.online.prior_cov))
+    print("# [online] prior_cov from the spread of each action's effect and of its median (sd "
+          + ", ".join(f"{n} {v:.3f}" for n, v in zip(new.actions.names, sd)) + ")")
+    return new
 
 
 def cmd_calibrate(args) -> int:
@@ -123,13 +144,7 @@ def cmd_calibrate(args) -> int:
         print(f"# {args.margin_key} at the grasp (first entry) {res.margin_start[0]:.3f}; predictive P_stab keeps "
               f"the predicted {args.margin_key} above {' '.join(f'{g:g}' for g in args.margin_min)} "
               f"(scale {args.margin_scale:g})")
-    if args.online_prior:
-        from dataclasses import replace
-
-        new = new.replace(online=replace(new.online, prior_cov=res.online_prior(cfg)))
-        print("# [online] prior_cov from the spread of each action's effect and of its median (sd "
-              + ", ".join(f"{n} {v:.3f}" for n, v in zip(cfg.actions.names, np.sqrt(np.diag(new.online.prior_cov))))
-              + ")")
+    new = with_online_prior(args, res, new)
     walks = f"walks of {args.walk}" + ("" if args.spread is None else f" towards goals within ±{args.spread:g}°")
     print(f"# {cfg.plant.kind} plant, {args.starts} start states ({walks}), seed {args.seed}: "
           f"{int(res.probes.sum())} probes in {res.seconds:.1f} s")

@@ -12,6 +12,7 @@ import os
 import sys
 
 from ..errors import ConfigError
+from .calibrate import add_online_prior_arg, with_online_prior
 
 EXAMPLES = """examples:
   postgrasp hand calibrate --config hand.toml --starts 10 --dry-run                   # the probe plan; nothing moves
@@ -52,6 +53,7 @@ def register(hsub, formatter_class) -> None:
                    help="how each probe after a start's first reaches the start: walk (back to the grasp and the "
                    "start's walk again, as postgrasp calibrate; default) or restore (the previous probe's reversal "
                    "only: a third of the moves, biased on a hand with hysteresis)")
+    add_online_prior_arg(c)
     c.add_argument("--dry-run", action="store_true", help="list the probe plan (reads the servos), move nothing")
     c.add_argument("--quiet", action="store_true", help="no line per probe")
     c.set_defaults(func=cmd_hand_calibrate)
@@ -88,7 +90,7 @@ def cmd_hand_calibrate(args) -> int:
     backend, source, _follower = make_io(hand)  # opens nothing
     names = cfg.actions.names
     command = (f"postgrasp hand calibrate --config {args.config} --starts {args.starts} --walk {args.walk} "
-               f"--seed {args.seed} --probe-start {args.probe_start}")
+               f"--seed {args.seed} --probe-start {args.probe_start}" + (" --online-prior" if args.online_prior else ""))
 
     if args.dry_run:
         if home is None:
@@ -159,7 +161,7 @@ def cmd_hand_calibrate(args) -> int:
     warn = result.warning(np.any(cfg.actions.increments != 0, axis=1))
     if warn is not None:
         print(f"# {warn}")
-    write_atomic(out, config_text(result, result.to_config(cfg), command))
+    write_atomic(out, config_text(result, with_online_prior(args, result, result.to_config(cfg)), command))
     print(f"wrote {out}")
     return 0
 
