@@ -265,14 +265,35 @@ def _observe(model, truth, acts, seed=0, sd=0.1):
         model.observe(int(a), np.full(5, 45.0), truth[a] + rng.normal(0.0, sd, 2))
 
 
-def test_the_default_gaussian_learners_are_the_mixture_and_a_warm_start_or_joint_alone_is_one_gaussian():
+def test_the_default_gaussian_learners_are_the_mixture_a_prior_cov_is_its_joint_hypothesiss_and_joint_alone_is_one():
     for method in ("bayes", "thompson", "optimistic"):
         model = make_learner(CFG.replace(online=OnlineSpec(method=method)))
         assert isinstance(model, StructuredMixture) and model.name == method
         assert [type(p) for p in model.parts] == [JointGaussian] * 3
     alone = make_learner(CFG.replace(online=OnlineSpec(method="bayes", structures=("joint",))))
+    assert type(alone) is JointGaussian
+    default = make_learner(CFG.replace(online=OnlineSpec(method="bayes")))
     warm = make_learner(CFG.replace(online=OnlineSpec(method="bayes", prior_cov=np.eye(11))))
-    assert type(alone) is JointGaussian and type(warm) is JointGaussian
+    assert type(warm) is StructuredMixture and warm.joint is warm.parts[0]
+    np.testing.assert_array_equal(warm.P0, np.eye(11))  # the joint hypothesis's prior
+    for p, q in zip(warm.parts[1:], default.parts[1:]):  # the other hypotheses keep their structured priors
+        np.testing.assert_array_equal(p.P0, q.P0)
+
+
+def test_a_tightly_trusted_table_still_recovers_when_it_is_mirrored():
+    """A calibration's tight prior (calibrate --online-prior) is the joint hypothesis's: the transform one explains a
+    mirror, where the tight joint Gaussian alone would take many steps to unlearn the table."""
+    tight = np.diag(np.r_[0.0, np.full(10, 0.15**2)])
+    spec = OnlineSpec(method="bayes", prior_cov=tight)
+    mix = make_learner(CFG.replace(online=spec))
+    one = JointGaussian(MU, SIGMA, spec, thompson=False)
+    acts = (9, 8, 3, 2)
+    untried = [a for a in range(1, 11) if a not in acts]
+    _observe(mix, MIRROR, acts)
+    _observe(one, MIRROR, acts)
+    assert dict(zip(spec.structures, mix.weights))["transform"] > 0.9
+    err = lambda m: np.abs(m.mean()[untried] - MIRROR[untried]).max()  # noqa: E731
+    assert err(mix) < 0.25 and err(one) > 4 * err(mix)
 
 
 def test_the_mixture_is_the_joint_model_until_the_table_misses():
@@ -343,7 +364,9 @@ def test_the_mixture_thompson_samples_follow_the_seeding_contract_and_save_model
     np.testing.assert_allclose(back.online.prior_cov, model.P, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(back.effects.mu, model.mean(), rtol=1e-12, atol=1e-12)
     assert back.online.structures == CFG.online.structures
-    assert type(make_learner(back)) is JointGaussian  # a warm start: the posterior as one Gaussian
+    warm = make_learner(back)  # a warm start: the posterior as the joint hypothesis's prior
+    assert type(warm) is StructuredMixture
+    np.testing.assert_allclose(warm.P0, model.P, rtol=1e-12, atol=1e-12)
 
 
 def test_structures_round_trip_through_a_config_file():

@@ -76,7 +76,10 @@ actions at once. The estimate is the mixture's mean and covariance (the weighted
 covariances plus the spread of the means); until the estimate first misses an observed
 change (by more than 3 noise sds) it is the joint hypothesis alone, so a correct table is
 planned on exactly as by the joint model. ``structures = ["joint"]`` is the joint model
-alone; a warm start (``prior_cov``) is one Gaussian.
+alone. A ``prior_cov`` (a warm start, an earlier run's posterior, or a calibration's
+``--online-prior``) is the joint hypothesis's prior; the other hypotheses keep their
+structured priors, so a table trusted tightly still recovers when it turns out mirrored or
+drifted.
 
 Seeding follows Gymnasium's contract: ``reset(seed=s)`` re-seeds and restarts
 from the prior, ``reset()`` restarts and continues the stream.
@@ -560,6 +563,11 @@ class StructuredMixture(EffectModel):
         return self.joint.surprises
 
     @property
+    def P0(self) -> np.ndarray:
+        """The joint hypothesis's prior covariance (``spec.prior_cov`` when given)."""
+        return self.joint.P0
+
+    @property
     def weights(self) -> np.ndarray:
         """The hypotheses' posterior weights, in ``spec.structures`` order."""
         return self._mix()[0].copy()
@@ -637,7 +645,7 @@ class StructuredMixture(EffectModel):
                 "weights": dict(zip(self.spec.structures, self.weights.tolist()))}
 
     def learned_config(self, cfg):
-        """As :meth:`JointGaussian.learned_config`: the mixture's mean and covariance (a warm start is one Gaussian)."""
+        """As :meth:`JointGaussian.learned_config`: the mixture's mean and covariance (a warm start's joint prior)."""
         out = super().learned_config(cfg)
         return out.replace(online=replace(out.online, prior_cov=self.P))
 
@@ -822,8 +830,8 @@ def make_learner(cfg, method: str | None = None, seed=None) -> EffectModel | Non
                           '(effects.jacobian): use a Gaussian learner with online.model = "motor_linear"')
     if name == "median":
         return OnlineEffectTable(cfg.effects.mu, window=spec.window, min_samples=spec.min_samples)
-    # A warm start (prior_cov, the posterior of an earlier run) is one Gaussian; else the hypotheses' mixture.
-    cls = JointGaussian if spec.prior_cov is not None or spec.structures == ("joint",) else StructuredMixture
+    # The hypotheses' mixture; a prior_cov (a calibration's, or an earlier run's posterior) is its joint hypothesis's.
+    cls = JointGaussian if spec.structures == ("joint",) else StructuredMixture
     return cls(cfg.effects.mu, cfg.actions.sigma, spec, thompson=name == "thompson",
                optimistic=name == "optimistic", seed=seed)
 
