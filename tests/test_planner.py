@@ -5,8 +5,11 @@ from hypothesis import strategies as st
 
 import postgrasp as pg
 from brute import brute_plan
+from lanes import lane
 
-STATES = {1: 200, 2: 200, 3: 80, 4: 30}  # per task: 510 per task, 1020 in all
+#: (H, states) per task; H = 4 at a push size (8 states), its full count of 30 in the ``full`` lane.
+STATES = [pytest.param(1, 200, id="H1"), pytest.param(2, 200, id="H2"), pytest.param(3, 80, id="H3"),
+          *(pytest.param(4, p.values[0], id=f"H4-{p.id}", marks=p.marks) for p in lane(8, 30))]
 
 
 def random_states(cfg, n, rng):
@@ -27,12 +30,12 @@ def random_states(cfg, n, rng):
 
 
 @pytest.mark.parametrize("task", ["tilt", "2d"])
-@pytest.mark.parametrize("H", sorted(STATES))
-def test_exhaustive_equals_brute_force(task, H):
+@pytest.mark.parametrize("H, n", STATES)
+def test_exhaustive_equals_brute_force(task, H, n):
     cfg = pg.paper_config(task, horizon=H)
     planner = pg.Planner(cfg, search="exhaustive")
     rng = np.random.default_rng(1000 * H + len(task))
-    for pose, motors, target, previous in random_states(cfg, STATES[H], rng):
+    for pose, motors, target, previous in random_states(cfg, n, rng):
         ref = brute_plan(cfg, pose.tolist(), motors.tolist(), target.tolist(), previous)
         plan = planner.plan(pose, motors, target, previous)
         assert plan.actions == ref[0], (pose, motors, target, previous)

@@ -10,6 +10,7 @@ from postgrasp.search.dp import action_codes
 from postgrasp.search.exhaustive import Exhaustive, LevelExhaustive
 from postgrasp.search.hybrid import Hybrid
 from postgrasp.search.registry import choose
+from lanes import lane
 
 METHODS = ("branch_and_bound", "dp", "depth_first", "hybrid")
 
@@ -78,21 +79,38 @@ def check_all_methods(cfg, H, states):
             assert got.cost == pytest.approx(want.cost, rel=1e-9, abs=1e-9)
 
 
+#: (H, states): every case at N_STATES, but H = 4 and 5 at a push size (their full count is the ``full`` lane).
+PAPER_CASES = [(1, N_STATES), (2, N_STATES), (3, N_STATES), *((4, n) for n in lane(200, N_STATES)),
+               *((5, n) for n in lane(100, N_STATES))]
+USER_CASES = [(1, N_STATES), (2, N_STATES), (3, N_STATES), (4, N_STATES), *((5, n) for n in lane(250, N_STATES))]
+
+
+def _cases(cases):
+    """``(H, n)`` pairs as parameters, the ``full`` mark of a lane's count kept."""
+    out = []
+    for H, n in cases:
+        if isinstance(n, int):
+            out.append(pytest.param(H, n, id=f"H{H}-n{n}"))
+        else:
+            out.append(pytest.param(H, n.values[0], id=f"H{H}-{n.id}", marks=n.marks))
+    return out
+
+
 @pytest.mark.parametrize("task", ["tilt", "2d"])
-@pytest.mark.parametrize("H", [1, 2, 3, 4, 5])
-def test_paper_problem_all_methods_equal_exhaustive(task, H):
+@pytest.mark.parametrize("H, n", _cases(PAPER_CASES))
+def test_paper_problem_all_methods_equal_exhaustive(task, H, n):
     cfg = pg.paper_config(task)
-    check_all_methods(cfg, H, random_states(cfg, N_STATES, np.random.default_rng(100 * H + len(task))))
+    check_all_methods(cfg, H, random_states(cfg, n, np.random.default_rng(100 * H + len(task))))
 
 
 @pytest.mark.parametrize("opposites", [True, False])
-@pytest.mark.parametrize("H", [1, 2, 3, 4, 5])
-def test_user_action_sets_all_methods_equal_exhaustive(opposites, H):
+@pytest.mark.parametrize("H, n", _cases(USER_CASES))
+def test_user_action_sets_all_methods_equal_exhaustive(opposites, H, n):
     rng = np.random.default_rng(7 * H + opposites)
     n_sets = 5
     for k in range(n_sets):
         cfg = user_config(rng, opposites)
-        check_all_methods(cfg, H, random_states(cfg, N_STATES // n_sets, rng))
+        check_all_methods(cfg, H, random_states(cfg, n // n_sets, rng))
 
 
 def test_exhaustive_precomputed_equals_level_enumeration():
