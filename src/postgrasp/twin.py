@@ -19,11 +19,13 @@ A plant that refuses a motion (a lost grasp) stops the stream, as a tracker that
 the runtime's pose watchdog sees it.
 
 Stream faults for tests: ``stall`` (stop sending), ``nan`` (send NaN poses), ``jump`` (degrees
-added to every pose sent).  :func:`serve` runs a twin until SIGINT or SIGTERM (``postgrasp twin``).
+added to every pose sent), ``delay_s`` (every datagram is stamped when its pose is measured and sent
+that much later: a slow tracker or network).  :func:`serve` runs a twin until SIGINT or SIGTERM (``postgrasp twin``).
 """
 
 from __future__ import annotations
 
+import collections
 import json
 import signal
 import sys
@@ -91,10 +93,12 @@ class Twin:
         the worker thread (needs ``threaded``): the stream sends its estimates instead of the truth.
     log : callable, optional
         ``log(line)`` for events (a refused motion, a rejected frame); default: stderr.
+    delay_s : float
+        Latency of the stream: each pose is stamped when measured and sent ``delay_s`` later.
     """
 
     def __init__(self, hand, emulator, plant, udp_port: int, period_s: float = 0.01, host: str = "127.0.0.1",
-                 threaded: bool = False, camera=None, log=None):
+                 threaded: bool = False, camera=None, log=None, delay_s: float = 0.0):
         from .hardware.motors import ReferenceFollower
         from .hardware.pose import UdpPoseSender
 
@@ -112,6 +116,7 @@ class Twin:
         self.stall = False
         self.nan = False
         self.jump = 0.0
+        self.delay_s = float(delay_s)
         self.sent = 0
         self.errors: list[str] = []
         self.lost = False
@@ -207,15 +212,18 @@ class Twin:
     # ------------------------------------------------------------------ the pose stream
 
     def _stream(self) -> None:
+        due: collections.deque = collections.deque()  # (send time, pose, stamp): the delayed datagrams
         while not self._stop.wait(self.period_s):
-            if self.stall:
-                continue
-            with self._pose_lock:
-                pose = self._published
-                if pose is None:
-                    continue
-                pose = [float("nan")] * len(pose) if self.nan else [p + self.jump for p in pose]
-                self.sender.send(pose)
+            now = time.monotonic()
+            if not self.stall:
+                with self._pose_lock:
+                    pose = self._published
+                if pose is not None:
+                    pose = [float("nan")] * len(pose) if self.nan else [p + self.jump for p in pose]
+                    due.append((now + self.delay_s, pose, time.time()))
+            while due and due[0][0] <= now:
+                _, pose, stamp = due.popleft()
+                self.sender.send(pose, stamp=stamp)
                 self.sent += 1
 
     # ------------------------------------------------------------------ lifecycle
