@@ -51,16 +51,22 @@ def one_run(preset: str, target: list[float], delay_s: float, seed: int) -> dict
     hand = hand_config_from_dict(data)
     twin = Twin(hand, emu, TablePlant(hand.planner, seed=seed), udp, delay_s=delay_s).start()
     true_tilt: list[float] = []
+    step_ms: list[float] = []
+
+    def on_step(rec):
+        true_tilt.append(float(twin.follower.pose[0]))
+        step_ms.append(float(rec.timings.get("step", np.nan)))
+
     try:
         backend, source, _ = make_io(hand)
-        rt = Runtime(hand, backend, source, target=target, signals=False,
-                     on_step=lambda rec: true_tilt.append(float(twin.follower.pose[0])))
+        rt = Runtime(hand, backend, source, target=target, signals=False, on_step=on_step)
         res = rt.run()
         true_tilt.append(float(twin.follower.pose[0]))
     finally:
         twin.stop()
         emu.stop()
-    return {"max_tilt": max(true_tilt), "final_tilt": true_tilt[-1], "steps": res.steps, "reason": res.reason}
+    return {"max_tilt": max(true_tilt), "final_tilt": true_tilt[-1], "steps": res.steps, "reason": res.reason,
+            "step_ms": float(np.nanmedian(step_ms[1:])) if len(step_ms) > 1 else float("nan")}
 
 
 def main() -> None:
@@ -78,8 +84,8 @@ def main() -> None:
     for seed in range(args.runs):
         r = one_run(args.preset, args.target, args.delay_ms / 1000.0, seed)
         rows.append(r)
-        print(f"seed {seed}: max tilt {r['max_tilt']:.2f}°, final {r['final_tilt']:.2f}°, {r['steps']} steps, "
-              f"{r['reason']}", flush=True)
+        print(f"seed {seed}: max tilt {r['max_tilt']:.2f}°, final {r['final_tilt']:.2f}°, {r['steps']} steps "
+              f"(median {r['step_ms']:.0f} ms), {r['reason']}", flush=True)
     mx = [r["max_tilt"] for r in rows]
     st = [r["steps"] for r in rows]
     print(f"max tilt median {np.median(mx):.2f}° (worst {max(mx):.2f}°), steps median {np.median(st):g} "

@@ -8,7 +8,8 @@ What a real hand is to ``postgrasp run``, ``hand check`` and ``hand calibrate``,
   the hand's transmission (:class:`~postgrasp.hardware.motors.ReferenceFollower`: a change of
   references by one action's increment executes that action);
 - the plant's pose, streamed as the JSON datagrams of the UDP pose source to the hand config's
-  ``pose_source`` host and port every ``period_s``, stamped when sent; or, with a
+  ``pose_source`` host and port every ``period_s``, stamped when measured (signed with the
+  hand config's ``key_file``, when it names one; sent from an ephemeral port of the host); or, with a
   :class:`CameraView`, the estimate of the marker tracker on frames rendered from the plant's state
   (the camera's pose, not the truth; a frame the tracker rejects sends nothing).
 
@@ -100,14 +101,15 @@ class Twin:
     def __init__(self, hand, emulator, plant, udp_port: int, period_s: float = 0.01, host: str = "127.0.0.1",
                  threaded: bool = False, camera=None, log=None, delay_s: float = 0.0):
         from .hardware.motors import ReferenceFollower
-        from .hardware.pose import UdpPoseSender
+        from .hardware.pose import UdpPoseSender, load_key
 
         if camera is not None and not threaded:
             raise ConfigError("camera", "on", "a camera view needs the threaded twin")
         self.hand = hand
         self.emulator = emulator
         self.follower = ReferenceFollower(plant, hand.planner)
-        self.sender = UdpPoseSender(host, udp_port)
+        key_file = hand.pose_source.key_file
+        self.sender = UdpPoseSender(host, udp_port, key=load_key(key_file) if key_file else None)
         self.period_s = period_s
         self.threaded = threaded
         self._camera_factory = camera

@@ -141,13 +141,19 @@ class PoseSourceSpec:
     through the marker tracker with the ``intrinsics`` file, the marker ``layout`` file (empty:
     the default layout) and the bound ``max_reprojection_px``; paths relative to the hand config;
     pip extra ``vision``).  A reading older than ``max_age_ms`` or farther than ``max_jump_deg``
-    (any axis) from the last accepted one is rejected, as is any non-finite value and any
-    angle beyond ``max_abs_deg``.
+    (any axis) from the last accepted one is rejected, as is any non-finite value, any
+    angle beyond ``max_abs_deg`` and any stamp not later than the last accepted one; a reading
+    older than ``max_age_ms`` is not planned on either.  UDP only: ``senders`` are the allowed
+    senders, ``"host"`` or ``"host:port"`` (empty: the listening ``host``, loopback when it is
+    ``0.0.0.0``); ``key_file`` (relative to the hand config) holds a shared key, and then every
+    datagram must carry its HMAC-SHA256 (:mod:`~postgrasp.hardware.pose`).
     """
 
     kind: str
     host: str = "127.0.0.1"
     port: int = 9870
+    senders: tuple[str, ...] = ()
+    key_file: str = ""
     max_age_ms: float = 250.0
     max_jump_deg: float = 10.0
     max_abs_deg: float = 180.0
@@ -155,6 +161,13 @@ class PoseSourceSpec:
     intrinsics: str = ""
     layout: str = ""
     max_reprojection_px: float = 1.0
+
+    @property
+    def allowed_senders(self) -> tuple[str, ...]:
+        """``senders``, or the default: the listening host (loopback when it is a wildcard)."""
+        from .pose import default_senders
+
+        return self.senders or default_senders(self.host)
 
 
 @dataclass(frozen=True)
@@ -388,6 +401,21 @@ def _servos(raw: Any, cfg: Config) -> tuple[ServoSpec, ...]:
     return tuple(by_name[n] for n in names)
 
 
+def _udp_keys(v: _Section, base: Path) -> dict:
+    """``senders`` (each resolved to ``"ip"`` / ``"ip:port"``) and ``key_file`` (resolved against ``base``,
+    read and checked now) of ``[pose_source]``."""
+    from .pose import load_key, parse_sender
+
+    senders = v.value("senders")
+    if not isinstance(senders, (list, tuple)) or (not senders and "senders" in v.sec):
+        raise ConfigError("pose_source.senders", senders, 'must be a non-empty list of "host" or "host:port"')
+    key_file = v.string("key_file")
+    if key_file:
+        key_file = str(Path(key_file) if Path(key_file).is_absolute() else base / key_file)
+        load_key(key_file)
+    return {"senders": tuple(parse_sender(s) for s in senders), "key_file": key_file}
+
+
 def _camera_keys(v: _Section, kind: str, base: Path) -> dict:
     """The camera keys of ``[pose_source]``, paths resolved against ``base``; the files read (and checked)
     now, before any port is opened, when ``kind = "camera"``."""
@@ -463,6 +491,7 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
         max_age_ms=v("max_age_ms", positive=True),
         max_jump_deg=v("max_jump_deg", positive=True),
         max_abs_deg=v("max_abs_deg", positive=True),
+        **_udp_keys(v, base),
         **_camera_keys(v, kind, base),
     )
     if kind == "plant" and backend != "plant":

@@ -31,7 +31,7 @@ def make_io(hand: HandConfig):
     """
     from ..plants import make_plant
     from .motors import PlantMotorBackend, ReferenceFollower
-    from .pose import PlantPoseSource, PoseValidator, UdpPoseSource
+    from .pose import PlantPoseSource, PoseValidator, UdpPoseSource, load_key
 
     cfg = hand.planner
     ps = hand.pose_source
@@ -49,7 +49,8 @@ def make_io(hand: HandConfig):
     elif ps.kind == "camera":
         source = _camera_source(hand, validator)
     else:
-        source = UdpPoseSource(ps.host, ps.port, validator)
+        key = load_key(ps.key_file) if ps.key_file else None
+        source = UdpPoseSource(ps.host, ps.port, validator, senders=ps.allowed_senders, key=key)
     return backend, source, follower
 
 
@@ -139,33 +140,38 @@ class Link:
                                            f"power-cycle or reboot it after removing the cause")
 
     def pose(self, after: float, acc: dict) -> np.ndarray:
-        """The first valid pose received after ``after`` (monotonic).
+        """The first valid pose received after ``after`` (monotonic) and measured after it, fresh when used.
 
+        With ``after > 0`` the reading's stamp (the sender's clock) must be at or after the
+        wall-clock time of ``after``: a pose measured before the motion settled is not the
+        motion's outcome, however late it arrives.  A reading more than ``max_age_ms``
+        old (by its stamp) when it would be used is skipped too; the loop waits for a newer one.
         The pose watchdog runs from the last valid reading the source *received*
-        (used or not), so a long settle with a healthy stream is not a fault.  While
+        (used or not), so a long settle with a healthy stream is not a fault, and a stream
+        delayed by more than ``max_age_ms`` (every reading stale) is.  While
         waiting, the servos are still read every half watchdog period (their
         watchdog and error bits stay live).
         """
         sf = self.hand.safety
         wd = sf.watchdog_ms / 1000.0
+        max_age = self.hand.pose_source.max_age_ms / 1000.0
+        measured_after = time.time() - (time.monotonic() - after) if after > 0 else -np.inf
         t0 = time.perf_counter()
         while True:
             self.check_stop()
-            latest = self.source.latest()
-            if latest is not None:
-                self.last_pose = max(self.last_pose, latest.received)
+            self._heard(self.source.latest())
             deadline = min(self.last_pose + wd, time.monotonic() + 0.05)
             r = self.source.wait(after, deadline)
             for rej in self.source.rejections():
                 self.last_rejection = rej
                 self.fault(f"pose_{rej.reason}", rej.detail)
             if r is not None:
-                self.last_pose = max(self.last_pose, r.received)
-                acc["pose_wait"] = acc.get("pose_wait", 0.0) + (time.perf_counter() - t0) * 1000
-                return r.pose
-            latest = self.source.latest()
-            if latest is not None:
-                self.last_pose = max(self.last_pose, latest.received)
+                self._heard(r)
+                if r.stamp >= measured_after and time.time() - r.stamp <= max_age:
+                    acc["pose_wait"] = acc.get("pose_wait", 0.0) + (time.perf_counter() - t0) * 1000
+                    return r.pose
+                after = max(after, r.received)  # measured too early, or too old by now: wait for a newer one
+            self._heard(self.source.latest())
             silent = (time.monotonic() - self.last_pose) * 1000
             if silent >= sf.watchdog_ms:
                 why = f"; last rejection: {self.last_rejection}" if self.last_rejection is not None else ""
@@ -175,6 +181,11 @@ class Link:
                 t1 = time.perf_counter()
                 self.status(acc)
                 t0 += time.perf_counter() - t1  # servo reads are not pose waiting
+
+    def _heard(self, reading) -> None:
+        """The pose watchdog runs from the last valid reading received."""
+        if reading is not None:
+            self.last_pose = max(self.last_pose, reading.received)
 
     def settle(self, ticks: list[int] | None, cmd: np.ndarray, acc: dict, rec: Step) -> MotorStatus:
         rt, sf = self.hand.runtime, self.hand.safety
