@@ -18,7 +18,7 @@ from servo_emulator import hang_guard  # noqa: F401 (autouse)
 
 from postgrasp.hardware import PoseRejected
 from postgrasp.hardware.config import hand_config_from_dict
-from postgrasp.hardware.pose import PoseValidator, UdpPoseSender, UdpPoseSource
+from postgrasp.hardware.pose import PoseValidator, UdpPoseSender, UdpPoseSource, sign
 from postgrasp.hardware.runtime import Runtime, make_io
 
 
@@ -195,3 +195,228 @@ def test_whatever_the_pose_stream_sends_no_goal_leaves_the_range(loop_bench, str
         s = lim[sid]
         assert s.min_ticks <= goal <= s.max_ticks
         assert -0.05 <= s.ticks_to_deg(goal) <= 90.05
+
+
+# ----------------------------------------------------------------------------- who may send, and what (issue 19)
+
+
+def _open_source(**kw):
+    src = UdpPoseSource("127.0.0.1", 0, kw.pop("validator", None) or _v(), **kw)
+    src.open()
+    return src
+
+
+def _rejected(src, n, timeout=1.0) -> list:
+    """The next ``n`` rejections of ``src`` (waiting up to ``timeout``)."""
+    out: list = []
+    end = time.monotonic() + timeout
+    while len(out) < n and time.monotonic() < end:
+        out += src.rejections()
+        time.sleep(0.005)
+    return out
+
+
+def _accepted(src, after, timeout=1.0):
+    return src.wait(after, time.monotonic() + timeout)
+
+
+def test_a_sender_not_allowed_never_reaches_the_planner():
+    """127.0.0.2 is loopback too, but not the configured sender: rejected as ``sender``, counted."""
+    src = _open_source()
+    try:
+        spoof = UdpPoseSender(*src.address, bind=("127.0.0.2", 0))
+        t0 = time.monotonic()
+        spoof.send([15.0, -8.0])
+        rej = _rejected(src, 1)
+        assert [r.reason for r in rej] == ["sender"] and "127.0.0.2:" in rej[0].detail
+        assert src.latest() is None and src.stream is None and src.validator.rejected["sender"] == 1
+        tx = UdpPoseSender(*src.address)
+        tx.send([1.0, 2.0])
+        assert _accepted(src, t0).pose.tolist() == [1.0, 2.0] and src.stream[0] == "127.0.0.1"
+        spoof.send([15.0, -8.0])
+        assert [r.reason for r in _rejected(src, 1)] == ["sender"] and src.latest().pose.tolist() == [1.0, 2.0]
+        spoof.close()
+        tx.close()
+    finally:
+        src.close()
+
+
+def test_a_host_port_sender_allows_that_port_only():
+    port = free_udp_port()
+    src = _open_source(senders=[f"localhost:{port}"])
+    try:
+        assert src.senders == (f"127.0.0.1:{port}",)
+        other = UdpPoseSender(*src.address)
+        other.send([1.0, 2.0])
+        assert [r.reason for r in _rejected(src, 1)] == ["sender"]
+        tx = UdpPoseSender(*src.address, bind=("127.0.0.1", port))
+        t0 = time.monotonic()
+        tx.send([1.0, 2.0])
+        assert _accepted(src, t0) is not None and src.stream == ("127.0.0.1", port)
+        other.close()
+        tx.close()
+    finally:
+        src.close()
+
+
+def test_a_second_stream_ends_the_use_of_both():
+    """A forgotten twin on the same port: from its first datagram on, no pose of either stream is used."""
+    src = _open_source()
+    try:
+        real, twin = UdpPoseSender(*src.address), UdpPoseSender(*src.address)
+        t0 = time.monotonic()
+        real.send([1.0, 2.0])
+        assert _accepted(src, t0) is not None
+        twin.send([1.1, 2.0])  # plausible, no jump: it is the second sender that gives it away
+        rej = _rejected(src, 1)
+        assert [r.reason for r in rej] == ["second_stream"] and "no pose from either is used" in rej[0].detail
+        assert src.latest() is None and src.conflict is not None
+        t1 = time.monotonic()
+        real.send([1.0, 2.0])
+        assert _accepted(src, t1, timeout=0.2) is None
+        assert [r.reason for r in _rejected(src, 1)] == ["second_stream"]
+        real.close()
+        twin.close()
+    finally:
+        src.close()
+
+
+KEY = b"0123456789abcdef0123456789abcdef"
+
+
+def test_with_a_key_only_signed_datagrams_count():
+    src = _open_source(key=KEY)
+    try:
+        signed = UdpPoseSender(*src.address, key=KEY)
+        t0 = time.monotonic()
+        signed.send([1.0, 2.0])
+        assert _accepted(src, t0).pose.tolist() == [1.0, 2.0]
+        # the same address and port: a spoofed pose, unsigned, wrongly signed, tampered
+        payload = json.dumps({"pose": [5.0, -3.0], "stamp": time.time()}).encode()
+        good = sign(payload, KEY)
+        for data in (payload, sign(payload, b"another key of 32 bytes, wrong!!"), good.replace(b"5.0", b"6.0"),
+                     payload + b"\n" + b"0" * 64):
+            signed.sock.sendto(data, src.address)
+        rej = _rejected(src, 4)
+        assert [r.reason for r in rej] == ["auth"] * 4, rej
+        assert src.latest().pose.tolist() == [1.0, 2.0] and src.conflict is None
+        t1 = time.monotonic()
+        signed.sock.sendto(good, src.address)
+        assert _accepted(src, t1).pose.tolist() == [5.0, -3.0]
+        signed.close()
+    finally:
+        src.close()
+
+
+def test_unsigned_datagrams_from_another_port_do_not_count_as_a_second_stream():
+    """Without the key, a datagram cannot claim the stream nor end it."""
+    src = _open_source(key=KEY)
+    try:
+        signed, intruder = UdpPoseSender(*src.address, key=KEY), UdpPoseSender(*src.address)
+        t0 = time.monotonic()
+        signed.send([1.0, 2.0])
+        assert _accepted(src, t0) is not None
+        intruder.send([1.0, 2.0])
+        assert [r.reason for r in _rejected(src, 1)] == ["auth"] and src.conflict is None
+        signed.close()
+        intruder.close()
+    finally:
+        src.close()
+
+
+@pytest.mark.parametrize("pose,stamp", [
+    ({"tilt": 1.0, "rotation": 2.0}, None),
+    ([True, False], None),
+    (["1.5", "2"], None),
+    ([1.0, 2.0], "now"),
+    ([1.0, 2.0], True),
+    ([10 ** 400, 0], None),
+    ([[1.0], [2.0]], None),
+    (np.array([True, False]), None),
+])
+def test_poses_and_stamps_must_be_numbers(pose, stamp):
+    v = _v()
+    with pytest.raises(PoseRejected) as e:
+        v.check(pose, time.time() if stamp is None else stamp)
+    assert e.value.reason == "malformed" and v.accepted == 0
+
+
+@pytest.mark.parametrize("data", [
+    b"[" * 1000,
+    b'{"pose": [' + b"9" * 400 + b', 0], "stamp": %d}',
+    b'{"pose": [' + b"9" * 5000 + b', 0], "stamp": %d}',
+    b'{"pose": [1, 2], "stamp": %d, "pad": "' + b"x" * 5000 + b'"}',
+    b'{"pose": [[1], [2]], "stamp": %d}',
+    b'{"pose": {"a": 1}, "stamp": %d}',
+    b'{"pose": [true, false], "stamp": %d}',
+    b'{"pose": ["1.5", "2"], "stamp": %d}',
+    b'{"pose": [1, 2], "stamp": "%d"}',
+    b'{"pose": [1, 2], "stamp": true}',
+    b'{"pose": [1, 2], "stamp": %d, "extra": 1}',
+    b'{"pose": [1, 2], "stamp": 1e999999}',
+    b"\xff\xfe",
+])
+def test_hostile_datagrams_are_rejected_and_the_stream_goes_on(data):
+    src = _open_source()
+    try:
+        tx = UdpPoseSender(*src.address)
+        if b"%d" in data:
+            data = data.replace(b"%d", str(int(time.time())).encode())
+        tx.send_raw(data)
+        rej = _rejected(src, 1)
+        assert len(rej) == 1 and rej[0].reason in {"malformed", "non_finite"}, rej
+        t0 = time.monotonic()
+        tx.send([1.0, 2.0])  # the thread survived it
+        assert _accepted(src, t0).pose.tolist() == [1.0, 2.0] and src._thread.is_alive()
+        tx.close()
+    finally:
+        src.close()
+
+
+def test_stamps_must_increase_and_a_replay_200_ms_late_is_rejected():
+    src = _open_source()
+    try:
+        tx = UdpPoseSender(*src.address)
+        t0 = time.monotonic()
+        first = json.dumps({"pose": [1.0, 2.0], "stamp": time.time()}).encode()
+        tx.send_raw(first)
+        assert _accepted(src, t0) is not None
+        now, t1 = time.time(), time.monotonic()
+        tx.send([1.1, 2.0], stamp=now)
+        assert _accepted(src, t1).pose.tolist() == [1.1, 2.0]
+        tx.send([1.2, 2.0], stamp=now - 0.010)  # backwards, though only 10 ms old
+        time.sleep(0.2)
+        tx.send_raw(first)  # the first datagram again, 200 ms late (max_age 250 ms)
+        rej = _rejected(src, 2)
+        assert [r.reason for r in rej] == ["replay", "replay"], rej
+        assert src.latest().pose.tolist() == [1.1, 2.0]
+        tx.close()
+    finally:
+        src.close()
+
+
+def test_the_sender_and_key_keys_of_the_hand_config(tmp_path):
+    from postgrasp.errors import ConfigError
+
+    def load(**ps):
+        return hand_config_from_dict(example_hand_dict("/dev/null", 9870, pose_source=ps), base=tmp_path)
+
+    assert load().pose_source.senders == () and load().pose_source.allowed_senders == ("127.0.0.1",)
+    assert load(host="0.0.0.0").pose_source.allowed_senders == ("127.0.0.1",)
+    assert load(senders=["localhost", "10.0.0.7:5005"]).pose_source.senders == ("127.0.0.1", "10.0.0.7:5005")
+    (tmp_path / "pose.key").write_bytes(KEY + b"\n")
+    hand = load(key_file="pose.key")
+    assert hand.pose_source.key_file == str(tmp_path / "pose.key")
+    _b, source, _f = make_io(hand)
+    assert source.key == KEY and source.senders == ("127.0.0.1",)
+    (tmp_path / "short.key").write_bytes(b"secret")
+    for ps, field, needle in [({"senders": []}, "pose_source.senders", "non-empty"),
+                              ({"senders": "127.0.0.1"}, "pose_source.senders", "non-empty"),
+                              ({"senders": [7]}, "pose_source.senders", "host:port"),
+                              ({"senders": ["127.0.0.1:0"]}, "pose_source.senders", "valid port"),
+                              ({"senders": ["no-such-host.invalid"]}, "pose_source.senders", "does not resolve"),
+                              ({"key_file": "missing.key"}, "pose_source.key_file", "cannot be read"),
+                              ({"key_file": "short.key"}, "pose_source.key_file", "at least 16")]:
+        with pytest.raises(ConfigError) as e:
+            load(**ps)
+        assert e.value.field == field and needle in str(e.value), str(e.value)

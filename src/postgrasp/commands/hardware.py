@@ -24,8 +24,10 @@ Pings every servo and prints its present position in degrees (through the
 transmission: use it to calibrate zero_ticks), current and hardware errors,
 and listens to the pose source.  Writes nothing that moves a servo (only the
 indirect addresses of the status read, if they differ).  Exit 0 when every
-servo answers inside the motor range without errors and valid poses arrive,
-else 3.
+servo answers inside the motor range without errors and valid poses arrive
+from one stream, else 3: also when a datagram came from a sender not allowed,
+failed its HMAC, came from a second stream, or was a jump, a replay or malformed
+(the stream is not the one configured, or not sound).
 """
 
 EXAMPLES_LOG = """examples:
@@ -167,10 +169,6 @@ def cmd_run(args) -> int:
 
 
 def cmd_hand(args) -> int:
-    import time
-
-    import numpy as np
-
     from ..hardware import HardwareError
     from ..hardware.config import load_hand_config
     from ..hardware.motors import describe_error_bits
@@ -208,24 +206,7 @@ def cmd_hand(args) -> int:
                 print(f"{name:<8} {sid:>3} {pos:11.2f} {float(st.currents[j]):11.1f}  {'; '.join(status) or 'ok'}")
         finally:
             backend.close(None)
-        end = time.monotonic() + args.listen
-        n, last, rejected = 0, None, {}
-        after = time.monotonic()
-        while time.monotonic() < end:
-            r = source.wait(after, min(end, time.monotonic() + 0.05))
-            for rej in source.rejections():
-                rejected[rej.reason] = rejected.get(rej.reason, 0) + 1
-            if r is not None:
-                n, last, after = n + 1, r, r.received
-                if hand.pose_source.kind == "plant":
-                    time.sleep(0.01)  # a simulated source answers at once: sample it at 100 Hz
-        rej = ", ".join(f"{k} x{v}" for k, v in sorted(rejected.items())) or "none"
-        if last is None:
-            problems.append(f"pose source: no valid pose in {args.listen:g} s (rejected: {rej})")
-            print(f"pose source {hand.pose_source.kind}: no valid pose in {args.listen:g} s; rejected: {rej}")
-        else:
-            print(f"pose source {hand.pose_source.kind}: {n} valid poses in {args.listen:g} s, last "
-                  f"{np.round(last.pose, 3).tolist()}° ({', '.join(cfg.effects.axes)}); rejected: {rej}")
+        problems += _listen(source, hand, args.listen)
     finally:
         source.close()
     if problems:
@@ -233,6 +214,45 @@ def cmd_hand(args) -> int:
         return 3
     print("postgrasp hand check: ok")
     return 0
+
+
+#: Rejections that fail ``hand check``: not the configured stream, or not a sound one.
+CHECK_FAILS = ("sender", "auth", "second_stream", "jump", "replay", "malformed")
+
+
+def _listen(source, hand, seconds: float) -> list[str]:
+    """Listen to the pose source for ``seconds``, print what came, return the problems."""
+    import time
+
+    import numpy as np
+
+    from ..hardware.pose import UdpPoseSource
+
+    end = time.monotonic() + seconds
+    n, last, rejected, detail = 0, None, {}, {}
+    after = time.monotonic()
+    while time.monotonic() < end:
+        r = source.wait(after, min(end, time.monotonic() + 0.05))
+        for rej in source.rejections():
+            rejected[rej.reason] = rejected.get(rej.reason, 0) + 1
+            detail.setdefault(rej.reason, rej.detail)
+        if r is not None:
+            n, last, after = n + 1, r, r.received
+            if hand.pose_source.kind == "plant":
+                time.sleep(0.01)  # a simulated source answers at once: sample it at 100 Hz
+    kind, axes = hand.pose_source.kind, ", ".join(hand.planner.effects.axes)
+    rej = ", ".join(f"{k} x{v}" for k, v in sorted(rejected.items())) or "none"
+    stream = source.stream if isinstance(source, UdpPoseSource) else None
+    origin = f" from {stream[0]}:{stream[1]}" if stream is not None else ""
+    problems = []
+    if last is None:
+        problems.append(f"pose source: no valid pose in {seconds:g} s (rejected: {rej})")
+        print(f"pose source {kind}: no valid pose in {seconds:g} s{origin}; rejected: {rej}")
+    else:
+        print(f"pose source {kind}: {n} valid poses in {seconds:g} s{origin}, last "
+              f"{np.round(last.pose, 3).tolist()}° ({axes}); rejected: {rej}")
+    problems += [f"pose source: {k} x{rejected[k]} ({detail[k]})" for k in CHECK_FAILS if k in rejected]
+    return problems
 
 
 def cmd_log(args) -> int:
