@@ -249,8 +249,8 @@ def _listen(source, hand, seconds: float) -> list[str]:
         problems.append(f"pose source: no valid pose in {seconds:g} s (rejected: {rej})")
         print(f"pose source {kind}: no valid pose in {seconds:g} s{origin}; rejected: {rej}")
     else:
-        print(f"pose source {kind}: {n} valid poses in {seconds:g} s{origin}, last "
-              f"{np.round(last.pose, 3).tolist()}° ({axes}); rejected: {rej}")
+        print(f"pose source {kind}: {n} valid poses in {seconds:g} s, last "
+              f"{np.round(last.pose, 3).tolist()}° ({axes}){origin}; rejected: {rej}")
     problems += [f"pose source: {k} x{rejected[k]} ({detail[k]})" for k in CHECK_FAILS if k in rejected]
     return problems
 
