@@ -83,7 +83,7 @@ def tilt_twin(tmp_path):
 
 
 def test_a_stream_delayed_150_ms_plans_on_poses_measured_after_the_motion(tilt_twin):
-    """Before: the loop planned on poses from before the last motion (max tilt 28-30° for 15°, 24-25 steps)."""
+    """Before: the loop planned on poses from before the last motion (max tilt 26-30° for 15°, 19-25 steps)."""
     t = tilt_twin(delay_s=0.15)
     res = t.run()
     assert res.reason == "success", res.message
