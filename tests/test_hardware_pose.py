@@ -420,3 +420,19 @@ def test_the_sender_and_key_keys_of_the_hand_config(tmp_path):
         with pytest.raises(ConfigError) as e:
             load(**ps)
         assert e.value.field == field and needle in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("ps, needle", [
+    ({"senders": ["127.0.0.1:99999"]}, "pose_source.senders = '127.0.0.1:99999'"),
+    ({"key_file": "nope.key"}, "pose_source.key_file"),
+])
+def test_a_bad_sender_or_key_is_one_line_exit_2_before_any_io(tmp_path, capsys, ps, needle):
+    from servo_emulator import toml_dumps
+
+    from postgrasp.cli import main
+
+    path = tmp_path / "hand.toml"
+    path.write_text(toml_dumps(example_hand_dict("/dev/null", free_udp_port(), pose_source=ps)))
+    assert main(["hand", "check", "--config", str(path)]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and len(cap.err.strip().splitlines()) == 1 and needle in cap.err, cap.err

@@ -9,8 +9,15 @@ import time
 import numpy as np
 import pytest
 from extras import require
-from servo_emulator import Rig, ServoEmulator, example_hand_dict, free_udp_port, start_positions, toml_dumps
-from servo_emulator import hang_guard  # noqa: F401 (autouse)
+from servo_emulator import (
+    Rig,
+    ServoEmulator,
+    example_hand_dict,
+    free_udp_port,
+    hang_guard,  # noqa: F401 (autouse)
+    start_positions,
+    toml_dumps,
+)
 
 from postgrasp.hardware.config import hand_config_from_dict
 from postgrasp.hardware.link import Link
@@ -249,3 +256,25 @@ def test_a_spoofed_pose_at_the_target_from_another_address_is_not_success(tilt_t
         tx.close()
     assert res.reason == "success" and res.steps >= 5, res.message
     assert any(kind == "pose_sender" for _, kind, _ in res.faults)
+
+
+def test_postgrasp_twin_signs_with_the_hand_configs_key(tmp_path):
+    """``postgrasp twin`` (its own process) reads the key_file of its hand config; hand check (its own
+    process) accepts its stream, and refuses it with another key."""
+    import subprocess
+    import sys
+
+    from servo_emulator import TwinProcess
+
+    (tmp_path / "pose.key").write_bytes(KEY + b"\n")
+    data = example_hand_dict("/dev/null", free_udp_port(), pose_source={"key_file": "pose.key"})
+    with TwinProcess(tmp_path, data) as twin:
+        def check():
+            return subprocess.run([sys.executable, "-m", "postgrasp", "hand", "check", "--config", twin.hand_path,
+                                   "--listen", "0.5"], capture_output=True, text=True, timeout=60)
+
+        r = check()
+        assert r.returncode == 0 and "rejected: none" in r.stdout, r.stdout + r.stderr
+        (tmp_path / "pose.key").write_bytes(b"another key, also thirty-two b.")
+        r = check()
+        assert r.returncode == 3 and "pose source: auth x" in r.stderr, r.stdout + r.stderr
