@@ -8,7 +8,8 @@ What a real hand is to ``postgrasp run``, ``hand check`` and ``hand calibrate``,
   the hand's transmission (:class:`~postgrasp.hardware.motors.ReferenceFollower`: a change of
   references by one action's increment executes that action);
 - the plant's pose, streamed as the JSON datagrams of the UDP pose source to the hand config's
-  ``pose_source`` host and port every ``period_s``, stamped when sent; or, with a
+  ``pose_source`` host and port every ``period_s``, stamped when measured (signed with the
+  hand config's ``key_file``, when it names one; sent from an ephemeral port of the host); or, with a
   :class:`CameraView`, the estimate of the marker tracker on frames rendered from the plant's state
   (the camera's pose, not the truth; a frame the tracker rejects sends nothing).
 
@@ -19,11 +20,13 @@ A plant that refuses a motion (a lost grasp) stops the stream, as a tracker that
 the runtime's pose watchdog sees it.
 
 Stream faults for tests: ``stall`` (stop sending), ``nan`` (send NaN poses), ``jump`` (degrees
-added to every pose sent).  :func:`serve` runs a twin until SIGINT or SIGTERM (``postgrasp twin``).
+added to every pose sent), ``delay_s`` (every datagram is stamped when its pose is measured and sent
+that much later: a slow tracker or network).  :func:`serve` runs a twin until SIGINT or SIGTERM (``postgrasp twin``).
 """
 
 from __future__ import annotations
 
+import collections
 import json
 import signal
 import sys
@@ -91,19 +94,22 @@ class Twin:
         the worker thread (needs ``threaded``): the stream sends its estimates instead of the truth.
     log : callable, optional
         ``log(line)`` for events (a refused motion, a rejected frame); default: stderr.
+    delay_s : float
+        Latency of the stream: each pose is stamped when measured and sent ``delay_s`` later.
     """
 
     def __init__(self, hand, emulator, plant, udp_port: int, period_s: float = 0.01, host: str = "127.0.0.1",
-                 threaded: bool = False, camera=None, log=None):
+                 threaded: bool = False, camera=None, log=None, delay_s: float = 0.0):
         from .hardware.motors import ReferenceFollower
-        from .hardware.pose import UdpPoseSender
+        from .hardware.pose import UdpPoseSender, load_key
 
         if camera is not None and not threaded:
             raise ConfigError("camera", "on", "a camera view needs the threaded twin")
         self.hand = hand
         self.emulator = emulator
         self.follower = ReferenceFollower(plant, hand.planner)
-        self.sender = UdpPoseSender(host, udp_port)
+        key_file = hand.pose_source.key_file
+        self.sender = UdpPoseSender(host, udp_port, key=load_key(key_file) if key_file else None)
         self.period_s = period_s
         self.threaded = threaded
         self._camera_factory = camera
@@ -112,6 +118,7 @@ class Twin:
         self.stall = False
         self.nan = False
         self.jump = 0.0
+        self.delay_s = float(delay_s)
         self.sent = 0
         self.errors: list[str] = []
         self.lost = False
@@ -207,15 +214,18 @@ class Twin:
     # ------------------------------------------------------------------ the pose stream
 
     def _stream(self) -> None:
+        due: collections.deque = collections.deque()  # (send time, pose, stamp): the delayed datagrams
         while not self._stop.wait(self.period_s):
-            if self.stall:
-                continue
-            with self._pose_lock:
-                pose = self._published
-                if pose is None:
-                    continue
-                pose = [float("nan")] * len(pose) if self.nan else [p + self.jump for p in pose]
-                self.sender.send(pose)
+            now = time.monotonic()
+            if not self.stall:
+                with self._pose_lock:
+                    pose = self._published
+                if pose is not None:
+                    pose = [float("nan")] * len(pose) if self.nan else [p + self.jump for p in pose]
+                    due.append((now + self.delay_s, pose, time.time()))
+            while due and due[0][0] <= now:
+                _, pose, stamp = due.popleft()
+                self.sender.send(pose, stamp=stamp)
                 self.sent += 1
 
     # ------------------------------------------------------------------ lifecycle
