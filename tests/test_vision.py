@@ -20,7 +20,7 @@ cv2 = pytest.importorskip("cv2", reason="needs opencv-python-headless (pip insta
 from postgrasp.errors import ConfigError  # noqa: E402
 from postgrasp.vision.camera import BoardSpec, Intrinsics  # noqa: E402
 from postgrasp.vision.markers import DEFAULT_LAYOUT, Marker, MarkerLayout  # noqa: E402
-from postgrasp.vision.tracker import MarkerTracker  # noqa: E402
+from postgrasp.vision.tracker import CONFIRM_FRAMES, JumpConfirmation, MarkerTracker  # noqa: E402
 
 BOARD = "charuco:7x5:0.03:0.022"
 
@@ -135,7 +135,151 @@ def test_tag_geoms_leave_the_physics_unchanged():
     np.testing.assert_array_equal(d1.qpos, d2.qpos)
 
 
+def _judge_all(gate, poses):
+    return [gate.judge(p) for p in poses]
+
+
+def test_a_jump_is_confirmed_by_k_consistent_poses_then_accepted():
+    gate = JumpConfirmation(max_jump_deg=5.0, confirm_frames=3)
+    at_a, at_b = [[0.0, 0.0], [0.5, 0.2]], [[20.0, -8.0], [20.4, -8.1], [20.9, -8.3], [21.0, -8.0]]
+    assert _judge_all(gate, at_a + at_b) == ["accept", "accept", "jump", "jump", "reacquired", "accept"]
+    assert gate.reacquired == 1 and gate.last.tolist() == [21.0, -8.0]
+    assert "pose [20.4, -8.1] is 19.9° from the last accepted [0.5, 0.2] (limit 5°; 2 of 3 consistent" in gate.detail
+    # a glitch: one wild pose, then back near the last accepted one; the run starts over afterwards
+    assert _judge_all(gate, [[40.0, 0.0], [21.2, -8.0], [40.0, 0.0], [40.0, 0.0]]) == ["jump", "accept", "jump", "jump"]
+    assert "2 of 3 consistent frames" in gate.detail and gate.reacquired == 1
+    # unrelated poses (each a jump from the one before) never confirm each other
+    gate = JumpConfirmation(5.0, 3)
+    unrelated = [[0, 0], [30, 0], [-30, 0], [0, 30], [0, -30], [30, 30], [-30, -30]]
+    assert _judge_all(gate, unrelated) == ["accept"] + ["jump"] * 6 and gate.reacquired == 0
+    assert gate.last.tolist() == [0, 0]
+
+
+def test_confirm_frames_zero_never_one_at_once_and_bad_values():
+    never, once = JumpConfirmation(5.0, 0), JumpConfirmation(5.0, 1)
+    poses = [[0, 0]] + [[20, 0]] * 5
+    assert _judge_all(never, poses) == ["accept"] + ["jump"] * 5 and "re-acquisition off" in never.detail
+    assert _judge_all(once, poses) == ["accept", "reacquired"] + ["accept"] * 4 and once.reacquired == 1
+    assert JumpConfirmation(5.0).confirm_frames == CONFIRM_FRAMES == 3
+    from postgrasp.commands.vision import CONFIRM_FRAMES as CLI_DEFAULT
+    from postgrasp.hardware.config import PoseSourceSpec
+
+    assert CLI_DEFAULT == CONFIRM_FRAMES == PoseSourceSpec("camera").confirm_frames
+    for bad in (-1, 1001, 2.5, True, "3"):
+        with pytest.raises(ConfigError, match=r"^confirm_frames = .*must be an integer in 0\.\.1000"):
+            JumpConfirmation(5.0, bad)
+
+
+def test_hand_config_confirm_frames_key():
+    from servo_emulator import example_hand_dict
+
+    from postgrasp.hardware.config import hand_config_from_dict
+
+    data = example_hand_dict("/dev/null", 9870)
+    assert hand_config_from_dict(data).pose_source.confirm_frames == 3
+    data["pose_source"]["confirm_frames"] = 5
+    assert hand_config_from_dict(data).pose_source.confirm_frames == 5
+    for bad in (-1, 1001, 2.5):
+        data["pose_source"]["confirm_frames"] = bad
+        with pytest.raises(ConfigError, match=r"pose_source\.confirm_frames"):
+            hand_config_from_dict(data)
+
+
+def test_track_exits_1_when_no_frame_gives_a_pose(tmp_path):
+    src = tmp_path / "blank"
+    src.mkdir()
+    for k in range(3):
+        cv2.imwrite(str(src / f"{k:04d}.png"), np.full((480, 640, 3), 128 + k, np.uint8))
+    intr = tmp_path / "cam.toml"
+    intr.write_text(Intrinsics(640, 480, [[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]], [0.0] * 5).dumps())
+    out = tmp_path / "p.jsonl"
+    r = cli("track", "--camera", src, "--intrinsics", intr, "--out", out, "--quiet")
+    assert r.returncode == 1, r.stderr
+    assert "no frame gave a pose (0 frames accepted, rejected: marker_missing 3)" in r.stderr
+    assert [d["reason"] for d in read_jsonl(out)] == ["marker_missing"] * 3  # the run's record is written
+    r = cli("track", "--camera", src, "--intrinsics", intr, "--out", tmp_path / "q.jsonl", "--sequence")
+    assert r.returncode == 2 and "the first frame gives no pose" in r.stderr and not (tmp_path / "q.jsonl").exists()
+
+
 # ----------------------------------------------------------------------------- rendered frames
+
+
+def _two_states(frames, apart=1.5):
+    """Two frame names whose true poses differ by more than ``apart`` degrees on an axis."""
+    truth = read_jsonl(frames / "truth.jsonl")
+    a = truth[0]
+    b = next(t for t in truth if np.max(np.abs(np.subtract(t["pose"], a["pose"]))) > apart)
+    return a["frame"], b["frame"], b["pose"]
+
+
+def test_track_reacquires_after_a_jump_in_a_sequence(frames, tmp_path):
+    import shutil
+
+    a, b, b_true = _two_states(frames)
+    src = tmp_path / "slip"
+    src.mkdir()
+    for k in range(8):  # the grasp held for 4 frames, then a slip to another pose held for 4
+        shutil.copy(frames / (a if k < 4 else b), src / f"{k:04d}.png")
+    args = ("--camera", src, "--intrinsics", frames / "intrinsics.toml", "--sequence", "--max-jump", 1.0)
+    out = tmp_path / "p.jsonl"
+    r = cli("track", *args, "--out", out)
+    assert r.returncode == 0, r.stderr
+    got = read_jsonl(out)
+    assert [d.get("reason") for d in got] == [None] * 4 + ["jump", "jump", None, None]
+    assert [d.get("event") for d in got] == [None] * 6 + ["reacquired", None]
+    assert np.max(np.abs(np.subtract(got[6]["pose"], b_true))) < 0.3
+    assert "1 of 3 consistent frames to re-acquire" in r.stderr and "0006.png re-acquired" in r.stderr
+    assert "6 frames accepted, rejected: jump 2; re-acquired after a jump 1" in r.stdout
+    # K = 0 (the tracker before re-acquisition): every later frame is a jump, still exit 0 (frames gave poses)
+    r = cli("track", *args, "--confirm-frames", 0, "--out", out, "--quiet")
+    assert r.returncode == 0 and "4 frames accepted, rejected: jump 4" in r.stdout
+    # the same folder as independent stills (the default for a folder): every frame tracked on its own
+    r = cli("track", *args[:-3], "--max-jump", 1.0, "--out", out, "--quiet")
+    assert r.returncode == 0 and "8 frames (independent stills)" in r.stdout and "rejected: none" in r.stdout
+    assert np.max(np.abs(np.subtract(read_jsonl(out)[-1]["pose"], b_true))) < 0.3
+
+
+def test_a_folder_of_unrelated_stills_is_tracked_frame_by_frame(frames, tmp_path):
+    import shutil
+
+    truth = read_jsonl(frames / "truth.jsonl")
+    order = [truth[0]] + sorted(truth[1:], key=lambda t: -t["pose"][1])  # zero first, then out of order
+    src = tmp_path / "stills"
+    src.mkdir()
+    for k, t in enumerate(order):
+        shutil.copy(frames / t["frame"], src / f"{k:04d}.png")
+    out = tmp_path / "p.jsonl"
+    r = cli("track", "--camera", src, "--intrinsics", frames / "intrinsics.toml", "--out", out, "--max-jump", 0.5)
+    assert r.returncode == 0, r.stderr
+    got = read_jsonl(out)
+    assert "30 frames accepted, rejected: none" in r.stdout
+    err = np.abs([np.subtract(d["pose"], t["pose"]) for d, t in zip(got, order)])
+    assert np.all(np.percentile(err, 95, axis=0) <= 0.3), err
+
+
+def test_camera_pose_source_reacquires_with_the_tracker(frames):
+    from postgrasp.hardware.camera_source import CameraPoseSource
+    from postgrasp.hardware.pose import PoseValidator
+    from postgrasp.vision.frames import Frame
+
+    a, b, b_true = _two_states(frames)
+    imgs = {n: cv2.imread(str(frames / n)) for n in (a, b)}
+
+    def stream():
+        for k in range(8):
+            yield Frame(f"frame-{k}", imgs[a if k < 4 else b], time.time())
+
+    tr = MarkerTracker(Intrinsics.load(frames / "intrinsics.toml"), max_jump_deg=1.0)
+    src = CameraPoseSource(stream(), tr, PoseValidator(2, max_age_s=5.0, max_jump_deg=1.0))
+    src.open()
+    deadline = time.monotonic() + 20.0
+    while src.processed < 8 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    src.close()
+    assert src.reacquired == 1 and tr.reacquired == 1
+    assert [e.reason for e in src.rejections()] == ["jump", "jump"]  # the tracker's; the validator follows it
+    assert src.validator.accepted == 6 and np.max(np.abs(src.latest().pose - b_true)) < 0.3
+
 
 
 def test_tracker_accuracy_on_rendered_frames(frames, tmp_path):
@@ -249,7 +393,8 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(frames, board_views, tm
     empty = tmp_path / "empty"
     empty.mkdir()
     cases = [
-        (("--camera", board_views, "--intrinsics", intr), "the first frame gives no pose: no object tag in view"),
+        (("--camera", board_views, "--intrinsics", intr, "--sequence"),
+         "the first frame gives no pose: no object tag in view"),
         (("--camera", empty, "--intrinsics", intr), "folder holds no images"),
         (("--camera", tmp_path / "nope", "--intrinsics", intr), "is not a camera index, a video file or a folder"),
         (("--camera", "97", "--intrinsics", intr), "camera index cannot be opened"),
@@ -257,6 +402,8 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(frames, board_views, tm
         (("--camera", frames, "--intrinsics", small), "frames must be 320x480 as the intrinsics say"),
         (("--camera", frames, "--intrinsics", intr, "--layout", layout), "markers.marker[3].id = 60: is not an id"),
         (("--camera", frames, "--intrinsics", intr, "--send", "localhost"), "--send = 'localhost': must be HOST:PORT"),
+        (("--camera", frames, "--intrinsics", intr, "--confirm-frames", "-1"), "--confirm-frames = -1: must be"),
+        (("--camera", board_views, "--intrinsics", intr, "--sequence"), "the first frame gives no pose"),
     ]
     for args, message in cases:
         r = cli("track", *args, "--out", out)

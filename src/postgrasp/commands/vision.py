@@ -30,8 +30,13 @@ EXAMPLES = {
   postgrasp track --camera frames/ --intrinsics frames/intrinsics.toml --out poses.jsonl
   postgrasp track --camera run.mp4 --intrinsics cam.toml --zero zero.toml --send 127.0.0.1:9870
 
-Pose zero is the grasp in the first frame (which must show the object's and the palm's tags); with
---zero FILE it is read from FILE if that exists, else saved there.
+Frames of a camera or a video are a sequence: a pose more than --max-jump from the last accepted one
+is rejected as a jump until --confirm-frames frames in a row agree on it, then it is the new pose
+("event": "reacquired"). A folder of images is unrelated stills, each tracked on its own (no jump
+check), unless --sequence says it is a recording. Pose zero is the grasp in the first frame (in a
+sequence it must show the object's and the palm's tags; of stills, the first frame that gives a pose);
+with --zero FILE it is read from FILE if that exists, else saved there. Exit 0 when a frame gave a
+pose, 1 when none did.
 """,
     "camera": """examples:
   postgrasp camera board --out board.png                      # print at 100 %: squares 30 mm
@@ -42,6 +47,7 @@ Pose zero is the grasp in the first frame (which must show the object's and the 
 }
 
 DEFAULT_BOARD = "charuco:7x5:0.03:0.022"
+CONFIRM_FRAMES = 3  # = postgrasp.vision.tracker.CONFIRM_FRAMES (checked by tests/test_vision.py; cv2-free import here)
 
 
 def register(sub, parser_class, formatter_class) -> None:
@@ -53,7 +59,8 @@ def register(sub, parser_class, formatter_class) -> None:
         "relative to the palm (several tags fused; the camera may move), and send each pose as a UDP "
         'datagram {"pose": [tilt, rotation], "stamp": capture time} (the hand config\'s pose stream) '
         "and/or write one JSON line per frame. Rejected frames (tag missing, reprojection error over "
-        "the bound, implausible jump) are counted and reported, never sent.",
+        "the bound, a jump not yet confirmed by --confirm-frames consistent frames) are counted and "
+        "reported, never sent; a confirmed jump is reported as re-acquired. Exit 1 when no frame gave a pose.",
         epilog=EXAMPLES["track"],
         formatter_class=formatter_class,
     )
@@ -70,8 +77,17 @@ def register(sub, parser_class, formatter_class) -> None:
                    help="reject frames whose RMS reprojection error exceeds PX (default 1)")
     t.add_argument("--max-jump", type=float, default=10.0, metavar="DEG",
                    help="reject a pose more than DEG from the last accepted one (default 10)")
+    t.add_argument("--confirm-frames", type=int, default=CONFIRM_FRAMES, metavar="K",
+                   help=f"a jump becomes the new pose after K consistent frames in a row (0: never; default "
+                   f"{CONFIRM_FRAMES})")
+    kind = t.add_mutually_exclusive_group()
+    kind.add_argument("--independent", dest="independent", action="store_const", const=True,
+                      help="the frames are unrelated stills: each tracked on its own, no jump check (the default "
+                      "for a folder of images)")
+    kind.add_argument("--sequence", dest="independent", action="store_const", const=False,
+                      help="the frames are a sequence: jumps are checked (the default for a camera or a video)")
     t.add_argument("--quiet", action="store_true", help="do not log each rejected frame on stderr")
-    t.set_defaults(func=cmd_track)
+    t.set_defaults(func=cmd_track, independent=None)
 
     c = sub.add_parser(
         "camera",
@@ -141,6 +157,8 @@ def cmd_track(args) -> int:
     if args.send is None and args.out is None:
         raise ConfigError("--send", None, "give --send HOST:PORT and/or --out FILE.jsonl")
     address = parse_address(args.send) if args.send is not None else None
+    if not 0 <= args.confirm_frames <= 1000:
+        raise ConfigError("--confirm-frames", args.confirm_frames, "must be an integer in 0..1000")
     out = check_output_path("--out", args.out, ".jsonl")
     preview = check_output_path("--preview", args.preview, ".png")
     zero_path = check_output_path("--zero", args.zero, ".toml")
@@ -148,9 +166,15 @@ def cmd_track(args) -> int:
     intr = Intrinsics.load(args.intrinsics)
     layout = _layout(args.layout)
     zero = MarkerTracker.load_zero(zero_path) if zero_path is not None and zero_path.exists() else None
-    tracker = MarkerTracker(intr, layout, axes=args.axes, max_reprojection_px=args.max_reprojection,
-                            max_jump_deg=args.max_jump, zero=zero)
     frames = FrameSource(args.camera)
+    independent = frames.files is not None if args.independent is None else args.independent
+
+    def new_tracker():
+        return MarkerTracker(intr, layout, axes=args.axes, max_reprojection_px=args.max_reprojection,
+                             max_jump_deg=args.max_jump, zero=zero, confirm_frames=args.confirm_frames,
+                             independent=independent)
+
+    tracker = new_tracker()
     lines: list[str] = []
     sender = None
     t0 = time.perf_counter()
@@ -158,30 +182,25 @@ def cmd_track(args) -> int:
         first = frames.first()
         intr.check_frame(first.image.shape)
         res = tracker.estimate(first.image)
-        if not res.ok:
+        if not res.ok and not independent:
             raise ConfigError("--camera", f"{args.camera} ({first.name})",
                               f"the first frame gives no pose: {res.detail}; it must show the hand's tags")
         if address is not None:
             from ..hardware.pose import UdpPoseSender
 
             sender = UdpPoseSender(*address)
-        tracker = MarkerTracker(intr, layout, axes=args.axes, max_reprojection_px=args.max_reprojection,
-                                max_jump_deg=args.max_jump, zero=zero)  # afresh: the loop sees the first frame again
+        tracker = new_tracker()  # afresh: the loop sees the first frame again
         last_preview = -1.0
         for fr in frames:
             res = tracker.estimate(fr.image)
+            lines.append(_track_line(fr, res, tracker, args.quiet))
             if res.ok:
                 if sender is not None:
                     sender.send(res.pose, stamp=fr.stamp)
-                lines.append(json.dumps({"frame": fr.name, "pose": [round(float(v), 6) for v in res.pose]}))
                 if zero_path is not None and zero is None:
                     write_atomic(zero_path, tracker.zero_toml())
                     zero = tracker.zero
                     print(f"track: saved pose zero to {zero_path}", file=sys.stderr)
-            else:
-                lines.append(json.dumps({"frame": fr.name, "pose": None, "reason": res.reason}))
-                if not args.quiet:
-                    print(f"track: {fr.name} rejected ({res.reason}): {res.detail}", file=sys.stderr)
             now = time.perf_counter()
             if preview is not None and fr.image is not None and now - last_preview >= 1.0:
                 write_atomic(preview, preview_png(cv2, fr.image, tracker, res))
@@ -195,9 +214,27 @@ def cmd_track(args) -> int:
     if out is not None:
         write_atomic(out, "".join(line + "\n" for line in lines))
     dt = time.perf_counter() - t0
-    print(f"track: {len(lines)} frames in {dt:.1f} s ({len(lines) / max(dt, 1e-9):.1f} frames/s); {tracker.summary()}"
-          + (f"; wrote {out}" if out is not None else ""))
+    what = "independent stills" if independent else "a sequence"
+    print(f"track: {len(lines)} frames ({what}) in {dt:.1f} s ({len(lines) / max(dt, 1e-9):.1f} frames/s); "
+          f"{tracker.summary()}" + (f"; wrote {out}" if out is not None else ""))
+    if tracker.accepted == 0:
+        print(f"track: no frame gave a pose ({tracker.summary()})", file=sys.stderr)
+        return 1
     return 0
+
+
+def _track_line(fr, res, tracker, quiet: bool) -> str:
+    """The JSON line of one frame (and its message on stderr: a rejection unless ``quiet``, a re-acquisition)."""
+    if res.ok:
+        line = {"frame": fr.name, "pose": [round(float(v), 6) for v in res.pose]}
+        if res.event is not None:
+            line["event"] = res.event
+            print(f"track: {fr.name} re-acquired: {tracker.confirm_frames} consecutive frames agree on the new pose "
+                  f"{np.round(res.pose, 2).tolist()}", file=sys.stderr)
+        return json.dumps(line)
+    if not quiet:
+        print(f"track: {fr.name} rejected ({res.reason}): {res.detail}", file=sys.stderr)
+    return json.dumps({"frame": fr.name, "pose": None, "reason": res.reason})
 
 
 def preview_png(cv2, image, tracker, res) -> bytes:

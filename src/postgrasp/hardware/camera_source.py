@@ -6,6 +6,11 @@ every pose through the runtime's :class:`~.pose.PoseValidator` with the frame's 
 frame the tracker rejects becomes a :class:`~postgrasp.hardware.PoseRejected` with the tracker's
 reason (``marker_missing``, ``reprojection``, ``jump``, ``unreadable``), logged by the runtime as a
 ``pose_<reason>`` fault like the UDP source's rejections.
+
+A jump the tracker confirmed (``confirm_frames`` consistent frames in a row, ``[pose_source]
+confirm_frames``) is its new pose (``event = "reacquired"``, counted in :attr:`CameraPoseSource.reacquired`):
+the validator's own jump check then starts from it (its last pose is cleared), so that the runtime
+re-acquires with the tracker instead of rejecting every later frame as a ``jump``.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ class CameraPoseSource:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.processed = 0
+        self.reacquired = 0
 
     def open(self) -> None:
         if callable(self.frames):
@@ -59,6 +65,9 @@ class CameraPoseSource:
                 if not res.ok:
                     self.validator.rejected[res.reason] += 1
                     raise PoseRejected(res.reason, f"frame {fr.name}: {res.detail}")
+                if res.event == "reacquired":
+                    self.reacquired += 1
+                    self.validator.last = None  # the tracker confirmed the jump: the new pose is the reference
                 pose = self.validator.check(res.pose, fr.stamp)
             except PoseRejected as exc:
                 with self._cond:

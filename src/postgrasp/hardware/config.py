@@ -155,6 +155,7 @@ class PoseSourceSpec:
     intrinsics: str = ""
     layout: str = ""
     max_reprojection_px: float = 1.0
+    confirm_frames: int = 3  # camera: consistent frames in a row that confirm a jump (issue #19; 0 = never)
 
 
 @dataclass(frozen=True)
@@ -392,7 +393,8 @@ def _camera_keys(v: _Section, kind: str, base: Path) -> dict:
     """The camera keys of ``[pose_source]``, paths resolved against ``base``; the files read (and checked)
     now, before any port is opened, when ``kind = "camera"``."""
     out = {"camera": v.string("camera"), "intrinsics": v.string("intrinsics"), "layout": v.string("layout"),
-           "max_reprojection_px": v("max_reprojection_px", positive=True)}
+           "max_reprojection_px": v("max_reprojection_px", positive=True),
+           "confirm_frames": v("confirm_frames", integer=True, lo=0, hi=1000)}
     for key in ("intrinsics", "layout"):
         if out[key] and not Path(out[key]).is_absolute():
             out[key] = str(base / out[key])

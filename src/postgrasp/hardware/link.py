@@ -65,7 +65,7 @@ def _camera_source(hand: HandConfig, validator):
     intr = Intrinsics.load(ps.intrinsics, "pose_source.intrinsics")
     layout = MarkerLayout.load(ps.layout) if ps.layout else DEFAULT_LAYOUT
     tracker = MarkerTracker(intr, layout, axes=hand.planner.effects.axes, max_reprojection_px=ps.max_reprojection_px,
-                            max_jump_deg=ps.max_jump_deg)
+                            max_jump_deg=ps.max_jump_deg, confirm_frames=ps.confirm_frames)
     return CameraPoseSource(lambda: FrameSource(ps.camera, "pose_source.camera"), tracker, validator)
 
 

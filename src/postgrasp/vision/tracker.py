@@ -16,6 +16,16 @@ or has the wrong size (``unreadable``); no configured tag of the object or of th
 (``reprojection``); or the pose moved more than ``max_jump_deg`` on an axis from the last accepted
 one (``jump``).  Tags of the dictionary that the layout does not configure are ignored and counted in
 :attr:`MarkerTracker.unknown_ids`.
+
+Re-acquisition: a jump is real (a re-grasp, a slip, the next of unrelated frames) when
+``confirm_frames`` (K, default :data:`CONFIRM_FRAMES`) solved frames in a row agree with each other
+within ``max_jump_deg`` while all of them are a jump from the last accepted pose.  The first K - 1
+are rejected as ``jump``; the K-th is accepted as the new pose with ``event = "reacquired"``, counted
+in :attr:`MarkerTracker.reacquired`.  A frame near the last accepted pose again ends the run (it was a
+glitch); frames that give no pose neither count nor end it; a frame that disagrees with the run
+starts a new one.  K = 0 never re-acquires (every later frame is a ``jump``), K = 1 accepts a jump at
+once.  With ``independent = True`` (unrelated stills) there is no jump check at all: each frame's pose
+is solved on its own (among the candidate solutions the one of least reprojection error).
 """
 
 from __future__ import annotations
@@ -31,14 +41,93 @@ import numpy as np
 from ..errors import ConfigError
 from .markers import DEFAULT_LAYOUT, MarkerLayout, dictionary, need_cv2
 
-__all__ = ["MarkerTracker", "TrackResult", "AXES3", "REASONS"]
+__all__ = ["AXES3", "CONFIRM_FRAMES", "EVENTS", "REASONS", "JumpConfirmation", "MarkerTracker", "TrackResult"]
 
 #: The angles the tracker measures, in the order of :attr:`TrackResult.angles`.
 AXES3 = ("tilt", "rotation", "twist")
 _AXIS = {"tilt": 0, "rotation": 2, "twist": 1}  # palm-frame component of each angle
 REASONS = ("unreadable", "marker_missing", "reprojection", "jump")
+#: Events of an accepted frame (:attr:`TrackResult.event`).
+EVENTS = ("reacquired",)
+#: Default K: consistent frames in a row that confirm a jump (see the module docstring).
+CONFIRM_FRAMES = 3
+#: Largest K accepted.
+MAX_CONFIRM_FRAMES = 1000
 #: Subtracted from both coordinates of AprilTag-refined corners (see MarkerTracker).
 APRILTAG_SHIFT = 0.5
+
+
+class JumpConfirmation:
+    """The jump check with re-acquisition, on poses alone (see the module docstring).
+
+    Parameters
+    ----------
+    max_jump_deg : float
+        Largest change on any axis from the last accepted pose; also the agreement within a run.
+    confirm_frames : int
+        K: jumped poses in a row, each within ``max_jump_deg`` of the one before, that make a jump
+        the new pose (0: never; 1: at once).
+
+    Attributes
+    ----------
+    last : ndarray or None
+        The last accepted pose.
+    reacquired : int
+        Jumps confirmed.
+    detail : str
+        Why the last ``"jump"`` verdict was given.
+    """
+
+    def __init__(self, max_jump_deg: float, confirm_frames: int = CONFIRM_FRAMES):
+        if isinstance(confirm_frames, bool) or not isinstance(confirm_frames, (int, np.integer)) \
+                or not 0 <= confirm_frames <= MAX_CONFIRM_FRAMES:
+            raise ConfigError("confirm_frames", confirm_frames, f"must be an integer in 0..{MAX_CONFIRM_FRAMES}")
+        if not max_jump_deg > 0:
+            raise ConfigError("max_jump_deg", max_jump_deg, "must be > 0")
+        self.max_jump_deg = float(max_jump_deg)
+        self.confirm_frames = int(confirm_frames)
+        self.last: np.ndarray | None = None
+        self.reacquired = 0
+        self.detail = ""
+        self._run: list[tuple[np.ndarray, object]] = []  # (pose, reference) of the jumped poses in a row
+
+    def reference(self):
+        """The reference (``ref`` of :meth:`judge`) of the latest pose of the pending run, or None."""
+        return self._run[-1][1] if self._run else None
+
+    def judge(self, pose, ref=None) -> str:
+        """``"accept"``, ``"reacquired"`` (accepted: the K-th of a run) or ``"jump"`` (rejected) for ``pose``.
+
+        ``ref`` is kept with a jumped pose (the tracker's rotation, to choose the next frame's solution).
+        """
+        pose = np.asarray(pose, dtype=float)
+        if self.last is not None:
+            jump = float(np.max(np.abs(pose - self.last)))
+            if jump > self.max_jump_deg:
+                if not self._extend(pose, ref):
+                    self.detail = (f"pose {np.round(pose, 2).tolist()} is {jump:.1f}° from the last accepted "
+                                   f"{np.round(self.last, 2).tolist()} (limit {self.max_jump_deg:g}°; "
+                                   + ("re-acquisition off)" if self.confirm_frames == 0 else
+                                      f"{len(self._run)} of {self.confirm_frames} consistent frames to re-acquire)"))
+                    return "jump"
+                self.last = pose
+                return "reacquired"
+            self._run.clear()  # back near the last pose: the run was a glitch
+        self.last = pose
+        return "accept"
+
+    def _extend(self, pose: np.ndarray, ref) -> bool:
+        """Add a jumped pose to the run; True when it completes K (the jump is real)."""
+        if self.confirm_frames == 0:
+            return False
+        if self._run and float(np.max(np.abs(pose - self._run[-1][0]))) > self.max_jump_deg:
+            self._run.clear()  # disagrees with the run: a new one starts here
+        self._run.append((pose, ref))
+        if len(self._run) < self.confirm_frames:
+            return False
+        self._run.clear()
+        self.reacquired += 1
+        return True
 
 
 @dataclass(frozen=True)
@@ -57,6 +146,8 @@ class TrackResult:
         RMS reprojection error of the chosen solution over every corner used.
     ids : tuple of int
         The configured tags found.
+    event : str or None
+        ``"reacquired"`` when this frame confirmed a jump and became the new pose; None otherwise.
     """
 
     pose: np.ndarray | None
@@ -65,6 +156,7 @@ class TrackResult:
     angles: np.ndarray | None = None
     reprojection_px: float | None = None
     ids: tuple[int, ...] = ()
+    event: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -89,10 +181,15 @@ class MarkerTracker:
         the first accepted frame.
     refinement : str
         ``"apriltag"`` (default), ``"subpix"``, ``"contour"`` or ``"none"`` corner refinement.
+    confirm_frames : int
+        K: consistent frames in a row that confirm a jump as the new pose (0: never; default 3).
+    independent : bool
+        Frames are unrelated stills: no jump check, each frame solved on its own.
     """
 
     def __init__(self, intrinsics, layout: MarkerLayout = DEFAULT_LAYOUT, axes=("tilt", "rotation"),
-                 max_reprojection_px: float = 1.0, max_jump_deg: float = 10.0, zero=None, refinement: str = "apriltag"):
+                 max_reprojection_px: float = 1.0, max_jump_deg: float = 10.0, zero=None, refinement: str = "apriltag",
+                 confirm_frames: int = CONFIRM_FRAMES, independent: bool = False):
         cv2 = need_cv2()
         self.cv2 = cv2
         for a in axes:
@@ -112,6 +209,8 @@ class MarkerTracker:
         self._sel = [AXES3.index(a) for a in self.axes]
         self.max_reprojection_px = float(max_reprojection_px)
         self.max_jump_deg = float(max_jump_deg)
+        self.confirm_frames = confirm_frames
+        self.independent = bool(independent)
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = methods[refinement]
         self.detector = cv2.aruco.ArucoDetector(dictionary(layout.dictionary), params)
@@ -123,7 +222,7 @@ class MarkerTracker:
         self._corners = {m.id: m.corners(layout.size).astype(np.float64) for m in layout.markers}
         self.zero_rotation: np.ndarray | None = None if zero is None else _quat_to_mat(zero)
         self._last_rel: np.ndarray | None = self.zero_rotation
-        self._last_pose: np.ndarray | None = None
+        self.jumps = JumpConfirmation(self.max_jump_deg, self.confirm_frames)
         self.accepted = 0
         self.rejected: collections.Counter = collections.Counter()
         self.unknown_ids: collections.Counter = collections.Counter()
@@ -181,14 +280,15 @@ class MarkerTracker:
                                     f"{[m.id for m in self.layout.on(body)]}, found {seen or 'none'})", ids=seen)
         palm = self._candidates(found["palm"])
         obj = self._candidates(found["object"])
+        refs = [] if self.independent else [r for r in (self._last_rel, self.jumps.reference()) if r is not None]
         best = None
         for Rp, tp, ep in palm:
             for Ro, to, eo in obj:
                 rel = Rp.T @ Ro
                 err = math.sqrt((ep ** 2 * 4 * len(found["palm"]) + eo ** 2 * 4 * len(found["object"]))
                                 / (4 * len(seen)))
-                near = 0.0 if self._last_rel is None else _angle(rel, self._last_rel)
-                key = (err > self.max_reprojection_px, near if self._last_rel is not None else err)
+                near = min((_angle(rel, r) for r in refs), default=err)  # nearest the last pose (or the run's)
+                key = (err > self.max_reprojection_px, near)
                 if best is None or key < best[0]:
                     best = (key, rel, err)
         _, rel, err = best
@@ -199,17 +299,21 @@ class MarkerTracker:
         v = np.degrees(_rotvec(rel @ zero.T))
         angles = np.array([v[0], v[2], v[1]])
         pose = angles[self._sel]
-        if self._last_pose is not None:
-            jump = float(np.max(np.abs(pose - self._last_pose)))
-            if jump > self.max_jump_deg:
-                return self._reject("jump", f"pose {np.round(pose, 2).tolist()} is {jump:.1f}° from the last accepted "
-                                    f"{np.round(self._last_pose, 2).tolist()} (limit {self.max_jump_deg:g}°)",
-                                    angles=angles, err=err, ids=seen)
+        event = None
+        if not self.independent:
+            verdict = self.jumps.judge(pose, rel)
+            if verdict == "jump":
+                return self._reject("jump", self.jumps.detail, angles=angles, err=err, ids=seen)
+            event = verdict if verdict in EVENTS else None
         self.zero_rotation = zero
         self._last_rel = rel
-        self._last_pose = pose
         self.accepted += 1
-        return TrackResult(pose, None, None, angles, err, seen)
+        return TrackResult(pose, None, None, angles, err, seen, event)
+
+    @property
+    def reacquired(self) -> int:
+        """Jumps confirmed and accepted as the new pose."""
+        return self.jumps.reacquired
 
     def _candidates(self, tags) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """Pose candidates (R_c<-body, t, RMS px) of one body from its tags' corners."""
@@ -232,9 +336,16 @@ class MarkerTracker:
         self.rejected[reason] += 1
         return TrackResult(None, reason, detail, angles, err, ids)
 
+    def stats(self) -> dict:
+        """Counts: frames ``accepted``, ``rejected`` by reason, ``reacquired`` jumps, ``unknown_ids`` seen."""
+        return {"accepted": self.accepted, "rejected": {r: self.rejected[r] for r in REASONS if self.rejected[r]},
+                "reacquired": self.reacquired, "unknown_ids": {str(k): v for k, v in sorted(self.unknown_ids.items())}}
+
     def summary(self) -> str:
         """One line: frames accepted, rejected by reason, unknown tags seen."""
         rej = ", ".join(f"{r} {self.rejected[r]}" for r in REASONS if self.rejected[r]) or "none"
+        if self.reacquired:
+            rej += f"; re-acquired after a jump {self.reacquired}"
         unk = f"; unconfigured tags seen: {dict(sorted(self.unknown_ids.items()))}" if self.unknown_ids else ""
         return f"{self.accepted} frames accepted, rejected: {rej}{unk}"
 
