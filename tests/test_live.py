@@ -18,7 +18,8 @@ require("live")
 websockets_sync = pytest.importorskip("websockets.sync.client")
 
 from postgrasp.errors import InputError  # noqa: E402
-from postgrasp.io.live import LIVE_TOPICS, LiveView, parse_address  # noqa: E402
+from postgrasp.io.live import HANDSHAKE_TIMEOUT, LIVE_TOPICS, RELAY_BUFFER, LiveView, origin_allowed  # noqa: E402
+from postgrasp.io.live import parse_address, parse_origin  # noqa: E402
 from postgrasp.io.mcap import TOPICS  # noqa: E402
 
 # foxglove-sdk >= 0.2x negotiates "foxglove.sdk.v1", the renamed "foxglove.websocket.v1" (same messages); a client
@@ -144,7 +145,9 @@ def _free_port_taken():
 
 
 @pytest.mark.parametrize("extra", [["--live", "0.0.0.0:8765"], ["--live", "10.1.2.3:8765"], "taken",
-                                   ["--live-any-host"], ["--live", "8765", "--live-wait", "-1"]])
+                                   ["--live-any-host"], ["--live", "8765", "--live-wait", "-1"],
+                                   ["--live", "8765", "--live-origin", "app.foxglove.dev"],
+                                   ["--live-origin", "https://app.foxglove.dev"]])
 def test_bad_live_arguments_exit_2_one_line_nothing_started(tmp_path, extra):
     holder = None
     if extra == "taken":
@@ -171,3 +174,143 @@ def test_port_in_use_is_an_input_error_in_the_library():
         holder.close()
     with LiveView("127.0.0.1", 0) as view:
         assert view.port > 0 and set(view.topics) == set(TOPICS) | set(LIVE_TOPICS)
+
+
+# ----------------------------------------------------------------------------- Origin, idle and stalled clients
+
+
+@pytest.mark.parametrize("origin,ok", [
+    (None, True), ("http://localhost", True), ("http://localhost:5173", True), ("https://LOCALHOST:8443/", True),
+    ("http://127.0.0.1:8080", True), ("http://127.1.2.3", True), ("http://[::1]:3000", True),
+    ("https://app.foxglove.dev", True),  # allowed below
+    ("https://app.foxglove.dev:444", False), ("http://evil.example", False), ("http://localhost.evil.example", False),
+    ("http://127.0.0.1.evil.example", False), ("null", False), ("file://", False), ("ftp://localhost", False),
+    ("http://user@localhost", False), ("", False),
+])
+def test_origin_allowed(origin, ok):
+    assert origin_allowed(origin, (parse_origin("https://app.foxglove.dev/"),)) is ok
+
+
+def test_parse_origin_normalises_or_names_the_flag():
+    assert parse_origin("HTTPS://App.Foxglove.dev/") == "https://app.foxglove.dev"
+    assert parse_origin("http://[::1]:8080") == "http://[::1]:8080"
+    for bad in ("app.foxglove.dev", "ws://x.example", "https://x.example/path", "https://", "http://x:99999"):
+        with pytest.raises(InputError, match=r"^--live-origin = .*must be an origin"):
+            parse_origin(bad)
+
+
+def _raw_handshake(port: int, origin: str | None) -> bytes:
+    """Send a WebSocket upgrade request over a raw socket; the server's answer (its first bytes)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        head = (f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                f"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+                f"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n" + (f"Origin: {origin}\r\n" if origin else "") + "\r\n")
+        s.sendall(head.encode())
+        return s.recv(200)
+
+
+def test_a_foreign_origin_gets_403_and_is_counted_loopback_and_none_connect():
+    from websockets.exceptions import InvalidStatus
+
+    refusals = []
+    with LiveView("127.0.0.1", 0, origins=["https://app.foxglove.dev"],
+                  on_refused=lambda *a: refusals.append(a)) as view:
+        with pytest.raises(InvalidStatus) as exc:
+            websockets_sync.connect(f"ws://127.0.0.1:{view.port}", subprotocols=SUBPROTOCOLS,
+                                    origin="http://evil.example", open_timeout=5)
+        assert exc.value.response.status_code == 403
+        assert _raw_handshake(view.port, "http://localhost.evil.example").startswith(b"HTTP/1.1 403 Forbidden")
+        assert view.refused == {"origin": 2}
+        assert [(r, o) for r, o, _ in refusals] == [("origin", "http://evil.example"),
+                                                    ("origin", "http://localhost.evil.example")]
+        for origin in (None, "http://localhost:5173", "http://127.0.0.1", "https://app.foxglove.dev"):
+            with websockets_sync.connect(f"ws://127.0.0.1:{view.port}", subprotocols=SUBPROTOCOLS, origin=origin,
+                                         open_timeout=5) as ws:
+                assert ws.subprotocol in SUBPROTOCOLS
+                assert json.loads(ws.recv(timeout=5))["op"] == "serverInfo"
+        assert _raw_handshake(view.port, None).startswith(b"HTTP/1.1 101")
+        assert view.refused == {"origin": 2} and view.gate.relayed == 5
+
+
+def _subscribe_all(ws) -> None:
+    channels: dict = {}
+    end = time.monotonic() + 10
+    while time.monotonic() < end and not set(TOPICS) <= {c["topic"] for c in channels.values()}:
+        msg = ws.recv(timeout=5)
+        if isinstance(msg, str) and json.loads(msg).get("op") == "advertise":
+            channels.update({c["id"]: c for c in json.loads(msg)["channels"]})
+    ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": c}
+                                                             for i, c in enumerate(channels)]}))
+
+
+def test_idle_and_stalled_clients_never_block_publish_or_close():
+    view = LiveView("127.0.0.1", 0)
+    idle = socket.create_connection(("127.0.0.1", view.port))  # connects, never sends a byte
+    with websockets_sync.connect(f"ws://127.0.0.1:{view.port}", subprotocols=SUBPROTOCOLS, open_timeout=5,
+                                 max_queue=1, ping_interval=None, close_timeout=1) as stalled:
+        _subscribe_all(stalled)
+        assert view.wait_for_client(5)
+        stalled.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # and never read again
+        payload = json.dumps({"k": 0, "pad": "x" * 60000}).encode()
+        worst = 0.0
+        for k in range(400):  # 24 MB: far beyond the relay's buffer and the sockets' (the SDK drops the oldest)
+            t0 = time.perf_counter()
+            view.publish("/postgrasp/observation", payload, k)
+            worst = max(worst, time.perf_counter() - t0)
+            time.sleep(0.001)
+        assert worst < 0.05
+        end = time.monotonic() + 5
+        while view._queue and time.monotonic() < end:  # the hand-over to the SDK did not stall either
+            time.sleep(0.01)
+        assert not view._queue
+        backlog = max(len(c.to_client) for c in view.gate._conns)
+        assert backlog >= RELAY_BUFFER // 2  # the client really stalled: the relay holds a full buffer for it
+        t0 = time.monotonic()
+        view.close()
+        assert time.monotonic() - t0 < 2.0
+        idle.settimeout(2)
+        assert idle.recv(1) == b""  # every client socket closed by the server
+        idle.close()
+
+
+def test_a_connection_that_sends_no_handshake_is_closed_after_the_timeout():
+    with LiveView("127.0.0.1", 0) as view:
+        idle = socket.create_connection(("127.0.0.1", view.port))
+        idle.settimeout(HANDSHAKE_TIMEOUT + 3)
+        t0 = time.monotonic()
+        assert idle.recv(1) == b""
+        assert HANDSHAKE_TIMEOUT - 0.1 <= time.monotonic() - t0 <= HANDSHAKE_TIMEOUT + 1.0
+        assert view.refused == {"handshake_timeout": 1}
+        idle.close()
+
+
+def test_run_exits_with_an_idle_connection_and_refuses_a_foreign_origin(tmp_path):
+    require("mcap")
+    from servo_emulator import example_hand_dict, toml_dumps
+    from websockets.exceptions import InvalidStatus
+
+    data = example_hand_dict("/dev/null", 0)
+    data["motors"] = {"backend": "plant"}
+    data["pose_source"] = {"kind": "plant"}
+    path = tmp_path / "sim-hand.toml"
+    path.write_text(toml_dumps(data))
+    p, port = _start(["run", "--config", str(path), "--target", "10", "5", "--quiet", "--live", "127.0.0.1:0",
+                      "--live-wait", "30"])
+    try:
+        idle = socket.create_connection(("127.0.0.1", port))  # held open for the whole run
+        with pytest.raises(InvalidStatus, match="403"):
+            websockets_sync.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, origin="http://evil.example",
+                                    open_timeout=5)
+        _, messages = _collect(port)
+        t0 = time.monotonic()
+        out, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 0, err
+    assert time.monotonic() - t0 < 5.0
+    assert [json.loads(d)["reason"] for t, _, d in messages if t == "/postgrasp/stop"] == ["success"]
+    assert "refused a connection from 127.0.0.1:" in err and "Origin http://evil.example is not allowed" in err
+    assert re.search(r"refused connections: .*origin 1", err), err
+    idle.close()

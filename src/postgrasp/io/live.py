@@ -24,23 +24,47 @@ falls behind.  A slow, stalled or disconnected viewer loses messages; the
 loop never waits for it.
 ``benchmarks/bench_live.py`` measures the loop's overhead with and without
 a client attached.
+
+The SDK's server neither checks a browser's ``Origin`` (any web page the
+operator opens could read the stream) nor lets go of a connection that never
+completes its handshake (one idle TCP connection blocks its ``stop()``).  So
+clients reach it through :class:`OriginGate`, a small relay of ours on the
+public port: it reads each request's head within :data:`HANDSHAKE_TIMEOUT`
+seconds (at most :data:`MAX_HEAD` bytes), answers ``403`` to an origin that is
+not allowed (:func:`origin_allowed`: loopback origins, and those given;
+a request without ``Origin`` is a non-browser client and is let through),
+relays the rest byte for byte to the SDK on a private loopback port with
+bounded buffers (:data:`RELAY_BUFFER` per direction: a client that stops
+reading stops the relay from reading for it, and the SDK drops that client's
+oldest messages), and on :meth:`LiveView.close` closes every client socket
+before the SDK's server is stopped.
 """
 
 from __future__ import annotations
 
 import collections
+import errno
 import ipaddress
 import json
 import math
+import select
+import socket
 import threading
 import time
+from urllib.parse import urlsplit
 
 from ..errors import InputError
 from .mcap.schema import TOPICS
 
-__all__ = ["LiveView", "parse_address", "LIVE_TOPICS", "DEFAULT_PORT"]
+__all__ = ["DEFAULT_PORT", "LIVE_TOPICS", "LiveView", "OriginGate", "origin_allowed", "parse_address", "parse_origin"]
 
 DEFAULT_PORT = 8765
+#: Seconds a new connection has to send its whole WebSocket handshake request.
+HANDSHAKE_TIMEOUT = 2.0
+#: Largest handshake request head (bytes).
+MAX_HEAD = 16384
+#: Bytes the gate buffers per client and direction before it stops reading the other side.
+RELAY_BUFFER = 1 << 20
 #: Seconds between the background thread's hand-overs to the SDK.
 POLL = 0.005
 #: The channels only the live view has (besides the log's).
@@ -84,6 +108,264 @@ def _loopback(host: str) -> bool:
         return False
 
 
+def parse_origin(value: str, field: str = "--live-origin") -> str:
+    """An origin to allow, ``scheme://host[:port]`` (http or https), normalised; InputError otherwise."""
+    text = str(value).strip().rstrip("/")
+    try:
+        u = urlsplit(text)
+        port = u.port
+    except ValueError:
+        u, port = None, None
+    if u is None or u.scheme not in ("http", "https") or not u.hostname or u.path or u.query or u.fragment \
+            or u.username is not None:
+        raise InputError(field, value, "must be an origin scheme://host[:port] with scheme http or https, "
+                                       "e.g. https://app.foxglove.dev")
+    host = f"[{u.hostname}]" if ":" in u.hostname else u.hostname
+    return f"{u.scheme}://{host}" + (f":{port}" if port is not None else "")
+
+
+def origin_allowed(origin: str | None, allowed=()) -> bool:
+    """Whether a WebSocket handshake's ``Origin`` may connect.
+
+    No header (None): a non-browser client (a browser always sends one), allowed.  An http(s) origin
+    whose host is loopback (``localhost``, ``127.0.0.0/8``, ``[::1]``; any port) is allowed, as is one
+    of ``allowed`` (origins as :func:`parse_origin` normalises them); anything else (``null``, other
+    hosts or schemes) is refused.
+    """
+    if origin is None:
+        return True
+    try:
+        norm = parse_origin(origin, "Origin")
+    except InputError:
+        return False
+    if norm in allowed:
+        return True
+    host = urlsplit(norm).hostname or ""
+    return _loopback(host)
+
+
+class OriginGate:
+    """The relay in front of the SDK's server (see the module docstring).
+
+    Parameters
+    ----------
+    host, port : str, int
+        Where clients connect (port 0: any free port; :attr:`port` tells which).
+    upstream_port : int
+        The SDK's server on 127.0.0.1.
+    allowed : sequence of str
+        Origins allowed besides loopback ones (normalised by :func:`parse_origin`).
+    on_refused : callable, optional
+        ``on_refused(reason, origin, peer)`` for each refused connection (from the gate's thread).
+
+    Attributes
+    ----------
+    refused : collections.Counter
+        Refused connections by reason: ``origin`` (HTTP 403), ``handshake_timeout`` (no complete
+        request within :data:`HANDSHAKE_TIMEOUT`), ``oversize`` (a head over :data:`MAX_HEAD`, HTTP 431).
+    relayed : int
+        Connections handed to the SDK.
+
+    Raises
+    ------
+    OSError
+        The address cannot be bound.
+    """
+
+    def __init__(self, host: str, port: int, upstream_port: int, allowed=(), on_refused=None):
+        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
+                                                          flags=socket.AI_PASSIVE)[0]
+        self._sock = socket.socket(family, kind, proto)
+        try:
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._sock.bind(addr)
+            self._sock.listen(64)
+        except OSError:
+            self._sock.close()
+            raise
+        self._sock.setblocking(False)
+        self.port = int(self._sock.getsockname()[1])
+        self.upstream_port = int(upstream_port)
+        self.allowed = tuple(allowed)
+        self.on_refused = on_refused
+        self.refused: collections.Counter = collections.Counter()
+        self.relayed = 0
+        self._conns: list[_Conn] = []
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, name="postgrasp-live-gate", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop accepting and close every client's socket (and its relay to the SDK)."""
+        if not self._stop.is_set():
+            self._stop.set()
+            try:
+                self._wake_w.send(b"x")
+            except OSError:
+                pass
+            self._thread.join()
+            self._wake_w.close()
+
+    def _serve(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self._once()
+        finally:
+            for c in self._conns:
+                c.close()
+            self._conns.clear()
+            self._sock.close()
+            self._wake_r.close()
+
+    def _once(self) -> None:
+        """One select round: accept, read handshakes, relay, expire handshakes that take too long."""
+        rl, wl, owner = [self._sock, self._wake_r], [], {}
+        for c in self._conns:
+            for sock, read, write in c.interest():
+                owner[sock] = c
+                if read:
+                    rl.append(sock)
+                if write:
+                    wl.append(sock)
+        r, w, _ = select.select(rl, wl, [], 0.05)
+        if self._sock in r:
+            self._accept()
+        for sock in w:
+            owner[sock].flush(sock)
+        for sock in r:
+            c = owner.get(sock)
+            if c is not None and not c.closed:
+                if c.upstream is None:
+                    self._handshake(c)
+                else:
+                    c.pump(sock)
+        now = time.monotonic()
+        for c in self._conns:
+            if c.upstream is None and not c.closed and now - c.since > HANDSHAKE_TIMEOUT:
+                self._refuse(c, "handshake_timeout", None, b"")
+        self._conns = [c for c in self._conns if not c.closed]
+
+    def _accept(self) -> None:
+        try:
+            client, peer = self._sock.accept()
+        except (BlockingIOError, InterruptedError, ConnectionAbortedError):
+            return
+        client.setblocking(False)
+        self._conns.append(_Conn(client, peer))
+
+    def _handshake(self, c: _Conn) -> None:
+        try:
+            data = c.client.recv(4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:
+            c.close()
+            return
+        c.head += data
+        end = c.head.find(b"\r\n\r\n")
+        if end < 0:
+            if len(c.head) > MAX_HEAD:
+                self._refuse(c, "oversize", None, b"HTTP/1.1 431 Request Header Fields Too Large\r\n")
+            return
+        origin = _header(bytes(c.head[:end]), b"origin")
+        if not origin_allowed(origin, self.allowed):
+            self._refuse(c, "origin", origin, b"HTTP/1.1 403 Forbidden\r\n")
+            return
+        try:
+            up = socket.create_connection(("127.0.0.1", self.upstream_port), timeout=1.0)
+        except OSError:
+            c.close()
+            return
+        up.setblocking(False)
+        c.upstream, c.to_upstream = up, bytearray(c.head)
+        self.relayed += 1
+
+    def _refuse(self, c: _Conn, reason: str, origin, status: bytes) -> None:
+        self.refused[reason] += 1
+        if status:
+            try:
+                c.client.send(status + b"Content-Length: 0\r\nConnection: close\r\n\r\n")
+            except OSError:
+                pass
+        c.close()
+        if self.on_refused is not None:
+            self.on_refused(reason, origin, c.peer)
+
+
+def _header(head: bytes, name: bytes) -> str | None:
+    """The value of header ``name`` (lower case) in a request head, or None."""
+    for line in head.split(b"\r\n")[1:]:
+        key, sep, value = line.partition(b":")
+        if sep and key.strip().lower() == name:
+            return value.strip().decode("latin-1")
+    return None
+
+
+class _Conn:
+    """One client of the gate: its socket, its relay to the SDK once admitted, and bounded buffers."""
+
+    def __init__(self, client: socket.socket, peer):
+        self.client = client
+        self.peer = peer
+        self.since = time.monotonic()
+        self.head = bytearray()
+        self.upstream: socket.socket | None = None
+        self.to_upstream = bytearray()
+        self.to_client = bytearray()
+        self.closed = False
+
+    def interest(self):
+        """(socket, read?, write?) for select: read only while the other side's buffer has room."""
+        if self.closed:
+            return []
+        if self.upstream is None:
+            return [(self.client, True, False)]
+        return [(self.client, len(self.to_upstream) < RELAY_BUFFER, bool(self.to_client)),
+                (self.upstream, len(self.to_client) < RELAY_BUFFER, bool(self.to_upstream))]
+
+    def pump(self, sock: socket.socket) -> None:
+        """Read what ``sock`` has into the other side's buffer (EOF or an error closes both)."""
+        try:
+            data = sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self.close()
+        elif sock is self.client:
+            self.to_upstream += data
+        else:
+            self.to_client += data
+
+    def flush(self, sock: socket.socket) -> None:
+        """Send what can be sent now to ``sock`` without blocking."""
+        if self.closed:
+            return
+        buf = self.to_client if sock is self.client else self.to_upstream
+        try:
+            n = sock.send(buf)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self.close()
+            return
+        del buf[:n]
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            for sock in (self.client, self.upstream):
+                if sock is not None:
+                    try:
+                        sock.close()
+                    except OSError:
+                        pass
+
+
 def _quaternion(rotvec_deg) -> tuple[float, float, float, float]:
     """(x, y, z, w) of the rotation vector ``rotvec_deg`` (degrees)."""
     v = [math.radians(float(c)) for c in rotvec_deg]
@@ -107,15 +389,19 @@ class LiveView:
         The server's name shown in Foxglove.
     backlog : int
         Messages queued per client before the oldest are dropped.
+    origins : sequence of str
+        Browser origins allowed besides loopback ones (:func:`parse_origin`).
+    on_refused : callable, optional
+        ``on_refused(reason, origin, peer)`` for each connection the gate refuses (:class:`OriginGate`).
 
     Raises
     ------
     InputError
-        The ``live`` extra is missing, or the port cannot be bound (in use).
+        The ``live`` extra is missing, an origin is not one, or the port cannot be bound (in use).
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, axes=("tilt", "rotation"),
-                 name: str = "postgrasp", backlog: int = 1024):
+                 name: str = "postgrasp", backlog: int = 1024, origins=(), on_refused=None):
         try:
             import foxglove
             from foxglove.channels import FrameTransformChannel, SceneUpdateChannel
@@ -123,6 +409,7 @@ class LiveView:
             raise InputError("live", f"{host}:{port}", f"needs the live extra: pip install 'postgrasp[live]' "
                                                        f"({exc.name})") from None
         self._fx = foxglove
+        self.origins = tuple(parse_origin(o) for o in origins)
         self.axes = tuple(axes)
         self._subscribed = threading.Event()
         self.context = foxglove.Context()
@@ -135,13 +422,19 @@ class LiveView:
         listener = _Listener(self._subscribed)
         self.publish_ns = 0  # time spent in publish(), for benchmarks/bench_live.py
         try:
-            self.server = foxglove.start_server(name=name, host=host, port=int(port), context=self.context,
+            self.gate = OriginGate(host, int(port), 0, self.origins, on_refused)
+        except OSError as exc:
+            raise InputError("live", f"{host}:{port}", f"cannot serve there ({_reason(exc)})") from None
+        try:  # the SDK's server, reached only through the gate
+            self.server = foxglove.start_server(name=name, host="127.0.0.1", port=0, context=self.context,
                                                 server_listener=listener, message_backlog_size=int(backlog))
         except RuntimeError as exc:
+            self.gate.close()
             raise InputError("live", f"{host}:{port}", f"cannot serve there ({_reason(exc)})") from None
+        self.gate.upstream_port = int(self.server.port)
         self._listener = listener
         self.host = host
-        self.port = int(self.server.port)
+        self.port = self.gate.port
         self.closed = False
         self.dropped = 0
         self._queue: collections.deque = collections.deque(maxlen=int(backlog))
@@ -219,12 +512,18 @@ class LiveView:
         return m.SceneUpdate(entities=[box("palm", "palm", PALM_SIZE, -PALM_SIZE[2] / 2, (0.55, 0.55, 0.6, 1.0)),
                                        box("object", "object", OBJECT_SIZE, 0.0, (0.9, 0.5, 0.1, 0.9))])
 
+    @property
+    def refused(self) -> collections.Counter:
+        """Connections refused by the gate, by reason (:class:`OriginGate`)."""
+        return self.gate.refused
+
     def close(self) -> None:
-        """Stop the server (clients are disconnected)."""
+        """Stop the server: every client socket is closed first, so no client can hold the stop up."""
         if not self.closed:
             self.closed = True
             self._stop.set()
             self._thread.join()  # hands what is queued to the SDK first
+            self.gate.close()
             self.server.stop()
 
     def __enter__(self) -> "LiveView":
@@ -258,6 +557,6 @@ class _Listener:
 
 def _reason(exc: Exception) -> str:
     text = str(exc)
-    if "in use" in text.lower():
+    if "in use" in text.lower() or getattr(exc, "errno", None) == errno.EADDRINUSE:
         return "the port is in use"
     return text.replace("FoxgloveError: ", "")
