@@ -18,8 +18,8 @@ require("live")
 websockets_sync = pytest.importorskip("websockets.sync.client")
 
 from postgrasp.errors import InputError  # noqa: E402
-from postgrasp.io.live import HANDSHAKE_TIMEOUT, LIVE_TOPICS, RELAY_BUFFER, LiveView, origin_allowed  # noqa: E402
-from postgrasp.io.live import parse_address, parse_origin  # noqa: E402
+from postgrasp.io.live import (  # noqa: E402
+    HANDSHAKE_TIMEOUT, LIVE_TOPICS, RELAY_BUFFER, LiveView, origin_allowed, parse_address, parse_origin)
 from postgrasp.io.mcap import TOPICS  # noqa: E402
 
 # foxglove-sdk >= 0.2x negotiates "foxglove.sdk.v1", the renamed "foxglove.websocket.v1" (same messages); a client
@@ -263,8 +263,10 @@ def test_idle_and_stalled_clients_never_block_publish_or_close():
         while view._queue and time.monotonic() < end:  # the hand-over to the SDK did not stall either
             time.sleep(0.01)
         assert not view._queue
-        backlog = max(len(c.to_client) for c in view.gate._conns)
-        assert backlog >= RELAY_BUFFER // 2  # the client really stalled: the relay holds a full buffer for it
+        end = time.monotonic() + 3  # the client really stalled: the relay's buffer for it fills up (and stays full)
+        while max(len(c.to_client) for c in view.gate._conns) < RELAY_BUFFER and time.monotonic() < end:
+            time.sleep(0.01)
+        assert max(len(c.to_client) for c in view.gate._conns) >= RELAY_BUFFER
         t0 = time.monotonic()
         view.close()
         assert time.monotonic() - t0 < 2.0

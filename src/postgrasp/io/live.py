@@ -47,8 +47,10 @@ import errno
 import ipaddress
 import json
 import math
+import os
 import select
 import socket
+import struct
 import threading
 import time
 from urllib.parse import urlsplit
@@ -65,6 +67,8 @@ HANDSHAKE_TIMEOUT = 2.0
 MAX_HEAD = 16384
 #: Bytes the gate buffers per client and direction before it stops reading the other side.
 RELAY_BUFFER = 1 << 20
+#: Seconds the gate relays the SDK's answer to a close before it closes the sockets anyway.
+CLOSE_GRACE = 0.5
 #: Seconds between the background thread's hand-overs to the SDK.
 POLL = 0.005
 #: The channels only the live view has (besides the log's).
@@ -197,7 +201,12 @@ class OriginGate:
         self._thread.start()
 
     def close(self) -> None:
-        """Stop accepting and close every client's socket (and its relay to the SDK)."""
+        """Stop accepting and close every client's socket (and its relay to the SDK).
+
+        Connections still in their handshake are closed at once; relayed ones get a WebSocket close
+        (code 1001, going away) sent to the SDK, whose answer is relayed for up to
+        :data:`CLOSE_GRACE` seconds, so that both ends see a clean close; then every socket is closed.
+        """
         if not self._stop.is_set():
             self._stop.set()
             try:
@@ -211,6 +220,15 @@ class OriginGate:
         try:
             while not self._stop.is_set():
                 self._once()
+            self._sock.close()
+            for c in self._conns:
+                if c.upstream is None:
+                    c.close()
+                else:
+                    c.to_upstream += _close_frame()
+            end = time.monotonic() + CLOSE_GRACE
+            while time.monotonic() < end and any(not c.closed for c in self._conns):
+                self._once(accept=False)
         finally:
             for c in self._conns:
                 c.close()
@@ -218,9 +236,9 @@ class OriginGate:
             self._sock.close()
             self._wake_r.close()
 
-    def _once(self) -> None:
+    def _once(self, accept: bool = True) -> None:
         """One select round: accept, read handshakes, relay, expire handshakes that take too long."""
-        rl, wl, owner = [self._sock, self._wake_r], [], {}
+        rl, wl, owner = ([self._sock] if accept else []) + [self._wake_r], [], {}
         for c in self._conns:
             for sock, read, write in c.interest():
                 owner[sock] = c
@@ -229,10 +247,13 @@ class OriginGate:
                 if write:
                     wl.append(sock)
         r, w, _ = select.select(rl, wl, [], 0.05)
-        if self._sock in r:
+        if self._wake_r in r:
+            self._wake_r.recv(64)
+        if accept and self._sock in r:
             self._accept()
         for sock in w:
             owner[sock].flush(sock)
+        relayed = False
         for sock in r:
             c = owner.get(sock)
             if c is not None and not c.closed:
@@ -240,11 +261,14 @@ class OriginGate:
                     self._handshake(c)
                 else:
                     c.pump(sock)
+                    relayed = True
         now = time.monotonic()
         for c in self._conns:
             if c.upstream is None and not c.closed and now - c.since > HANDSHAKE_TIMEOUT:
                 self._refuse(c, "handshake_timeout", None, b"")
         self._conns = [c for c in self._conns if not c.closed]
+        if relayed and accept:
+            self._stop.wait(POLL)  # batch what arrives meanwhile: a few rounds per step of the loop, not one per message
 
     def _accept(self) -> None:
         try:
@@ -285,14 +309,21 @@ class OriginGate:
 
     def _refuse(self, c: _Conn, reason: str, origin, status: bytes) -> None:
         self.refused[reason] += 1
+        if self.on_refused is not None:
+            self.on_refused(reason, origin, c.peer)
         if status:
             try:
                 c.client.send(status + b"Content-Length: 0\r\nConnection: close\r\n\r\n")
             except OSError:
                 pass
         c.close()
-        if self.on_refused is not None:
-            self.on_refused(reason, origin, c.peer)
+
+
+def _close_frame() -> bytes:
+    """A client's WebSocket close frame (masked, as clients must), code 1001 "going away"."""
+    mask = os.urandom(4)
+    payload = struct.pack("!H", 1001)
+    return b"\x88\x82" + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
 
 
 def _header(head: bytes, name: bytes) -> str | None:
@@ -358,6 +389,11 @@ class _Conn:
     def close(self) -> None:
         if not self.closed:
             self.closed = True
+            if self.to_client:  # best effort: what the SDK sent last (its close frame) without blocking
+                try:
+                    self.client.send(self.to_client)
+                except OSError:
+                    pass
             for sock in (self.client, self.upstream):
                 if sock is not None:
                     try:
