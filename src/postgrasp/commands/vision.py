@@ -23,6 +23,7 @@ import numpy as np
 
 from ..cliutil import Outputs, check_output_folder, check_output_path, write_atomic
 from ..errors import ConfigError
+from ..vision.tracker import CONFIRM_FRAMES, MAX_CONFIRM_FRAMES  # numpy only: OpenCV is imported by the tracker's use
 
 EXAMPLES = {
     "track": """examples:
@@ -47,7 +48,6 @@ pose, 1 when none did.
 }
 
 DEFAULT_BOARD = "charuco:7x5:0.03:0.022"
-CONFIRM_FRAMES = 3  # = postgrasp.vision.tracker.CONFIRM_FRAMES (checked by tests/test_vision.py; cv2-free import here)
 
 
 def register(sub, parser_class, formatter_class) -> None:
@@ -157,8 +157,8 @@ def cmd_track(args) -> int:
     if args.send is None and args.out is None:
         raise ConfigError("--send", None, "give --send HOST:PORT and/or --out FILE.jsonl")
     address = parse_address(args.send) if args.send is not None else None
-    if not 0 <= args.confirm_frames <= 1000:
-        raise ConfigError("--confirm-frames", args.confirm_frames, "must be an integer in 0..1000")
+    if not 0 <= args.confirm_frames <= MAX_CONFIRM_FRAMES:
+        raise ConfigError("--confirm-frames", args.confirm_frames, f"must be an integer in 0..{MAX_CONFIRM_FRAMES}")
     out = check_output_path("--out", args.out, ".jsonl")
     preview = check_output_path("--preview", args.preview, ".png")
     zero_path = check_output_path("--zero", args.zero, ".toml")
