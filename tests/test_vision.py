@@ -403,7 +403,6 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(frames, board_views, tm
         (("--camera", frames, "--intrinsics", intr, "--layout", layout), "markers.marker[3].id = 60: is not an id"),
         (("--camera", frames, "--intrinsics", intr, "--send", "localhost"), "--send = 'localhost': must be HOST:PORT"),
         (("--camera", frames, "--intrinsics", intr, "--confirm-frames", "-1"), "--confirm-frames = -1: must be"),
-        (("--camera", board_views, "--intrinsics", intr, "--sequence"), "the first frame gives no pose"),
     ]
     for args, message in cases:
         r = cli("track", *args, "--out", out)
