@@ -6,6 +6,7 @@ Frames are rendered by the real CLI in a subprocess (``postgrasp render --marker
 them skip when no offscreen GL back-end (EGL or OSMesa) is installed.
 """
 
+import itertools
 import json
 import socket
 import subprocess
@@ -14,6 +15,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 cv2 = pytest.importorskip("cv2", reason="needs opencv-python-headless (pip install 'postgrasp[vision]')")
 
@@ -168,6 +171,29 @@ def test_confirm_frames_zero_never_one_at_once_and_bad_values():
     for bad in (-1, 1001, 2.5, True, "3"):
         with pytest.raises(ConfigError, match=r"^confirm_frames = .*must be an integer in 0\.\.1000"):
             JumpConfirmation(5.0, bad)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 4), st.lists(st.tuples(st.sampled_from([0.0, 3.0, 8.0, 30.0]), st.floats(-2, 2)), max_size=40))
+def test_jump_confirmation_invariants(k, steps):
+    """Accepted poses move at most the bound, except a re-acquisition, which ends K jumped poses that agree."""
+    gate, pose, poses, verdicts = JumpConfirmation(5.0, k), np.zeros(2), [], []
+    for big, small in steps:
+        pose = pose + np.array([big, small])
+        poses.append(pose.copy())
+        verdicts.append(gate.judge(pose))
+    last = None
+    for i, (p, v) in enumerate(zip(poses, verdicts)):
+        if v == "accept":
+            assert last is None or np.max(np.abs(p - last)) <= 5.0
+        elif v == "reacquired":
+            assert k >= 1 and all(u in ("jump", "reacquired") for u in verdicts[i - k + 1:i + 1])
+            run = poses[i - k + 1:i + 1]
+            assert all(np.max(np.abs(b - a)) <= 5.0 for a, b in itertools.pairwise(run))
+            assert all(np.max(np.abs(q - last)) > 5.0 for q in run)
+        if v != "jump":
+            last = p
+    assert gate.reacquired == verdicts.count("reacquired") and (k > 0 or gate.reacquired == 0)
 
 
 def test_hand_config_confirm_frames_key():
