@@ -350,6 +350,29 @@ def test_track_sends_datagrams_stamped_at_capture_and_saves_the_zero(frames, tmp
     assert res.ok and np.max(np.abs(res.pose - truth[k]["pose"])) < 0.3
 
 
+def test_track_signs_its_datagrams_with_key_file(frames, tmp_path):
+    from postgrasp.hardware.pose import sign
+
+    key = tmp_path / "pose.key"
+    key.write_bytes(b"0123456789abcdef0123456789abcdef\n")
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(5.0)
+    port = rx.getsockname()[1]
+    r = cli("track", "--camera", frames, "--intrinsics", frames / "intrinsics.toml", "--send", f"127.0.0.1:{port}",
+            "--key-file", key)
+    assert r.returncode == 0, r.stderr
+    data = rx.recv(65536)
+    rx.close()
+    payload, _, mac = data.rpartition(b"\n")
+    assert sign(payload, key.read_bytes().strip()) == data and len(mac) == 64
+    assert set(json.loads(payload)) == {"pose", "stamp"}
+    for args, message in [(("--send", f"127.0.0.1:{port}", "--key-file", tmp_path / "nope.key"), "cannot be read"),
+                          (("--out", tmp_path / "p.jsonl", "--key-file", key), "give --send HOST:PORT")]:
+        r = cli("track", "--camera", frames, "--intrinsics", frames / "intrinsics.toml", *args)
+        assert r.returncode == 2 and "--key-file" in r.stderr and message in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "p.jsonl").exists()
+
 def test_camera_calibration_recovers_the_focal_length(board_views, tmp_path):
     out = tmp_path / "cam.toml"
     r = cli("camera", "calibrate", "--images", board_views, "--board", BOARD, "--out", out)

@@ -67,6 +67,8 @@ def register(sub, parser_class, formatter_class) -> None:
     t.add_argument("--camera", required=True, metavar="SOURCE", help="camera index, video file or folder of images")
     t.add_argument("--intrinsics", required=True, metavar="TOML", help="camera intrinsics (postgrasp camera calibrate)")
     t.add_argument("--send", metavar="HOST:PORT", help="send pose datagrams here")
+    t.add_argument("--key-file", metavar="FILE",
+                   help="sign every datagram with the shared key in FILE (the hand config's pose_source.key_file)")
     t.add_argument("--out", metavar="JSONL", help='write {"frame", "pose"} (or "pose": null and "reason") per frame')
     t.add_argument("--preview", metavar="PNG", help="write the latest frame with the tags and the pose drawn (every second)")
     t.add_argument("--zero", metavar="TOML", help="pose zero: read it from this file if it exists, else save it there")
@@ -157,6 +159,13 @@ def cmd_track(args) -> int:
     if args.send is None and args.out is None:
         raise ConfigError("--send", None, "give --send HOST:PORT and/or --out FILE.jsonl")
     address = parse_address(args.send) if args.send is not None else None
+    key = None
+    if args.key_file is not None:
+        from ..hardware.pose import load_key
+
+        if address is None:
+            raise ConfigError("--key-file", args.key_file, "signs the datagrams of --send; give --send HOST:PORT")
+        key = load_key(args.key_file, "--key-file")
     if not 0 <= args.confirm_frames <= MAX_CONFIRM_FRAMES:
         raise ConfigError("--confirm-frames", args.confirm_frames, f"must be an integer in 0..{MAX_CONFIRM_FRAMES}")
     out = check_output_path("--out", args.out, ".jsonl")
@@ -188,7 +197,7 @@ def cmd_track(args) -> int:
         if address is not None:
             from ..hardware.pose import UdpPoseSender
 
-            sender = UdpPoseSender(*address)
+            sender = UdpPoseSender(*address, key=key)
         tracker = new_tracker()  # afresh: the loop sees the first frame again
         last_preview = -1.0
         for fr in frames:
