@@ -16,7 +16,7 @@ from servo_emulator import Rig, ServoEmulator, example_hand_dict, free_udp_port,
 from servo_emulator import hang_guard  # noqa: F401 (autouse)
 
 from postgrasp.hardware.config import hand_config_from_dict
-from postgrasp.hardware.runtime import Runtime, make_io
+from postgrasp.hardware.runtime import DEADLINE_TOLERANCE_MS, Runtime, make_io
 from postgrasp.plants import TablePlant
 
 IDS = [1, 2, 3, 4, 5]
@@ -335,8 +335,10 @@ def test_stale_poses_are_rejected(bench):
 
 
 def test_decision_deadline(bench):
+    import postgrasp as pg
+
     b = bench(safety={"decision_deadline_ms": 1e-6, "max_deadline_misses": 2})
-    res = b.run()
+    res = b.run(planner=pg.Planner(b.hand.planner, horizon=8))  # anytime: not even its incumbent in time
     assert res.reason == "deadline" and "2 consecutive plans missed" in res.message, res.message
     assert res.steps == 0
     assert b.rig.follower.actions == []  # a late plan is never executed
@@ -345,7 +347,7 @@ def test_decision_deadline(bench):
 def test_a_plan_stopped_at_the_deadline_is_executed_and_counted(bench, monkeypatch):
     import postgrasp as pg
 
-    b = bench(safety={"decision_deadline_ms": 1e-6, "max_deadline_misses": 2})
+    b = bench(safety={"decision_deadline_ms": 1e-6, "max_deadline_misses": 20})
     planner = pg.Planner(b.hand.planner, horizon=6)  # an anytime search (hybrid)
     incumbent = planner.model.incumbent
     # as if every deadline passed just after the greedy sequence was found: each search stops there
@@ -353,7 +355,9 @@ def test_a_plan_stopped_at_the_deadline_is_executed_and_counted(bench, monkeypat
     res = b.run(planner=planner)
     assert res.reason in ("success", "max_steps"), res.message
     assert res.steps > 0 and len(b.rig.follower.actions) == res.steps
-    assert res.deadline_hits == res.steps and not any(kind == "deadline_miss" for _, kind, _ in res.faults)
+    # executed: each within the deadline + tolerance (a plan later than that, the process preempted, is a miss)
+    assert res.deadline_hits == res.steps
+    assert all(r.latency * 1000 <= 1e-6 + DEADLINE_TOLERANCE_MS for r in res.records if r.executed)
     assert all(not r.plan.optimal and r.plan.gap >= 0 for r in res.records if r.plan is not None)
     assert any("gap" in msg for _, kind, msg in res.faults if kind == "deadline_hit")
 

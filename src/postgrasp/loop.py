@@ -86,7 +86,7 @@ STOP_REASONS = {
 }
 
 #: The per-step timings a hardware step records, in ms (see :class:`Step`).
-TIMING_KEYS = ("read", "pose_wait", "plan", "command", "sleep", "log", "step", "overhead")
+TIMING_KEYS = ("read", "pose_wait", "plan", "command", "sleep", "log", "step", "overhead", "late")
 
 #: ``Observation.info`` key (declared in :data:`postgrasp.plants.INFO_KEYS`) under which a
 #: hardware observation carries its :class:`~postgrasp.hardware.motors.MotorStatus`
@@ -140,7 +140,9 @@ class Step:
         ``sleep`` (idle polling while settling), ``log`` (recording the previous
         step), ``step`` (the whole step, from the end of the previous step's
         record to the end of this one, so the loop's time is accounted for
-        exactly once) and ``overhead`` = step − plan − sleep − pose_wait.
+        exactly once), ``overhead`` = step − plan − sleep − pose_wait and, with
+        ``wait = "period"``, ``late`` (how far past its scheduled end the step
+        ended: the next step's start against its deadline).
     faults : sequence of (kind, message)
         The faults of this step (an empty tuple until the first).
     """

@@ -20,7 +20,11 @@ from . import MotorCommError
 from .config import HandConfig
 from .motors import MotorStatus, describe_error_bits
 
-__all__ = ["Link", "make_io"]
+__all__ = ["Link", "PeriodSchedule", "make_io"]
+
+#: A step (``wait = "period"``) whose work ends more than this (s) after its scheduled end is a ``period_overrun``:
+#: the schedule re-bases on it.  A late wake-up from the sleep to the deadline is not one (it is logged as ``late``).
+OVERRUN_TOLERANCE_S = 0.001
 
 
 def make_io(hand: HandConfig):
@@ -69,6 +73,58 @@ def _camera_source(hand: HandConfig, validator):
     return CameraPoseSource(lambda: FrameSource(ps.camera, "pose_source.camera"), tracker, validator)
 
 
+class PeriodSchedule:
+    """The step starts of ``wait = "period"``: absolute monotonic deadlines t_0 + k·period.
+
+    The period is kept by the deadlines, not by sleeping a period after the work: step k+1
+    starts at its scheduled time whatever step k's work took, as long as it took less than
+    the period.  A step whose work ends past its scheduled end by more than ``tolerance`` (an
+    overrun: it took longer than the period) is followed at once by the next step, and the
+    schedule re-bases on that start (t_0 = now, k = 0): the later steps keep the period from
+    there instead of hurrying to catch up.  A start late only because the sleep to its
+    deadline woke late (a busy machine) keeps the schedule: no drift.
+
+    Parameters
+    ----------
+    period : float
+        Seconds.
+    t0 : float
+        The start of step 0 (monotonic seconds).
+    tolerance : float
+        Seconds past its deadline a start is still on schedule.
+
+    Attributes
+    ----------
+    due : float
+        The scheduled start of the next step.
+    starts : list of float
+        Every step's actual start, step 0's first.
+    """
+
+    def __init__(self, period: float, t0: float, tolerance: float = OVERRUN_TOLERANCE_S):
+        self.period = float(period)
+        self.tolerance = float(tolerance)
+        self.due = float(t0) + self.period
+        self.starts = [float(t0)]
+
+    @classmethod
+    def of(cls, rt, t0: float) -> PeriodSchedule | None:
+        """The schedule of a :class:`~.config.RuntimeSpec` from ``t0``; None unless ``wait = "period"``."""
+        return cls(rt.period_ms / 1000.0, t0) if rt.wait == "period" else None
+
+    def start(self, now: float, ready: float | None = None) -> tuple[float, bool]:
+        """The next step starts at ``now``; the previous one's work ended at ``ready`` (default ``now``).
+
+        Returns ``(late, overrun)``: how late (s) the start is against its deadline, and whether
+        the work itself ended past it by more than the tolerance (then the schedule re-bases on ``now``).
+        """
+        late = now - self.due
+        overrun = (now if ready is None else ready) - self.due > self.tolerance
+        self.starts.append(float(now))
+        self.due = (now if overrun else self.due) + self.period
+        return late, overrun
+
+
 class Link:
     """A motor backend and a pose source with the hand's watchdogs, retries and resends.
 
@@ -83,6 +139,9 @@ class Link:
         Raises :class:`~postgrasp.loop.Stop` when a stop was requested (called in every wait).
     """
 
+    #: The step starts of ``wait = "period"`` (set when the loop starts); None with ``wait = "settle"``.
+    schedule: PeriodSchedule | None = None
+
     def __init__(self, hand: HandConfig, backend, source, fault: Callable, check_stop: Callable[[], None]):
         self.hand = hand
         self.backend = backend
@@ -93,7 +152,11 @@ class Link:
         self.last_rejection = None
 
     def sleep(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
+        """Sleep ``seconds``, checking for a stop at least every 10 ms."""
+        self.sleep_until(time.monotonic() + seconds)
+
+    def sleep_until(self, end: float) -> None:
+        """Sleep until the monotonic time ``end``, checking for a stop at least every 10 ms."""
         while True:
             self.check_stop()
             left = end - time.monotonic()
@@ -177,10 +240,19 @@ class Link:
                 t0 += time.perf_counter() - t1  # servo reads are not pose waiting
 
     def settle(self, ticks: list[int] | None, cmd: np.ndarray, acc: dict, rec: Step) -> MotorStatus:
+        """Wait for the commanded motion; the last servo status.
+
+        ``wait = "settle"``: poll the servos until every one is within ``settle_tolerance_deg`` of its
+        goal, or ``settle_timeout_ms`` (a ``settle_timeout`` fault).  ``wait = "period"``: poll them until
+        the next step's scheduled start (:attr:`schedule`), sleep to it exactly (the status returned is
+        then at most ``poll_ms`` old) and start that step (``acc["late"]``: ms past its deadline; an
+        overrun is a ``period_overrun`` fault).  Goals a servo does not hold are sent again meanwhile.
+        """
         rt, sf = self.hand.runtime, self.hand.safety
         poll = rt.poll_ms / 1000.0
+        sched = self.schedule if rt.wait == "period" else None
         t_start = time.monotonic()
-        limit = (rt.settle_timeout_ms if rt.wait == "settle" else rt.period_ms) / 1000.0
+        end = sched.due if sched is not None else t_start + rt.settle_timeout_ms / 1000.0
         resends = 0
         while True:
             st = self.status(acc)
@@ -195,20 +267,34 @@ class Link:
                     self.write(cmd)
                     acc["command"] = acc.get("command", 0.0) + (time.perf_counter() - t0) * 1000
                     continue
-            elapsed = time.monotonic() - t_start
-            if rt.wait == "settle":
-                if np.max(np.abs(st.positions - cmd)) <= sf.settle_tolerance_deg:
+            now = time.monotonic()
+            if sched is not None:
+                if end - now <= poll:
+                    self._idle(end, acc)
+                    self._next_step(sched, now, acc, rec)
                     return st
-                if elapsed >= limit:
-                    self.fault("settle_timeout", f"not settled after {elapsed * 1000:.0f} ms: present "
-                                                  f"{np.round(st.positions, 2).tolist()}, "
-                                                  f"goal {np.round(cmd, 2).tolist()}", rec)
-                    return st
-            elif elapsed >= limit:
+            elif np.max(np.abs(st.positions - cmd)) <= sf.settle_tolerance_deg:
                 return st
-            t0 = time.perf_counter()
-            self.sleep(min(poll, max(0.0, limit - elapsed)) if rt.wait == "period" else poll)
-            acc["sleep"] = acc.get("sleep", 0.0) + (time.perf_counter() - t0) * 1000
+            elif now >= end:
+                self.fault("settle_timeout", f"not settled after {(now - t_start) * 1000:.0f} ms: present "
+                                              f"{np.round(st.positions, 2).tolist()}, "
+                                              f"goal {np.round(cmd, 2).tolist()}", rec)
+                return st
+            self._idle(now + poll, acc)
+
+    def _idle(self, end: float, acc: dict) -> None:
+        t0 = time.perf_counter()
+        self.sleep_until(end)
+        acc["sleep"] = acc.get("sleep", 0.0) + (time.perf_counter() - t0) * 1000
+
+    def _next_step(self, sched: PeriodSchedule, ready: float, acc: dict, rec: Step) -> None:
+        end = sched.due
+        late, overrun = sched.start(time.monotonic(), ready)
+        acc["late"] = late * 1000
+        if overrun:
+            self.fault("period_overrun", f"step ended {(ready - end) * 1000:.1f} ms after its scheduled end (period "
+                                         f"{sched.period * 1000:g} ms): the next step starts now and the schedule "
+                                         f"re-bases on it", rec)
 
     def write(self, cmd: np.ndarray) -> list[int] | None:
         wd = self.hand.safety.watchdog_ms / 1000.0

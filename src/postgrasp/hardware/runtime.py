@@ -19,13 +19,17 @@ Each step k:
 3. plan from (s_k, m_k) (or take the policy's action: a scripted probe) with
    the decision deadline: a search stopped by it returns its best sequence,
    executed and logged with its gap (``deadline_hit``); a miss (no feasible
-   sequence in time) is not executed (``max_deadline_misses`` in a row stop the loop);
+   sequence in time, or any plan later than the deadline + :data:`DEADLINE_TOLERANCE_MS`)
+   is not executed (``max_deadline_misses`` in a row stop the loop);
 4. command m_{k+1} = m_k + δσ_a, clamped to one action's increment per motor
    and to the motor range (the backend clamps the ticks again to each servo's
    range, and the servos hold the same range as position limits);
 5. wait until every servo is within ``settle_tolerance_deg`` of its goal (or
-   ``settle_timeout_ms``), or for a fixed ``period_ms``; goals missing on a
-   servo (a lost sync write) are sent again.
+   ``settle_timeout_ms``), or until the next step's scheduled start (``wait =
+   "period"``: step k starts at t_0 + k·``period_ms``, absolute deadlines; a step
+   that ends late is a ``period_overrun`` and the schedule re-bases on its end,
+   :class:`~.link.PeriodSchedule`); goals missing on a servo (a lost sync write)
+   are sent again.
 
 Stops, each with a reason and a one-line message (:data:`STOP_REASONS`):
 success, max_steps, watchdog_pose / watchdog_servo (no valid pose / no
@@ -58,13 +62,17 @@ from ..planner import Planner
 from ..plants.base import Observation
 from . import MotorCommError
 from .config import HandConfig
-from .link import Link, make_io
+from .link import Link, PeriodSchedule, make_io
 
-__all__ = ["Runtime", "RunResult", "StepRecord", "STOP_REASONS", "EXIT_CODES", "make_io"]
+__all__ = ["DEADLINE_TOLERANCE_MS", "EXIT_CODES", "STOP_REASONS", "RunResult", "Runtime", "StepRecord", "make_io"]
 
 #: Exit code of ``postgrasp run`` per stop reason (2 is reserved for bad input).
 EXIT_CODES = {"success": 0, "max_steps": 1, "interrupted": 130, "terminated": 143}
 SAFETY_EXIT = 3
+
+#: A plan is executed only when it came within the decision deadline plus this (ms): the time to return
+#: the answer through the policy.  Later plans are not executed (``deadline_miss``), whatever the search.
+DEADLINE_TOLERANCE_MS = 1.0
 
 #: What happened at decision step k (also what goes to the log): the loop's
 #: :class:`~postgrasp.loop.Step` (``refs`` is m_k, ``command`` m_{k+1},
@@ -107,6 +115,16 @@ class RunResult:
     def deadline_hits(self) -> int:
         """Plans the search stopped at the decision deadline (executed, with their gap)."""
         return sum(1 for _, kind, _ in self.faults if kind == "deadline_hit")
+
+    @property
+    def deadline_misses(self) -> int:
+        """Decisions not executed: no feasible sequence in time, or a plan later than the deadline (+ tolerance)."""
+        return sum(1 for _, kind, _ in self.faults if kind == "deadline_miss")
+
+    @property
+    def period_overruns(self) -> int:
+        """Steps (``wait = "period"``) that ended past their scheduled end: the schedule re-based after each."""
+        return sum(1 for _, kind, _ in self.faults if kind == "period_overrun")
 
     @property
     def steps(self) -> int:
@@ -262,24 +280,29 @@ class Runtime:
         return Observation(self.link.pose(-1.0, self._acc), self.refs, {STATUS_KEY: st})
 
     def admit(self, b: int, step: Step) -> bool:
-        """The decision deadline: the planner stops at it with its best sequence, which is executed
-        (a ``deadline_hit`` fault with the gap); a miss — no feasible sequence in time, or a plan from a
-        search that does not stop (an exhaustive one) past the deadline — is not executed (re-observe
-        and plan again)."""
+        """The decision deadline: is the step's decision executed?
+
+        A plan is executed when it came within ``decision_deadline_ms`` + :data:`DEADLINE_TOLERANCE_MS`
+        of the decision's start: a finished search, or one stopped at the deadline with its best
+        sequence (a ``deadline_hit`` fault with the gap).  Anything later — the process preempted, a
+        search that cannot stop (an exhaustive one) — and no feasible sequence in time are misses: not
+        executed, a ``deadline_miss`` fault, the state observed again and the step decided again;
+        ``max_deadline_misses`` in a row stop the loop (``deadline``).
+        """
         sf = self.hand.safety
         ms = step.latency * 1000
         self._acc["plan"] = ms
         plan = step.plan
-        found = plan is not None and not plan.optimal  # stopped at the deadline with a sequence
-        if step.action is None or (ms > sf.decision_deadline_ms and not found):
+        if step.action is None or not ms <= sf.decision_deadline_ms + DEADLINE_TOLERANCE_MS:
             self._misses += 1
             why = "no feasible sequence found" if step.action is None else f"plan took {ms:.1f} ms"
-            self._fault("deadline_miss", f"{why} by the {sf.decision_deadline_ms:g} ms deadline; not executed", step)
+            self._fault("deadline_miss", f"{why} by the {sf.decision_deadline_ms:g} ms deadline "
+                                         f"(+{DEADLINE_TOLERANCE_MS:g} ms tolerance); not executed", step)
             if self._misses >= sf.max_deadline_misses:
                 raise Stop("deadline", f"{self._misses} consecutive plans missed the "
                                        f"{sf.decision_deadline_ms:g} ms deadline")
             return False
-        if found:
+        if plan is not None and not plan.optimal:  # stopped at the deadline with a sequence
             self._fault("deadline_hit", f"search stopped at the {sf.decision_deadline_ms:g} ms deadline "
                                         f"({ms:.1f} ms): executing its best sequence, cost {plan.cost:.6g}, "
                                         f"gap {plan.gap:.6g}", step)
@@ -392,6 +415,7 @@ class Runtime:
                 self._enabled = True
             self._acc, self._t_step = {}, time.perf_counter()
             pose = self.link.pose(-1.0, self._acc)
+            self.link.schedule = PeriodSchedule.of(self.hand.runtime, time.monotonic())  # step 0 starts now
             self.loop.begin([self.target], [Observation(pose, self.refs, {STATUS_KEY: st})])
             return True
         except Stop as stop:

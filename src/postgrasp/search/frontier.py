@@ -10,9 +10,11 @@ cost exceeds an upper bound U on the optimum (plus the tie tolerance) cannot be
 optimal or tied with the optimum, and is dropped.  All cost terms are
 non-negative, so the bound of :meth:`Model.remaining_lower_bound` is admissible.
 
-With a deadline, the clock is read before each level; once it has passed (or
-when the frontier limit is reached), the incumbent is returned with
-``optimal = False`` and the gap to the least bound of the frontier.
+With a deadline, the clock is read before each level; once it has passed, or
+when the level would end past it (forecast from the CPU time per entry of the
+level before, :func:`_forecast`), or when the frontier limit is reached, the
+incumbent is returned with ``optimal = False`` and the gap to the least bound
+of the frontier.
 """
 
 from __future__ import annotations
@@ -90,10 +92,13 @@ def level_search(
 
     tight = None
     bound = m.remaining_lower_bound(target, s, H) if track else np.zeros(1)
+    last_level = None  # (CPU seconds, entries) of the level before: the next one's forecast
     for h in range(H):
         S = G.shape[0]
-        if deadline is not None and (time.perf_counter() > deadline or S * A > MAX_CHILDREN):
-            return _stopped(upper, incumbent, G + bound, nodes)
+        if deadline is not None:
+            cpu = time.thread_time()
+            if time.perf_counter() + _forecast(last_level, S) > deadline or S * A > MAX_CHILDREN:
+                return _stopped(upper, incumbent, G + bound, nodes)
         if switch_at is not None and S > switch_at and bounded:
             return Frontier(h, s, c, g if use_margin else None, G, last, key, _prefixes(parents, actions, S),
                             upper, tuple(incumbent), nodes)
@@ -139,6 +144,8 @@ def level_search(
                 if track:
                     lb = lb[chosen]
             key = kn
+        if deadline is not None:
+            last_level = (time.thread_time() - cpu, S)
         s, c, G, last, g = sn, cn, Gn, act, gn
         if track:
             bound = lb
@@ -177,6 +184,20 @@ def _prefixes(parents: list, actions: list, S: int) -> np.ndarray:
         out[:, h] = actions[h][idx]
         idx = parents[h][idx]
     return out
+
+
+def _forecast(last_level: tuple[float, int] | None, entries: int) -> float:
+    """Seconds a level of ``entries`` will take: the CPU time of the level before, per entry.
+
+    Never below that level's time (a level's fixed cost: the NumPy calls of bounds and costs);
+    CPU time, so that a level during which the process waited for a core does not inflate it.
+    A level forecast to end past the deadline is not started: the search stops by the deadline
+    instead of one level after it.
+    """
+    if last_level is None:
+        return 0.0
+    seconds, before = last_level
+    return seconds * max(1.0, entries / max(before, 1))
 
 
 def _stopped(upper: float, incumbent: tuple, open_bounds: np.ndarray, nodes: int) -> SearchResult:
