@@ -120,7 +120,8 @@ def main(argv=None) -> None:  # pragma: no cover - used by benchmarks and by han
         with open(args.hand, "rb") as fh:
             data = tomllib.load(fh)
         hand = hand_config_from_dict(data, base=os.path.dirname(os.path.abspath(args.hand)))
-        emu = ServoEmulator([s.id for s in hand.servos], start_positions(hand), speed_ticks_s=args.speed).start()
+        emu = ServoEmulator([s.id for s in hand.servos], start_positions(hand), speed_ticks_s=args.speed,
+                            baudrate=hand.motors.baudrate).start()
         rig = Rig(hand, emu, TablePlant(hand.planner, seed=args.seed), args.udp_port or hand.pose_source.port,
                   period_s=args.period).start()
     else:

@@ -159,7 +159,7 @@ def test_whatever_the_pose_stream_sends_no_goal_leaves_the_range(loop_bench, str
     udp = free_udp_port()
     data = example_hand_dict(emu.port, udp, runtime={"wait": "period", "period_ms": 1.0, "max_steps": 12},
                              safety={"watchdog_ms": 250.0},
-                             pose_source={"max_jump_deg": 400.0, "max_age_ms": 1000.0})
+                             pose_source={"max_jump_deg": 45.0, "max_age_ms": 1000.0})  # the widest jump check
     hand = hand_config_from_dict(data)
     with emu.lock:
         for sid, t in start_positions(hand).items():

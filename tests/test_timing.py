@@ -104,17 +104,23 @@ def test_wait_period_keeps_the_period_on_the_twin(twin):
     rt = t.runtime()
     res = rt.run()
     assert res.reason in ("success", "max_steps"), res.message
-    starts = np.array(rt.link.schedule.starts)
-    assert len(starts) == res.steps + 1 >= 4
+    starts = rt.link.schedule.starts
+    steps = [r for r in res.records if r.executed]
+    assert len(starts) == len(steps) + 1 >= 4
+    # The starts follow the schedule exactly: t0 + k·period, never early, re-based only after an overrun.
+    due = starts[0] + period / 1000
+    for rec, start in zip(steps, starts[1:]):
+        late = start - due
+        assert late >= 0 and rec.timings["late"] == pytest.approx(late * 1000, abs=1e-6)
+        overrun = any(kind == "period_overrun" for kind, _ in rec.faults)
+        due = (start if overrun else due) + period / 1000
+    # Wall clock, loosely (the machine may be busy): each step's work (pose wait, plan, command, log) takes
+    # a few ms, so the median start is on time and the median interval the period.
+    lates = [r.timings["late"] for r in steps]
     dt = np.diff(starts) * 1000
-    # each step's work (pose wait, plan, command, log) is a few ms: the starts follow the schedule
-    assert abs(np.median(dt) - period) <= 0.05 * period, dt
-    lates = [r.timings["late"] for r in res.records if r.timings and "late" in r.timings]
-    assert len(lates) == res.steps and np.median(lates) < 2.0, lates
-    # never early: each start waits for its deadline (a late one does not shorten the next period below
-    # period - its lateness); an overrun (here only from a busy machine) re-bases, never a burst
-    assert dt.min() >= period - max(lates, default=0.0) - 1e-6, (dt, lates)
-    assert res.period_overruns <= sum(1 for x in lates if x > OVERRUN_TOLERANCE_S * 1000)
+    assert np.median(lates) < 0.1 * period, lates
+    if res.period_overruns == 0:
+        assert abs(np.median(dt) - period) <= 0.05 * period, dt
 
 
 def test_a_step_longer_than_the_period_is_a_period_overrun(twin):
@@ -154,8 +160,8 @@ class Preempted(PlannerPolicy):
 
 
 def test_a_plan_later_than_the_deadline_is_not_executed_and_counted(twin):
-    deadline = 5.0
-    t = twin(safety={"decision_deadline_ms": deadline, "max_deadline_misses": 5}, runtime={"max_steps": 6})
+    deadline = 10.0
+    t = twin(safety={"decision_deadline_ms": deadline, "max_deadline_misses": 100}, runtime={"max_steps": 6})
     policy = Preempted(pg.Planner(t.hand.planner, horizon=8), deadline, lag=3 * deadline / 1000)
     seen = []
     res = t.runtime(policy=policy, on_step=seen.append).run()

@@ -121,7 +121,7 @@ def test_a_camera_pose_source_in_the_hand_config(tmp_path, capsys):
     data = example_hand_dict("/dev/null", 0)
     data["motors"] = {"backend": "plant"}
     data["pose_source"] = {"kind": "camera", "camera": "frames", "intrinsics": "frames/intrinsics.toml",
-                           "max_age_ms": 10000.0}  # a loaded machine may take long per frame
+                           "max_age_ms": 5000.0}  # a loaded machine may take long per frame (5 s: the bound)
     path = tmp_path / "hand.toml"
     path.write_text(toml_dumps(data))
     capsys.readouterr()

@@ -309,7 +309,7 @@ def serve(hand, pcfg, seed: int = 0, camera: bool = False, period_s: float = 0.0
         stop.set()
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    emu = ServoEmulator([s.id for s in hand.servos], start_positions(hand))
+    emu = ServoEmulator([s.id for s in hand.servos], start_positions(hand), baudrate=hand.motors.baudrate)
     twin = None
     try:
         emu.start()

@@ -19,6 +19,8 @@ their loader, each key's default read from its spec's field.
 from __future__ import annotations
 
 import math
+import socket
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +45,8 @@ __all__ = [
     "hand_config_from_dict",
     "BACKENDS",
     "POSE_SOURCES",
+    "BAUD_RATES",
+    "SAFETY_BOUNDS",
 ]
 
 BACKENDS = ("dynamixel", "plant")
@@ -52,6 +56,37 @@ OPERATING_MODES = {"current_position": 5, "position": 3}
 SERVO_TICK_RANGE = (0, 4095)
 
 _REQUIRED_SECTIONS = ("planner", "motors", "pose_source")
+
+#: Baud rates of X-series servos (Protocol 2.0, Baud Rate (8) = 0..7) that dynamixel-sdk's PortHandler can open;
+#: 4.5M (value 7) and 10.5M (value 8 on some models) are servo rates the SDK refuses (a custom rate).
+BAUD_RATES = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
+SDK_REFUSED_BAUD_RATES = (4_500_000, 10_500_000)
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The documented maximum (inclusive) of a safety knob, and why it is there."""
+
+    hi: float
+    why: str
+
+
+#: Every safety knob's maximum, in one place: the loader checks each one (:class:`_Section`), and
+#: ``docs/hardware.md`` ("Hand config reference") quotes them.  Beyond it a check would be off in effect.
+SAFETY_BOUNDS: dict[str, Bound] = {
+    "motors.current_limit_ma": Bound(3209.0, "the XM430-W350's Current Limit (38) maximum, 1193 x 2.69 mA"),
+    "pose_source.max_age_ms": Bound(5000.0, "a pose older than the longest watchdog does not describe the hand now"),
+    "pose_source.max_jump_deg": Bound(45.0, "one step moves the pose a few degrees; a wider check passes any jump"),
+    "pose_source.max_abs_deg": Bound(360.0, "an angle beyond a full turn is no pose"),
+    "safety.watchdog_ms": Bound(5000.0, "a hand unwatched for more than 5 s is not watched"),
+    "safety.decision_deadline_ms": Bound(10_000.0, "a plan later than 10 s is for a state long gone"),
+    "safety.max_deadline_misses": Bound(100, "more consecutive misses is a planner that cannot keep up"),
+    "safety.settle_tolerance_deg": Bound(10.0, "wider, the settle and start-range checks pass motions barely begun"),
+    "safety.max_goal_resends": Bound(20, "a goal lost more often is a bus to stop on"),
+    "runtime.settle_timeout_ms": Bound(30_000.0, "a motion not settled in 30 s is stuck"),
+    "runtime.period_ms": Bound(10_000.0, "a loop slower than one step per 10 s leaves the hand unattended"),
+    "runtime.poll_ms": Bound(1000.0, "servos polled less often than once a second are not watched"),
+}
 
 
 # ----------------------------------------------------------------------------- the nouns
@@ -261,7 +296,10 @@ def _table(data: dict, name: str, dotted: str | None = None) -> dict:
 
 
 class _Section:
-    """A section's checked values: ``sec(key, ...)`` is the given value, else the spec's default, checked."""
+    """A section's checked values: ``sec(key, ...)`` is the given value, else the spec's default, checked.
+
+    A key with a maximum in :data:`SAFETY_BOUNDS` is checked against it too (the reason in the error).
+    """
 
     def __init__(self, sec: dict, spec: type, dotted: str):
         self.sec = sec
@@ -272,8 +310,13 @@ class _Section:
         return self.sec[key] if key in self.sec else self.defaults[key]
 
     def __call__(self, key: str, **rule: Any) -> Any:
-        """The value of ``key`` checked by :func:`~postgrasp.validation.number` with ``rule``."""
-        return number(f"{self.dotted}.{key}", self.value(key), **rule)
+        """The value of ``key`` checked by :func:`~postgrasp.validation.number` with ``rule`` (and its bound)."""
+        name = f"{self.dotted}.{key}"
+        value = number(name, self.value(key), **rule)
+        bound = SAFETY_BOUNDS.get(name)
+        if bound is not None and value > bound.hi:
+            raise ConfigError(name, value, f"must be <= {bound.hi:g} ({bound.why})")
+        return value
 
     def string(self, key: str, known: tuple[str, ...] | None = None) -> str:
         return string(f"{self.dotted}.{key}", self.value(key), known)
@@ -411,6 +454,45 @@ def _camera_keys(v: _Section, kind: str, base: Path) -> dict:
     return out
 
 
+def _port(port: str) -> str:
+    if not port.strip():
+        raise ConfigError("motors.port", port, "must name the serial port (e.g. /dev/ttyUSB0)")
+    return port
+
+
+def _baudrate(rate: int) -> int:
+    if rate in SDK_REFUSED_BAUD_RATES:
+        raise ConfigError("motors.baudrate", rate, "the servos support it, but dynamixel-sdk cannot open a port at "
+                                                   f"it (a custom rate); use one of {_rates()}")
+    if rate not in BAUD_RATES:
+        raise ConfigError("motors.baudrate", rate, f"is not a baud rate of the servos (one of {_rates()})")
+    return rate
+
+
+#: Hosts that bind the pose port on every interface: accepted with a warning on stderr.
+WILDCARD_HOSTS = ("0.0.0.0", "::", "")
+
+
+def _host(host: str, kind: str) -> str:
+    """``pose_source.host`` of a UDP source: it must resolve (now, before any port is opened); a wildcard warns."""
+    if kind != "udp":
+        return host
+    if host in WILDCARD_HOSTS:
+        print(f"postgrasp: warning: pose_source.host = {host!r} binds the pose port on every network interface: "
+              "any host that can reach it can send poses; bind the tracker's interface (e.g. 127.0.0.1)",
+              file=sys.stderr)
+        return host
+    try:
+        socket.getaddrinfo(host, None, type=socket.SOCK_DGRAM)
+    except (OSError, UnicodeError) as exc:
+        raise ConfigError("pose_source.host", host, f"does not resolve ({exc})") from None
+    return host
+
+
+def _rates() -> str:
+    return ", ".join(f"{r:,}" for r in BAUD_RATES)
+
+
 def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path = ".") -> HandConfig:
     """Build a validated :class:`HandConfig` from a parsed TOML document.
 
@@ -438,8 +520,8 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
         raise ConfigError("motors.protocol", protocol, "only Protocol 2.0 is supported")
     motors = MotorsSpec(
         backend=backend,
-        port=v.string("port"),
-        baudrate=v("baudrate", integer=True, positive=True),
+        port=_port(v.string("port")),
+        baudrate=_baudrate(v("baudrate", integer=True, positive=True)),
         protocol=MotorsSpec.protocol,
         operating_mode=v.string("operating_mode", tuple(OPERATING_MODES)),
         current_limit_ma=v("current_limit_ma", positive=True),
@@ -458,7 +540,7 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
     kind = v.string("kind", POSE_SOURCES)
     pose_source = PoseSourceSpec(
         kind=kind,
-        host=v.string("host"),
+        host=_host(v.string("host"), kind),
         port=v("port", integer=True, lo=0, hi=65535),
         max_age_ms=v("max_age_ms", positive=True),
         max_jump_deg=v("max_jump_deg", positive=True),
@@ -475,7 +557,7 @@ def hand_config_from_dict(data: dict, source: str = "<dict>", base: str | Path =
         max_deadline_misses=v("max_deadline_misses", integer=True, lo=1),
         torque_on_exit=v.string("torque_on_exit", ("hold", "off")),
         settle_tolerance_deg=v("settle_tolerance_deg", positive=True),
-        max_goal_resends=v("max_goal_resends", integer=True, lo=0, hi=20),
+        max_goal_resends=v("max_goal_resends", integer=True, lo=0),
     )
 
     r = _table(data, "runtime")

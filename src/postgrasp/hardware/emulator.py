@@ -16,6 +16,7 @@ Faults (set the attributes at any time, they are read per packet):
 - ``corrupt``: probability that a status packet has one byte flipped;
 - ``silent``: set of IDs that stop answering (and ignore writes), as an unplugged servo;
 - ``delay_s``: extra latency before every status packet;
+- a client at another baud rate than the servos' (``baudrate``, their Baud Rate (8)): no answer;
 - :meth:`ServoEmulator.inject_hardware_error`: overload (0x20), overheating (0x04), ...: the
   servo sets its Hardware Error Status, drops torque, and flags every status packet.
 
@@ -34,10 +35,12 @@ chain behind the pty.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import random
 import select
 import struct
+import termios
 import threading
 import time
 import tty
@@ -54,7 +57,7 @@ ERR_RESULT, ERR_INSTRUCTION, ERR_CRC, ERR_RANGE, ERR_LENGTH, ERR_LIMIT, ERR_ACCE
 ALERT = 0x80
 
 # X-series (XM430-W350) control table items
-ADDR_MODEL, ADDR_ID, ADDR_OPERATING_MODE, ADDR_CURRENT_LIMIT = 0, 7, 11, 38
+ADDR_MODEL, ADDR_ID, ADDR_BAUD_RATE, ADDR_OPERATING_MODE, ADDR_CURRENT_LIMIT = 0, 7, 8, 11, 38
 ADDR_MAX_POS, ADDR_MIN_POS, ADDR_TORQUE, ADDR_HW_ERROR = 48, 52, 64, 70
 ADDR_GOAL_CURRENT, ADDR_GOAL_POSITION, ADDR_MOVING = 102, 116, 122
 ADDR_PRESENT_CURRENT, ADDR_PRESENT_VELOCITY, ADDR_PRESENT_POSITION, ADDR_TEMPERATURE = 126, 128, 132, 146
@@ -62,6 +65,12 @@ ADDR_INDIRECT_ADDRESS, ADDR_INDIRECT_DATA, N_INDIRECT = 168, 224, 28
 EEPROM_END = 64
 TABLE_SIZE = 256
 MODEL_XM430_W350 = 1020
+#: Baud Rate (8) of the XM430-W350: value -> bits/s.
+BAUD_CODES = {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000, 6: 4_000_000, 7: 4_500_000}
+#: The emulated servos' baud rate by default (that of examples/hand-emulated.toml).
+DEFAULT_BAUDRATE = 1_000_000
+#: Linux's TCGETS2 ioctl (struct termios2: c_ispeed, c_ospeed at bytes 36..44), the line's speed in bits/s.
+_TCGETS2, _TERMIOS2_SIZE = 0x802C542A, 44
 
 
 def _crc_table() -> list[int]:
@@ -126,11 +135,16 @@ def status_packet(dxl_id: int, error: int, params: bytes = b"") -> bytes:
 class Servo:
     """One X-series servo: a control table and a first-order motion model."""
 
-    def __init__(self, dxl_id: int, position: int = 2048, speed_ticks_s: float = 20000.0, load_ma: float = 40.0):
+    def __init__(self, dxl_id: int, position: int = 2048, speed_ticks_s: float = 20000.0, load_ma: float = 40.0,
+                 baudrate: int = DEFAULT_BAUDRATE):
+        codes = {rate: code for code, rate in BAUD_CODES.items()}
+        if baudrate not in codes:
+            raise ValueError(f"baudrate = {baudrate}: not a Baud Rate (8) of the servo (one of {sorted(codes)})")
         self.id = dxl_id
         self.table = bytearray(TABLE_SIZE)
         self._put(ADDR_MODEL, 2, MODEL_XM430_W350)
         self._put(ADDR_ID, 1, dxl_id)
+        self._put(ADDR_BAUD_RATE, 1, codes[baudrate])
         self._put(ADDR_OPERATING_MODE, 1, 3)
         self._put(ADDR_CURRENT_LIMIT, 2, 1193)
         self._put(ADDR_MAX_POS, 4, 4095)
@@ -150,6 +164,11 @@ class Servo:
 
     def get(self, addr: int, n: int, signed: bool = False) -> int:
         return int.from_bytes(self.table[addr : addr + n], "little", signed=signed)
+
+    @property
+    def baudrate(self) -> int | None:
+        """The rate it listens at (bits/s), from its Baud Rate (8) register (None: an unknown value)."""
+        return BAUD_CODES.get(self.table[ADDR_BAUD_RATE])
 
     @property
     def torque(self) -> bool:
@@ -239,11 +258,18 @@ class ServoEmulator:
         Motion speed of the emulated servos.
     seed : int
         Seed of the fault-injection random stream.
+    baudrate : int
+        The servos' baud rate (their Baud Rate (8) register).  A servo answers only what
+        was sent at its rate: a client that opened the pty at another one (the rate it
+        set is read on the emulator's side, :meth:`line_baudrate`) gets no answer, as a
+        real servo would see garbage.
     """
 
-    def __init__(self, ids, positions=None, speed_ticks_s: float = 20000.0, seed: int = 0):
+    def __init__(self, ids, positions=None, speed_ticks_s: float = 20000.0, seed: int = 0,
+                 baudrate: int = DEFAULT_BAUDRATE):
         positions = positions or {}
-        self.servos = {i: Servo(i, positions.get(i, 2048), speed_ticks_s) for i in ids}
+        self.servos = {i: Servo(i, positions.get(i, 2048), speed_ticks_s, baudrate=baudrate) for i in ids}
+        self._deaf: set[int] = set()  # servos not at the line's rate (for the packets being handled)
         self.loss = 0.0
         self.corrupt = 0.0
         self.silent: set[int] = set()
@@ -251,7 +277,7 @@ class ServoEmulator:
         self.rng = random.Random(seed)
         self.goal_log: list[tuple[int, int]] = []
         self.torque_log: list[tuple[int, int]] = []
-        self.counts = {"rx": 0, "tx": 0, "lost": 0, "corrupted": 0, "crc_errors": 0}
+        self.counts = {"rx": 0, "tx": 0, "lost": 0, "corrupted": 0, "crc_errors": 0, "wrong_baud": 0}
         self.on_goal = None  # callable(dict id -> goal ticks) after a write that changed goals
         self.lock = threading.RLock()
         self.master, self.slave = os.openpty()
@@ -319,6 +345,33 @@ class ServoEmulator:
         with self.lock:
             return {i: s.torque for i, s in self.servos.items()}
 
+    def line_baudrate(self) -> int | None:
+        """The baud rate the client set on the pty (bits/s), or None where it cannot be read.
+
+        The SDK (pyserial) sets it with termios on its side; a pty keeps one set of
+        attributes, read here with Linux's TCGETS2 (any rate, custom ones too), else
+        with :func:`termios.tcgetattr` for the standard rates.
+        """
+        try:
+            buf = bytearray(_TERMIOS2_SIZE)
+            fcntl.ioctl(self.slave, _TCGETS2, buf)
+            return struct.unpack_from("<I", buf, 40)[0]  # c_ospeed
+        except (OSError, ValueError):
+            pass
+        try:
+            code = termios.tcgetattr(self.slave)[5]
+        except (OSError, termios.error):
+            return None
+        names = {getattr(termios, f"B{r}", None): r for r in BAUD_CODES.values()}
+        return names.get(code)
+
+    def _listen(self) -> None:
+        """Which servos hear the bytes just received: those at the line's rate."""
+        rate = self.line_baudrate()
+        self._deaf = set() if rate is None else {i for i, s in self.servos.items() if s.baudrate != rate}
+        if self._deaf:
+            self.counts["wrong_baud"] += 1
+
     # serving
     def _serve(self) -> None:
         while not self._stop.is_set():
@@ -333,6 +386,8 @@ class ServoEmulator:
             except OSError:
                 return
             self._buf.extend(chunk)
+            with self.lock:
+                self._listen()
             for pkt in self._packets():
                 self._handle(pkt)
 
@@ -386,7 +441,7 @@ class ServoEmulator:
         dxl_id = raw[4]
         if crc16(raw[:-2]) != (raw[-2] | (raw[-1] << 8)):
             self.counts["crc_errors"] += 1
-            if dxl_id in self.servos and dxl_id not in self.silent:
+            if dxl_id in self.servos and not self._mute(dxl_id):
                 self._send(status_packet(dxl_id, ERR_CRC | self._alert(dxl_id)))
             return
         body = unstuff(raw[7:-2])
@@ -402,7 +457,7 @@ class ServoEmulator:
                 for off in range(0, len(data) - n + 1, n + 1):
                     sid, chunk = data[off], data[off + 1 : off + 1 + n]
                     s = self.servos.get(sid)
-                    if s is None or sid in self.silent:
+                    if s is None or self._mute(sid):
                         continue
                     before = s.get(ADDR_GOAL_POSITION, 4, signed=True)
                     s.write(addr, chunk, self.goal_log, self.torque_log)
@@ -415,13 +470,13 @@ class ServoEmulator:
                 addr, n = struct.unpack("<HH", params[:4])
                 for sid in params[4:]:
                     s = self.servos.get(sid)
-                    if s is None or sid in self.silent:
+                    if s is None or self._mute(sid):
                         continue
                     err, data = s.read(addr, n)
                     replies.append(status_packet(sid, err | self._alert(sid), data))
             else:
                 s = self.servos.get(dxl_id)
-                if s is None or dxl_id in self.silent:
+                if s is None or self._mute(dxl_id):
                     return
                 if inst == INST_PING:
                     replies.append(status_packet(dxl_id, self._alert(dxl_id), struct.pack("<HB", MODEL_XM430_W350, 52)))
@@ -453,6 +508,10 @@ class ServoEmulator:
             self.on_goal(changed)
         for r in replies:
             self._send(r)
+
+    def _mute(self, dxl_id: int) -> bool:
+        """An unplugged servo (``silent``) or one at another baud rate than the line's: it neither hears nor answers."""
+        return dxl_id in self.silent or dxl_id in self._deaf
 
     def _alert(self, dxl_id: int) -> int:
         return ALERT if self.servos[dxl_id].hardware_error else 0
