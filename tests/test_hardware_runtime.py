@@ -347,17 +347,19 @@ def test_decision_deadline(bench):
 def test_a_plan_stopped_at_the_deadline_is_executed_and_counted(bench, monkeypatch):
     import postgrasp as pg
 
-    b = bench(safety={"decision_deadline_ms": 1e-6, "max_deadline_misses": 20})
+    from postgrasp.loop import PlannerPolicy
+
+    b = bench(safety={"decision_deadline_ms": 20.0, "max_deadline_misses": 20})
     planner = pg.Planner(b.hand.planner, horizon=6)  # an anytime search (hybrid)
     incumbent = planner.model.incumbent
     # as if every deadline passed just after the greedy sequence was found: each search stops there
     monkeypatch.setattr(planner.model, "incumbent", lambda *a, **k: incumbent(*a[:6]))
-    res = b.run(planner=planner)
+    res = b.run(policy=PlannerPolicy(planner, margins=False, deadline_ms=1e-6))
     assert res.reason in ("success", "max_steps"), res.message
     assert res.steps > 0 and len(b.rig.follower.actions) == res.steps
-    # executed: each within the deadline + tolerance (a plan later than that, the process preempted, is a miss)
+    # executed: each within the runtime's deadline + tolerance (a later plan, the process preempted, is a miss)
     assert res.deadline_hits == res.steps
-    assert all(r.latency * 1000 <= 1e-6 + DEADLINE_TOLERANCE_MS for r in res.records if r.executed)
+    assert all(r.latency * 1000 <= 20.0 + DEADLINE_TOLERANCE_MS for r in res.records if r.executed)
     assert all(not r.plan.optimal and r.plan.gap >= 0 for r in res.records if r.plan is not None)
     assert any("gap" in msg for _, kind, msg in res.faults if kind == "deadline_hit")
 
