@@ -231,9 +231,14 @@ def test_silent_servo_with_torque_off_on_exit_releases_the_others(bench):
             b.emu.silent.add(5)
 
     res = b.run(on_step=silence)
-    assert res.reason == "watchdog_servo" and res.torque_on is False
+    assert res.reason == "watchdog_servo"
     torques = b.emu.torques()
     assert not any(torques[i] for i in IDS if i != 5)
+    # The silent servo never acknowledged its torque-off: the torque state is unknown, not "off".
+    assert torques[5] and res.torque_on is None
+    assert "torque off not acknowledged by pinky" in res.message and "may still hold" in res.message
+    log = _read(b.log)
+    assert log.stop["torque_on_exit"] is None and "pinky" in log.stop["message"]
 
 
 @pytest.mark.parametrize("bits,word", [(0x20, "overload"), (0x04, "overheating")])

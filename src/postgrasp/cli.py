@@ -24,9 +24,12 @@ EXIT_CODES = """exit codes (every command):
   1    ran, but did not reach the goal: simulate or run stopped without reaching the
        threshold (step limit, plant failure); reproduce: a trial missed the threshold
   2    bad input, nothing run or written: a bad argument, config value or output path,
-       a missing file, or a missing extra (the line names the pip install)
-  3    run: a safety stop (watchdog, servo error, deadline); hand check: a problem found
-  130  interrupted (Ctrl-C); 143 terminated (SIGTERM)
+       a missing file, a serial port in use by another process, or a missing extra
+       (the line names the pip install)
+  3    run: a safety stop (watchdog, servo error, deadline, the log could not be
+       written); hand check: a problem found
+  129  hangup (SIGHUP); 130 interrupted (Ctrl-C, SIGINT); 131 quit (SIGQUIT, Ctrl-\\);
+       143 terminated (SIGTERM): run stops cleanly on each (stop record, torque policy)
   141  standard output closed (e.g. piped into head): the command stopped there; a
        file it had yet to write (e.g. --out) is not written
 """

@@ -82,6 +82,9 @@ STOP_REASONS = {
     "infeasible": "no action sequence keeps the motors inside their range",
     "interrupted": "SIGINT (Ctrl-C)",
     "terminated": "SIGTERM",
+    "hangup": "SIGHUP (the terminal or the SSH session closed)",
+    "quit": "SIGQUIT (Ctrl-\\)",
+    "log_error": "the log could not be written (disk full, file-size limit)",
     "error": "a back-end refused a request (e.g. a simulated plant)",
 }
 

@@ -106,7 +106,7 @@ def register(sub, parser_class, formatter_class) -> None:
 
 
 def cmd_run(args) -> int:
-    from ..cliutil import check_output_path, command_line
+    from ..cliutil import check_output_path
     from ..hardware.config import load_hand_config
     from ..hardware.runtime import Runtime, make_io
     from ..problem import check_pose
@@ -128,33 +128,23 @@ def cmd_run(args) -> int:
 
     def show(rec):
         act = "" if rec.plan is None else f"  {names[rec.plan.first]:>4}  J {rec.plan.cost:8.3f}"
-        print(f"{rec.k:3d}  pose {' '.join(f'{v:8.3f}' for v in rec.pose)}  error {rec.error:6.3f}{act}  "
-              f"refs {' '.join(f'{v:6.2f}' for v in rec.refs)}  {rec.timings.get('step', 0):6.1f} ms", flush=True)
+        say(f"{rec.k:3d}  pose {' '.join(f'{v:8.3f}' for v in rec.pose)}  error {rec.error:6.3f}{act}  "
+            f"refs {' '.join(f'{v:6.2f}' for v in rec.refs)}  {rec.timings.get('step', 0):6.1f} ms")
 
     rt = Runtime(hand, backend, source, target=target, dry_run=args.dry_run, on_step=None if args.quiet else show)
-    from .liveopts import start_live, stop_live
-
-    live = start_live(args, hand.planner.effects.axes, f"postgrasp run {hand.name}")
-    if logp is not None or live is not None:
-        from ..io.mcap import EpisodeLogger
-
-        rt.logger = EpisodeLogger(logp, hand.planner, rt.target, source="run", hand=hand.raw, fsync=args.fsync,
-                                  dry_run=bool(args.dry_run), config_file=str(args.config), max_steps=rt.max_steps,
-                                  command=command_line(args), live=live)
-    if not args.quiet:
-        print(f"# {hand.name}: backend {hand.motors.backend}, pose source {hand.pose_source.kind}, "
-              f"target {[float(v) for v in rt.target]}{' (dry run)' if args.dry_run else ''}", flush=True)
+    rt.claim()  # the serial port's lock, then the pose socket: a refusal (exit 2) before anything is written
     try:
-        res = rt.run()
-    finally:
-        stop_live(live)
+        res = _run(args, hand, rt, logp)
+    except BaseException:
+        rt.release()
+        raise
     stream = sys.stdout if res.success else sys.stderr
     from ..io.mcap.export import stop_text
 
     dry = "dry run, the table's predicted episode (nothing moved): " if args.dry_run else ""
-    print(f"postgrasp run: {dry}{stop_text(res.reason, res.message)}", file=stream, flush=True)
+    say(f"postgrasp run: {dry}{stop_text(res.reason, res.message)}", stream)
     if logp is not None:
-        print(f"# log: {logp}", flush=True)
+        say(f"# log: {logp}")
     if modelp is not None and rt.model is not None:
         from ..cliutil import write_atomic
         from ..io.config import dump_config
@@ -162,8 +152,43 @@ def cmd_run(args) -> int:
         learned = rt.model.learned_config(hand.planner).replace(name=f"{hand.planner.name}-learned")
         write_atomic(modelp, f"# Effect table learned online ({rt.model.name}) by: postgrasp {' '.join(sys.argv[1:])}\n"
                      + dump_config(learned))
-        print(f"# learned table: {modelp}", flush=True)
+        say(f"# learned table: {modelp}")
     return res.exit_code
+
+
+def _run(args, hand, rt, logp):
+    """Start the live view and the log (once every refusal is behind), run the episode."""
+    from ..cliutil import command_line
+    from ..hardware.runtime import file_size_errors
+    from .liveopts import start_live, stop_live
+
+    live = start_live(args, hand.planner.effects.axes, f"postgrasp run {hand.name}")
+    try:
+        with file_size_errors():  # a file-size limit at the header is an error line (exit 2), not SIGXFSZ
+            if logp is not None or live is not None:
+                from ..io.mcap import EpisodeLogger
+
+                rt.logger = EpisodeLogger(logp, hand.planner, rt.target, source="run", hand=hand.raw,
+                                          fsync=args.fsync, dry_run=bool(args.dry_run), config_file=str(args.config),
+                                          max_steps=rt.max_steps, command=command_line(args), live=live)
+            if not args.quiet:
+                say(f"# {hand.name}: backend {hand.motors.backend}, pose source {hand.pose_source.kind}, "
+                    f"target {[float(v) for v in rt.target]}{' (dry run)' if args.dry_run else ''}")
+            return rt.run()
+    finally:
+        stop_live(live)
+
+
+def say(text: str, stream=None) -> None:
+    """Print a line, flushed; a standard stream that is gone (a closed terminal after a hangup, a closed
+    pipe) is silenced instead of ending the run before its clean stop."""
+    stream = sys.stdout if stream is None else stream
+    try:
+        print(text, file=stream, flush=True)
+    except OSError:
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
 
 
 def cmd_hand(args) -> int:

@@ -16,6 +16,11 @@ is refused rather than released.  Goal Current (102) caps the grip current.
 A failed transaction is repeated ``retries`` times; then the port is closed and
 re-opened up to ``reconnect_attempts`` times; then
 :class:`~postgrasp.hardware.MotorCommError` is raised.
+
+The port is locked (:class:`~postgrasp.locks.PortLock`, an advisory ``flock`` on the device) by
+:meth:`DynamixelBackend.claim`, before the port is first opened, and held until
+:meth:`DynamixelBackend.close` (through reconnections): a second process on the same bus gets
+:class:`~postgrasp.locks.PortInUseError` (``<port> is in use by PID <pid>``) without a byte sent.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import time
 
 import numpy as np
 
+from ..locks import PortLock
 from . import HardwareError, MotorCommError
 from .config import OPERATING_MODES, MotorsSpec
 from .motors import MotorStatus
@@ -87,10 +93,22 @@ class DynamixelBackend:
         self.reader = None
         self.retries_total = 0
         self.reconnects = 0
+        self.lock = PortLock(spec.port)
 
     # ------------------------------------------------------------------ port
 
+    def claim(self) -> None:
+        """Lock the port for this process (once; before any byte goes on the bus).
+
+        Raises
+        ------
+        PortInUseError
+            Another process holds the port.
+        """
+        self.lock.acquire()
+
     def _open_port(self) -> None:
+        self.claim()
         sdk = self.sdk
         port = sdk.PortHandler(self.spec.port)
         try:
@@ -285,27 +303,22 @@ class DynamixelBackend:
         for s in self.servos:
             self._write(s.id, ADDR["torque_enable"], 1, 1, f"torque enable of {s.name!r}")
 
-    def close(self, torque: bool | None) -> None:
-        """Torque off if ``torque`` is False (on: left on; None: untouched); close the port.
+    def close(self, torque: bool | None) -> tuple[str, ...]:
+        """Torque off if ``torque`` is False (on: left on; None: untouched); close the port, release its lock.
 
-        Best effort: a dead bus is not an error here.
+        Best effort: a dead bus is not an error here.  Returns the servos whose torque-off write no
+        servo acknowledged (their torque is unknown: they may still hold); empty when every write
+        went through or none was asked for.
         """
         if torque is False and self.port is None:
             try:  # a reconnection cut short by a watchdog may have left the port closed
                 self._open_port()
             except MotorCommError:
                 pass
+        failed: list[str] = []
         try:
-            if torque is False and self.port is not None:
-                for s in self.servos:  # one attempt each: a dead servo must not delay the others
-                    for _ in range(2):
-                        self.port.is_using = False
-                        try:
-                            result, _err = self.ph.write1ByteTxRx(self.port, s.id, ADDR["torque_enable"], 0)
-                        except (OSError, ValueError, TypeError):
-                            break
-                        if result == self.sdk.COMM_SUCCESS:
-                            break
+            if torque is False:
+                failed = [s.name for s in self.servos if self.port is None or not self._torque_off(s.id)]
         finally:
             if self.port is not None:
                 try:
@@ -313,3 +326,17 @@ class DynamixelBackend:
                 except Exception:
                     pass
                 self.port = None
+            self.lock.release()
+        return tuple(failed)
+
+    def _torque_off(self, sid: int) -> bool:
+        """One torque-off write, tried twice at most (a dead servo must not delay the others); True if acknowledged."""
+        for _ in range(2):
+            self.port.is_using = False
+            try:
+                result, err = self.ph.write1ByteTxRx(self.port, sid, ADDR["torque_enable"], 0)
+            except (OSError, ValueError, TypeError):
+                return False
+            if result == self.sdk.COMM_SUCCESS and (err & 0x7F) == 0:
+                return True
+        return False

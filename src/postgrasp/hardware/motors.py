@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -112,8 +113,11 @@ class MotorBackend(Protocol):
         """Write goal positions (degrees) to every servo in one transaction; return the raw goals."""
         ...
 
-    def close(self, torque: bool | None) -> None:
-        """Leave torque on (``True``, holding the goals), off (``False``) or untouched (``None``); release the bus."""
+    def close(self, torque: bool | None) -> Sequence[str] | None:
+        """Leave torque on (``True``, holding the goals), off (``False``) or untouched (``None``); release the bus.
+
+        Returns the motors whose torque could not be set (the bus did not answer), or None/empty.
+        """
         ...
 
 

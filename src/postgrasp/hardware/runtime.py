@@ -31,11 +31,18 @@ Stops, each with a reason and a one-line message (:data:`STOP_REASONS`):
 success, max_steps, watchdog_pose / watchdog_servo (no valid pose / no
 servo status for ``watchdog_ms``), servo_error (a hardware error bit),
 comm_error (the bus failed at start), start_out_of_range, deadline,
-infeasible, interrupted (SIGINT), terminated (SIGTERM), error (a back-end
+infeasible, interrupted (SIGINT), terminated (SIGTERM), hangup (SIGHUP),
+quit (SIGQUIT), log_error (the log could not be written), error (a back-end
 refused a request).  On every stop the
 goals stay at the last safe references (the last commanded ones) and torque is
 left as ``safety.torque_on_exit`` says (untouched in a dry run and when it
-was never enabled).
+was never enabled); a torque-off write no servo acknowledged (the bus is gone)
+leaves the torque state unknown (``torque_on`` None, said in the message).
+
+Before anything is written or sent, :meth:`Runtime.claim` takes what the run
+needs for itself: the serial port's lock and the pose socket; either refusal
+is a :class:`~postgrasp.errors.PostgraspError` (``postgrasp run`` exits 2
+with nothing written).
 
 One file over 400 lines because it is one job: the loop's hardware plant side
 and its lifecycle (start, step, shutdown, the torque policy on every exit);
@@ -47,12 +54,15 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ..episode import Episode
 from ..errors import ConfigError, InputError, PostgraspError
+from ..io.mcap.writer import LogWriteError
 from ..loop import STATUS_KEY, STOP_REASONS, EffectLearner, Loop, PlannerPolicy, Step, Stop, StopRules
 from ..planner import Planner
 from ..plants.base import Observation
@@ -60,11 +70,39 @@ from . import MotorCommError
 from .config import HandConfig
 from .link import Link, make_io
 
-__all__ = ["Runtime", "RunResult", "StepRecord", "STOP_REASONS", "EXIT_CODES", "make_io"]
+__all__ = ["Runtime", "RunResult", "StepRecord", "STOP_REASONS", "EXIT_CODES", "STOP_SIGNALS", "make_io",
+           "file_size_errors"]
 
-#: Exit code of ``postgrasp run`` per stop reason (2 is reserved for bad input).
-EXIT_CODES = {"success": 0, "max_steps": 1, "interrupted": 130, "terminated": 143}
+#: The signals that end a run cleanly (stop record, torque policy), and their stop reasons.
+STOP_SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated", signal.SIGHUP: "hangup",
+                signal.SIGQUIT: "quit"}
+#: Exit code of ``postgrasp run`` per stop reason (2 is reserved for bad input): 128 + the signal's number
+#: for a signal, :data:`SAFETY_EXIT` for every other stop.
+EXIT_CODES = {"success": 0, "max_steps": 1, **{r: 128 + int(sig) for sig, r in STOP_SIGNALS.items()}}
 SAFETY_EXIT = 3
+
+
+@runtime_checkable
+class ExclusiveBus(Protocol):
+    """A motor backend whose bus one process at a time may use (:class:`~.dynamixel.DynamixelBackend`)."""
+
+    def claim(self) -> None:
+        """Lock the bus for this process, before any byte is sent; a PostgraspError when another holds it."""
+        ...
+
+
+@contextmanager
+def file_size_errors():
+    """Ignore SIGXFSZ meanwhile (main thread only): a write past ``RLIMIT_FSIZE`` then fails with EFBIG,
+    which the log reports, instead of killing the process with the torque left as it was."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGXFSZ, old)
 
 #: What happened at decision step k (also what goes to the log): the loop's
 #: :class:`~postgrasp.loop.Step` (``refs`` is m_k, ``command`` m_{k+1},
@@ -88,7 +126,8 @@ class RunResult:
     episode : Episode
         The executed part as an :class:`~postgrasp.episode.Episode`.
     torque_on : bool or None
-        Torque state left on exit (None: untouched).
+        Torque state left on exit (None: untouched, or unknown: a torque-off write no servo
+        acknowledged, said in ``message``).
     """
 
     reason: str
@@ -140,7 +179,9 @@ class Runtime:
         Never enable torque nor write a goal: from the live pose and references, plan and
         predict each next pose with the effect table, and log the predicted episode.
     signals : bool
-        Install SIGINT/SIGTERM handlers while running (main thread only).
+        While running (main thread only), end the run cleanly on SIGINT, SIGTERM, SIGHUP and SIGQUIT
+        (:data:`STOP_SIGNALS`; a SIGHUP ignored at the start, as under ``nohup``, stays ignored), and
+        ignore SIGXFSZ (:func:`file_size_errors`).
     planner : Planner, optional
         Default ``Planner(hand.planner)``.
     on_step : callable, optional
@@ -206,7 +247,9 @@ class Runtime:
                          rules or StopRules(self.threshold, self.max_steps, infeasible=True), learner=learner)
         self.refs: np.ndarray | None = None  # the last safe references (what the servos hold); never changed in place
         self._early: tuple[str, str] | None = None  # a stop before the first observation
-        self._opened = self._enabled = self._released = False
+        self._opened = self._enabled = self._released = self._claimed = False
+        self._log_failure: str | None = None  # why the log could not be written (then nothing more is)
+        self._torque_note = ""
         self._misses = 0
         self._acc: dict[str, float] = {}
         self._t_step = time.perf_counter()
@@ -214,8 +257,18 @@ class Runtime:
         self.torque_on: bool | None = None
 
     def _log_model(self, step: Step, model) -> None:
-        if self.logger is not None:
-            self.logger.model(step.k, model.state())
+        self._log(lambda lg: lg.model(step.k, model.state()))
+
+    def _log(self, write) -> None:
+        """``write(logger)``; a write that fails (disk full, file-size limit) asks the run to stop with
+        ``log_error``, and nothing more is written."""
+        if self.logger is None or self._log_failure is not None:
+            return
+        try:
+            write(self.logger)
+        except (LogWriteError, OSError) as exc:
+            self._log_failure = f"the log cannot be written: {exc}"
+            self.request_stop("log_error", f"{self._log_failure} (at step {self._k})")
 
     @property
     def _k(self) -> int:
@@ -243,8 +296,7 @@ class Runtime:
         self.faults.append((self._k, kind, message))
         if rec is not None:
             rec.faults = [*rec.faults, (kind, message)]
-        if self.logger is not None:
-            self.logger.fault(self._k, kind, message)
+        self._log(lambda lg: lg.fault(self._k, kind, message))
 
     # ------------------------------------------------------------------ command
 
@@ -323,6 +375,8 @@ class Runtime:
         t_next = time.perf_counter()
         self._acc = {"log": self._log_obs(step, self._acc, self._t_step, t_next)}
         self._t_step = t_next
+        if self._log_failure is not None and self.loop.tracks[0].reason is None:
+            self._check_stop()  # the log failed: stop now, before the next decision
 
     # ------------------------------------------------------------------ start / step / shutdown
 
@@ -330,26 +384,57 @@ class Runtime:
         """Run one episode; never raises for a hardware problem (it becomes the stop reason)."""
         old_handlers = {}
 
-        def handler(signum, frame, reasons={signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}):
+        def handler(signum, frame):
             if self._stop_request is not None and signum == signal.SIGINT:
                 raise KeyboardInterrupt  # a second Ctrl-C: abort now, without the clean stop
-            self.request_stop(reasons[signum],
+            self.request_stop(STOP_SIGNALS[signum],
                               f"{signal.Signals(signum).name} received; holding the current references")
 
-        if self.signals and threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+        main = self.signals and threading.current_thread() is threading.main_thread()
+        if main:
+            for sig in STOP_SIGNALS:
+                if sig == signal.SIGHUP and signal.getsignal(sig) == signal.SIG_IGN:
+                    continue  # nohup: the user asked the run to outlive its terminal
                 old_handlers[sig] = signal.signal(sig, handler)
         try:
-            try:
-                if self.start():
-                    while self.step():
-                        pass
-            finally:
-                self._release()
-            return self.shutdown()
+            with file_size_errors() if main else nullcontext():
+                try:
+                    if self.start():
+                        while self.step():
+                            pass
+                finally:
+                    self._release()
+                return self.shutdown()
         finally:
             for sig, h in old_handlers.items():
                 signal.signal(sig, h)
+
+    def claim(self) -> None:
+        """Take what the run needs for itself, before anything is sent or written: the bus's lock
+        (an :class:`ExclusiveBus`), then the pose source (its socket bound).  Once; :meth:`start`
+        claims if not done yet.
+
+        Raises
+        ------
+        PostgraspError
+            The serial port is in use by another process (:class:`~postgrasp.locks.PortInUseError`),
+            or the pose source cannot be opened (e.g. its port is taken).
+        """
+        if self._claimed:
+            return
+        if isinstance(self.backend, ExclusiveBus):
+            self.backend.claim()
+        try:
+            self.source.open()
+        except BaseException:
+            self.backend.close(None)  # releases the bus's lock; the port is not open, nothing is sent
+            raise
+        self._claimed = True
+
+    def release(self) -> None:
+        """Hold the last safe references, leave torque as configured, release the bus (its lock) and the
+        pose source; once (:meth:`shutdown` does it too).  After :meth:`claim` alone it only releases."""
+        self._release()
 
     def start(self) -> bool:
         """Open the pose source and the bus, check the servos, enable torque, observe s_0.
@@ -359,14 +444,14 @@ class Runtime:
         Raises
         ------
         PostgraspError
-            The pose source cannot be opened (e.g. its port is taken): checked first,
+            :meth:`claim` refused (the serial port in use, the pose port taken): checked first,
             before the bus is touched.
         """
         try:
-            self.source.open()
+            self.claim()
         except PostgraspError as exc:
-            if self.logger is not None:
-                self.logger.finish("error", str(exc))
+            why = str(exc)
+            self._log(lambda lg: lg.finish("error", why))
             raise
         try:
             self.link.last_status = self.link.last_pose = time.monotonic()
@@ -416,7 +501,10 @@ class Runtime:
 
     def shutdown(self) -> RunResult:
         """Hold the last safe references, leave torque as configured, release the bus and the
-        pose source, finish the log; the run's :class:`RunResult`."""
+        pose source, finish the log; the run's :class:`RunResult`.
+
+        A log that could not be written makes a run that ended well (success, max_steps) a
+        ``log_error``; another stop keeps its reason and says it in the message."""
         if self.reason is None:
             self._stopped(*(self._stop_request or ("interrupted", "shut down before the episode ended")))
         self._release()
@@ -425,14 +513,18 @@ class Runtime:
         held = self.held
         if reason not in ("success", "max_steps") and held is not None:
             message += f"; holding {np.round(held, 3).tolist()}°"
+        message += self._torque_note
         steps = tracks[0].steps if tracks else []
         ep = Episode.from_steps(steps, self.target, reason, self.threshold, self.cfg.actions.sigma)
-        result = RunResult(reason, message, steps, held, ep, self.torque_on, list(self.faults))
-        if self.logger is not None:
-            self.logger.finish(reason, message, episode=ep if steps else None, extra={
-                "held": None if held is None else [float(v) for v in held],
-                "torque_on_exit": self.torque_on, "dry_run": self.dry_run})
-        return result
+        self._log(lambda lg: lg.finish(reason, message, episode=ep if steps else None, extra={
+            "held": None if held is None else [float(v) for v in held],
+            "torque_on_exit": self.torque_on, "dry_run": self.dry_run}))
+        if self._log_failure is not None and reason != "log_error":
+            if EXIT_CODES.get(reason, SAFETY_EXIT) < SAFETY_EXIT:
+                reason, message = "log_error", f"{self._log_failure}; the run had stopped: {message}"
+            else:
+                message += f"; {self._log_failure}"
+        return RunResult(reason, message, steps, held, ep, self.torque_on, list(self.faults))
 
     def _stopped(self, reason: str, message: str) -> None:
         if self.loop.tracks:
@@ -458,8 +550,13 @@ class Runtime:
                 except MotorCommError:
                     pass
             self.held = self.refs if self._enabled else None
-            self.torque_on = torque
-            self.backend.close(torque)
+            failed = self.backend.close(torque)
+            self.torque_on = None if failed else torque
+            if failed:
+                self._torque_note = (f"; torque off not acknowledged by {', '.join(failed)} (the bus did not "
+                                     f"answer): torque unknown, they may still hold")
+        elif self._claimed:
+            self.backend.close(None)  # releases the bus's lock (the port was never opened)
         try:
             self.source.close()
         except Exception:
@@ -472,8 +569,7 @@ class Runtime:
         t["overhead"] = t["step"] - t.get("plan", 0.0) - t.get("sleep", 0.0) - t.get("pose_wait", 0.0)
         rec.timings = t
         t0 = time.perf_counter()
-        if self.logger is not None:
-            self.logger.step(rec, self.cfg)
+        self._log(lambda lg: lg.step(rec, self.cfg))
         dt = (time.perf_counter() - t0) * 1000
         if self.on_step is not None:
             self.on_step(rec)

@@ -6,6 +6,13 @@ every step, so a process killed at any moment leaves a log readable up to its
 last completed step (:func:`~.reader.read_log` reads such a log; it only
 lacks the summary section).
 
+The log is a new file: the header is written to a hidden temporary file next to ``path``
+(created exclusively), which then replaces ``path`` by a rename, so an existing file is never
+opened for writing, and a header that cannot be written (disk full, file-size limit) leaves
+``path`` as it was.  The file is locked (``flock``) while it is written: a second logger refuses a
+``path`` another process is writing.  A write that fails later (:class:`LogWriteError`) cuts the file
+back to its last flushed record: it stays readable to the last complete step.
+
 The runtime records each :class:`~postgrasp.loop.Step` with :meth:`EpisodeLogger.step`;
 wire ``simulate`` to it with :meth:`EpisodeLogger.on_step`::
 
@@ -24,10 +31,81 @@ from pathlib import Path
 import numpy as np
 
 from ...costs import TERM_NAMES
-from ...errors import InputError
+from ...errors import InputError, PostgraspError
+from ...locks import holder, try_lock
 from .schema import TOPICS, num_list, plain
 
-__all__ = ["EpisodeLogger"]
+__all__ = ["EpisodeLogger", "LogWriteError"]
+
+
+class LogWriteError(PostgraspError):
+    """The log could not be written (disk full, file-size limit, I/O error); it is kept up to its last
+    complete record and nothing more is written to it."""
+
+
+class _Output:
+    """The log file as the MCAP writer's stream: records collect in memory and reach the file on
+    :meth:`flush`, whole; a failed write cuts the file back to the end of the last flushed record."""
+
+    def __init__(self, fd: int, fsync: bool):
+        self.fd, self.fsync = fd, fsync
+        self.buf = bytearray()
+        self.size = 0  # bytes in the file, all of them whole records
+
+    def write(self, data) -> int:
+        self.buf += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.size + len(self.buf)
+
+    def flush(self) -> None:
+        data, done = bytes(self.buf), 0
+        self.buf.clear()
+        try:
+            while done < len(data):
+                done += os.write(self.fd, data[done:])
+            if self.fsync:
+                os.fsync(self.fd)
+        except OSError:
+            try:
+                os.ftruncate(self.fd, self.size)
+                os.lseek(self.fd, self.size, os.SEEK_SET)
+            except OSError:
+                pass
+            raise
+        self.size += done
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def _create(path: Path) -> tuple[Path, int]:
+    """A new, locked temporary file next to ``path`` (never an existing file): (its path, its descriptor)."""
+    for i in range(100):
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{i}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+        except FileExistsError:
+            continue
+        try_lock(fd)  # a file nobody else can know yet
+        return tmp, fd
+    raise FileExistsError(f"no free temporary name next to {path}")
+
+
+def _check_free(path: Path) -> None:
+    """Refuse ``path`` when another logger is writing it (its lock is held)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return  # no such file (or not readable: the rename will tell)
+    try:
+        if not try_lock(fd):
+            pid = holder(path)
+            raise InputError("log", str(path), "is being written by " + (f"PID {pid}" if pid else "another process")
+                             + ": choose another log")
+    finally:
+        os.close(fd)  # closing drops the lock just taken
 
 
 def _mcap():
@@ -74,18 +152,7 @@ class EpisodeLogger:
         self.live = live
         self._w = self._fh = None
         self._ch: dict[str, int] = {}
-        if self.path is not None:
-            Writer, CompressionType = _mcap()
-            try:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
-                self._fh = open(self.path, "wb")
-            except OSError as exc:
-                raise InputError("log", str(path), f"cannot be written ({exc.strerror})") from None
-            self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
-            self._w.start(profile="", library=f"postgrasp {__version__}")
-            for topic, schema in TOPICS.items():
-                sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-                self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        self.failed: LogWriteError | None = None
         self._seq = 0
         self._t_last = time.perf_counter()
         self._logged_obs = -1
@@ -106,8 +173,40 @@ class EpisodeLogger:
             "started": time.time(),
         }
         doc.update(meta)
-        self.write("/postgrasp/meta", plain(doc))
-        self.flush()
+        if self.path is None:
+            self.write("/postgrasp/meta", plain(doc))
+        else:
+            self._start(plain(doc), __version__)
+
+    def _start(self, meta: dict, version: str) -> None:
+        """Write the header to a new temporary file, then rename it to :attr:`path` (see the module docstring)."""
+        Writer, CompressionType = _mcap()
+        tmp = fd = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            _check_free(self.path)
+            tmp, fd = _create(self.path)
+            self._fh = _Output(fd, self.fsync)
+            self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
+            self._w.start(profile="", library=f"postgrasp {version}")
+            for topic, schema in TOPICS.items():
+                sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+                self._ch[topic] = self._w.register_channel(topic, "json", sid)
+            self.write("/postgrasp/meta", meta)
+            self._fh.flush()
+            os.replace(tmp, self.path)
+        except BaseException as exc:
+            if self._fh is not None:
+                self._fh.close()
+            elif fd is not None:
+                os.close(fd)
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
+            self._w = self._fh = None
+            self.closed = True
+            if isinstance(exc, OSError):
+                raise InputError("log", str(self.path), f"cannot be written ({exc.strerror or exc})") from None
+            raise
 
     # ------------------------------------------------------------------ low level
 
@@ -116,20 +215,28 @@ class EpisodeLogger:
         t = int((time.time() if stamp is None else stamp) * 1e9)
         self._seq += 1
         data = json.dumps(payload, allow_nan=False).encode()
-        if self._w is not None:
+        if self._w is not None and self.failed is None:
             self._w.add_message(self._ch[topic], log_time=t, publish_time=t, sequence=self._seq, data=data)
         if self.live is not None:
             self.live.publish(topic, data, t, payload)
 
     def flush(self) -> None:
-        """Push everything written so far to the OS (and to disk with ``fsync``)."""
-        if self._w is None:
+        """Push everything written so far to the OS (and to disk with ``fsync``).
+
+        Raises
+        ------
+        LogWriteError
+            The file could not take it (it is cut back to its last flushed record; later writes
+            go nowhere, a live view still gets them).
+        """
+        if self._w is None or self.failed is not None:
             return
-        if hasattr(self._w, "flush"):  # mcap >= 1.2; unchunked records are already in the stream otherwise
-            self._w.flush()
-        self._fh.flush()
-        if self.fsync:
-            os.fsync(self._fh.fileno())
+        try:
+            self._fh.flush()
+        except OSError as exc:
+            self.failed = LogWriteError(f"{self.path}: {exc.strerror or exc} (errno {exc.errno}); "
+                                        f"kept up to its last complete record, {self._fh.size} bytes")
+            raise self.failed from None
 
     # ------------------------------------------------------------------ records
 
@@ -227,7 +334,10 @@ class EpisodeLogger:
         doc.update(extra or {})
         self.write("/postgrasp/stop", plain(doc))
         self.log_line(2 if reason in ("success", "max_steps") else 4, f"stop: {reason}: {message}")
-        self.close()
+        try:
+            self.flush()  # the stop record is in the file before the summary is tried
+        finally:
+            self.close()
 
     def finish_episode(self, episode) -> None:
         """:meth:`finish` for a simulated episode."""
@@ -237,13 +347,19 @@ class EpisodeLogger:
         self.finish(episode.reason, m, episode)
 
     def close(self) -> None:
+        """Write the summary section and close the file (a log that could not be written is only closed:
+        without its summary, :func:`~.reader.read_log` reads it as a log cut short)."""
         if self.closed:
             return
         self.closed = True
         if self._w is None:
             return
         try:
-            self._w.finish()
+            if self.failed is None:
+                self._w.finish()
+                self._fh.flush()
+        except OSError:
+            pass  # the summary is an index: the records are all in the file already
         finally:
             self._fh.close()
 
