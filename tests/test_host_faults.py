@@ -10,7 +10,6 @@ servos (torque, goals), in the exit code, on stderr and in the MCAP log.
 from __future__ import annotations
 
 import os
-import resource
 import signal
 import socket
 import subprocess
@@ -22,7 +21,7 @@ import pytest
 pytest.importorskip("dynamixel_sdk")
 pytest.importorskip("mcap")
 
-from servo_emulator import (  # noqa: E402
+from servo_emulator import (
     Rig,
     ServoEmulator,
     example_hand_dict,
@@ -32,11 +31,26 @@ from servo_emulator import (  # noqa: E402
     toml_dumps,
 )
 
-from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
-from postgrasp.io.mcap import read_log  # noqa: E402
-from postgrasp.plants import TablePlant  # noqa: E402
+from postgrasp.hardware.config import hand_config_from_dict
+from postgrasp.io.mcap import read_log
+from postgrasp.plants import TablePlant
 
 IDS = [1, 2, 3, 4, 5]
+#: ``python -c LAUNCH HUP LIMIT ARGS...`` is ``postgrasp ARGS...`` with the stop signals as in a foreground
+#: terminal (whatever the test runner ignores; SIGHUP ignored with HUP = "ignore") and the file-size limit
+#: LIMIT ("-": none): set in the child itself, not by a preexec_fn in this threaded process.
+LAUNCH = """
+import resource, runpy, signal, sys
+hup, limit = sys.argv[1:3]
+for s in (signal.SIGTERM, signal.SIGQUIT):
+    signal.signal(s, signal.SIG_DFL)
+signal.signal(signal.SIGINT, signal.default_int_handler)
+signal.signal(signal.SIGHUP, signal.SIG_IGN if hup == "ignore" else signal.SIG_DFL)
+if limit != "-":
+    resource.setrlimit(resource.RLIMIT_FSIZE, (int(limit), int(limit)))
+sys.argv = ["postgrasp", *sys.argv[3:]]
+runpy.run_module("postgrasp", run_name="__main__", alter_sys=True)
+"""
 #: A far target at a fixed 60 ms period: an episode of a couple of seconds, stopped long before its end.
 SLOW = {"wait": "period", "period_ms": 60.0, "target": [20.0, 0.0]}
 
@@ -55,20 +69,14 @@ class Hand:
         self.path = tmp_path / "hand.toml"
         self.path.write_text(toml_dumps(self.data))
 
-    def run(self, *args, preexec=None, **kw) -> subprocess.Popen:
-        """``postgrasp run --config hand.toml ARGS`` started, with the four stop signals at their defaults
-        (as in a foreground terminal, whatever the test runner ignores), then ``preexec()``."""
-
-        def child():
-            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
-                signal.signal(sig, signal.SIG_DFL)
-            if preexec is not None:
-                preexec()
-
+    def run(self, *args, hup: str = "default", file_size: int | None = None, **kw) -> subprocess.Popen:
+        """``postgrasp run --config hand.toml ARGS`` started through :data:`LAUNCH` (``hup = "ignore"``:
+        as under nohup; ``file_size``: an ``RLIMIT_FSIZE`` in bytes)."""
         kw.setdefault("stdout", subprocess.PIPE)
         kw.setdefault("stderr", subprocess.PIPE)
-        return subprocess.Popen([sys.executable, "-m", "postgrasp", "run", "--config", str(self.path), *args],
-                                preexec_fn=child, text=True, **kw)
+        limit = "-" if file_size is None else str(file_size)
+        return subprocess.Popen([sys.executable, "-c", LAUNCH, hup, limit, "run", "--config", str(self.path), *args],
+                                text=True, **kw)
 
     def held(self, refs) -> dict[int, int]:
         return {s.id: t for s, t in zip(self.hand.servos, self.hand.refs_to_ticks(refs))}
@@ -114,13 +122,6 @@ def _finish(proc, timeout=20):
             proc.communicate()
 
 
-def _limit_file_size(nbytes):
-    def set_limit():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (nbytes, nbytes))
-
-    return set_limit
-
-
 # ----------------------------------------------------------------------------- signals
 
 
@@ -132,7 +133,7 @@ def test_each_stop_signal_ends_the_run_cleanly(twin, tmp_path, sig, reason):
     proc = h.run("--log", str(log))
     _wait_for_steps(log, 2, proc)
     proc.send_signal(sig)
-    out, err = _finish(proc)
+    _out, err = _finish(proc)
     assert proc.returncode == 128 + sig, err
     assert f"postgrasp run: {reason}: {signal.Signals(sig).name} received" in err and "Traceback" not in err
     L = read_log(log)
@@ -165,7 +166,7 @@ def test_sighup_when_the_terminal_is_gone_still_stops_cleanly(twin, tmp_path):
 def test_under_nohup_a_hangup_does_not_stop_the_run(twin, tmp_path):
     h = twin(runtime=SLOW)
     log = tmp_path / "nohup.mcap"
-    proc = h.run("--log", str(log), preexec=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
+    proc = h.run("--log", str(log), hup="ignore")
     _wait_for_steps(log, 2, proc)
     proc.send_signal(signal.SIGHUP)
     n = len(read_log(log).observations)
@@ -193,8 +194,8 @@ def test_a_log_that_cannot_grow_mid_run_stops_the_run_with_log_error(twin, tmp_p
     h = twin(safety={"torque_on_exit": "off"})
     log = tmp_path / "full.mcap"
     limit = _header_bytes(h, tmp_path) + 5000  # room for the header and a few steps
-    proc = h.run("--log", str(log), "--target", "20", "0", preexec=_limit_file_size(limit))
-    out, err = _finish(proc)
+    proc = h.run("--log", str(log), "--target", "20", "0", file_size=limit)
+    _out, err = _finish(proc)
     assert proc.returncode == 3, err
     assert "Traceback" not in err
     line = err.strip().splitlines()[-1]
@@ -213,8 +214,8 @@ def test_a_log_whose_header_cannot_be_written_is_exit_2_and_writes_nothing(twin,
     log = tmp_path / "old.mcap"
     log.write_bytes(b"an earlier log, kept as it is")
     rx = h.emu.counts["rx"]
-    proc = h.run("--log", str(log), preexec=_limit_file_size(2000))
-    out, err = _finish(proc)
+    proc = h.run("--log", str(log), file_size=2000)
+    _out, err = _finish(proc)
     assert proc.returncode == 2, err
     assert err.strip().splitlines() == [f"postgrasp run: error: --log = '{log}': cannot be written (File too large)"]
     assert log.read_bytes() == b"an earlier log, kept as it is"
@@ -233,19 +234,19 @@ def test_a_second_run_on_the_same_port_is_refused_without_touching_the_bus(twin,
         _wait_for_steps(log, 2, first)
         h.rig.stall = True  # the first run now waits for a pose (reading the servos), holding the port
         second = h.run("--log", str(log))  # the same hand, the same log
-        out, err = _finish(second)
+        _out, err = _finish(second)
         assert second.returncode == 2, err
         lines = err.strip().splitlines()
-        assert len(lines) == 1 and f"{h.emu.port} is in use by PID {first.pid} (postgrasp run --config" in lines[0]
+        assert len(lines) == 1 and f"{h.emu.port} is in use by PID {first.pid} (" in lines[0], lines
         # hand check on the same bus (another pose port, so that only the serial port is shared)
         other = dict(h.data, pose_source={**h.data["pose_source"], "port": free_udp_port()})
         path = tmp_path / "other.toml"
         path.write_text(toml_dumps(other))
         r = subprocess.run([sys.executable, "-m", "postgrasp", "hand", "check", "--config", str(path)],
-                           capture_output=True, text=True, timeout=60)
+                           capture_output=True, text=True, timeout=60, check=False)
         assert r.returncode == 2 and f"is in use by PID {first.pid}" in r.stderr, r.stdout + r.stderr
         r = subprocess.run([sys.executable, "-m", "postgrasp", "hand", "calibrate", "--config", str(path), "--starts",
-                            "1", "--out", str(tmp_path / "table.toml")], capture_output=True, text=True, timeout=60)
+                            "1", "--out", str(tmp_path / "table.toml")], capture_output=True, text=True, timeout=60, check=False)
         assert r.returncode == 2 and f"is in use by PID {first.pid}" in r.stderr, r.stdout + r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "table.toml").exists()
     finally:

@@ -63,7 +63,7 @@ def _command(pid: int) -> str:
         return ""
     if len(args) > 2 and args[1:3] == ["-m", "postgrasp"]:
         args = ["postgrasp", *args[3:]]
-    text = " ".join(args)
+    text = " ".join(" ".join(a.split()) for a in args)  # one line, whatever the arguments hold
     return f" ({text[:77] + '...' if len(text) > 80 else text})" if text else ""
 
 
