@@ -40,7 +40,8 @@ def register(sub, parser_class, formatter_class) -> None:
         "run",
         help="run the real-time loop on a hand (Dynamixel servos, a pose stream) or its simulation",
         description="Observe, plan, command and wait until the pose reaches the target, with the paper's stop "
-        "rules, a decision deadline, a watchdog, command clamping and clean stops on SIGINT/SIGTERM. "
+        "rules, a decision deadline, a watchdog, command clamping and clean stops on SIGINT, SIGTERM, SIGHUP "
+        "and SIGQUIT. The serial port is locked for the run: a second process on it is refused (exit 2). "
         "The hand config names the motor backend, the pose source, the transmission, limits and rates "
         "(see docs/hardware.md).",
         epilog=EXAMPLES_RUN,

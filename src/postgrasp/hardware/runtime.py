@@ -387,8 +387,7 @@ class Runtime:
         def handler(signum, frame):
             if self._stop_request is not None and signum == signal.SIGINT:
                 raise KeyboardInterrupt  # a second Ctrl-C: abort now, without the clean stop
-            self.request_stop(STOP_SIGNALS[signum],
-                              f"{signal.Signals(signum).name} received; holding the current references")
+            self.request_stop(STOP_SIGNALS[signum], f"{signal.Signals(signum).name} received")  # "; holding [..]°"
 
         main = self.signals and threading.current_thread() is threading.main_thread()
         if main:
