@@ -245,8 +245,9 @@ def test_a_second_run_on_the_same_port_is_refused_without_touching_the_bus(twin,
         r = subprocess.run([sys.executable, "-m", "postgrasp", "hand", "check", "--config", str(path)],
                            capture_output=True, text=True, timeout=60, check=False)
         assert r.returncode == 2 and f"is in use by PID {first.pid}" in r.stderr, r.stdout + r.stderr
-        r = subprocess.run([sys.executable, "-m", "postgrasp", "hand", "calibrate", "--config", str(path), "--starts",
-                            "1", "--out", str(tmp_path / "table.toml")], capture_output=True, text=True, timeout=60, check=False)
+        r = subprocess.run([sys.executable, "-m", "postgrasp", "hand", "calibrate", "--config", str(path),
+                            "--starts", "1", "--out", str(tmp_path / "table.toml")],
+                           capture_output=True, text=True, timeout=60, check=False)
         assert r.returncode == 2 and f"is in use by PID {first.pid}" in r.stderr, r.stdout + r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "table.toml").exists()
     finally:

@@ -385,8 +385,8 @@ class Runtime:
         old_handlers = {}
 
         def handler(signum, frame):
-            if self._stop_request is not None and signum == signal.SIGINT:
-                raise KeyboardInterrupt  # a second Ctrl-C: abort now, without the clean stop
+            if self._stop_request is not None and signum == signal.SIGINT and not self._released:
+                raise KeyboardInterrupt  # a second Ctrl-C: abort now (the bus is still released, torque as configured)
             self.request_stop(STOP_SIGNALS[signum], f"{signal.Signals(signum).name} received")  # "; holding [..]°"
 
         main = self.signals and threading.current_thread() is threading.main_thread()
