@@ -258,6 +258,7 @@ def test_a_second_run_on_the_same_port_is_refused_without_touching_the_bus(twin,
     assert L.complete and L.stop["reason"] == "terminated"
     assert [o["k"] for o in L.observations] == list(range(len(L.observations)))
     assert not [f for f in L.faults if f["kind"] in ("servo_retry", "servo_comm", "goal_resent")]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["first.mcap", "hand.toml", "other.toml"]  # nothing else
 
 
 def test_a_refused_run_leaves_an_existing_log_byte_identical(twin, tmp_path):
