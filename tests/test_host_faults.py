@@ -22,6 +22,7 @@ pytest.importorskip("dynamixel_sdk")
 pytest.importorskip("mcap")
 
 from servo_emulator import (
+    INST_PING,
     Rig,
     ServoEmulator,
     example_hand_dict,
@@ -227,12 +228,15 @@ def test_a_log_whose_header_cannot_be_written_is_exit_2_and_writes_nothing(twin,
 
 
 def test_a_second_run_on_the_same_port_is_refused_without_touching_the_bus(twin, tmp_path):
-    h = twin(runtime=SLOW, safety={"watchdog_ms": 10000.0})
+    h = twin(runtime={"target": [20.0, 0.0], "settle_timeout_ms": 20000.0})
     log = tmp_path / "first.mcap"
     first = h.run("--log", str(log))
     try:
         _wait_for_steps(log, 2, first)
-        h.rig.stall = True  # the first run now waits for a pose (reading the servos), holding the port
+        with h.emu.lock:  # the next motion takes minutes: the first run waits for it, reading the bus
+            for s in h.emu.servos.values():
+                s.speed = 0.5
+        pings = h.emu.instructions[INST_PING]  # the first run's, at its start
         second = h.run("--log", str(log))  # the same hand, the same log
         _out, err = _finish(second)
         assert second.returncode == 2, err
@@ -250,6 +254,7 @@ def test_a_second_run_on_the_same_port_is_refused_without_touching_the_bus(twin,
                            capture_output=True, text=True, timeout=60, check=False)
         assert r.returncode == 2 and f"is in use by PID {first.pid}" in r.stderr, r.stdout + r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "table.toml").exists()
+        assert h.emu.instructions[INST_PING] == pings  # none of them pinged the bus
     finally:
         first.send_signal(signal.SIGTERM)
         _out, err1 = _finish(first)
@@ -257,7 +262,6 @@ def test_a_second_run_on_the_same_port_is_refused_without_touching_the_bus(twin,
     L = read_log(log)  # the first run's log, whole: neither replaced nor written by the second
     assert L.complete and L.stop["reason"] == "terminated"
     assert [o["k"] for o in L.observations] == list(range(len(L.observations)))
-    assert not [f for f in L.faults if f["kind"] in ("servo_retry", "servo_comm", "goal_resent")]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["first.mcap", "hand.toml", "other.toml"]  # nothing else
 
 

@@ -20,8 +20,9 @@ Faults (set the attributes at any time, they are read per packet):
   servo sets its Hardware Error Status, drops torque, and flags every status packet.
 
 Every goal position that reaches a servo over the bus (accepted or not) is
-recorded in :attr:`ServoEmulator.goal_log` as ``(id, raw_int32)`` for safety properties, and
-every torque write in :attr:`ServoEmulator.torque_log`.  :meth:`ServoEmulator.freeze` holds every
+recorded in :attr:`ServoEmulator.goal_log` as ``(id, raw_int32)`` for safety properties,
+every torque write in :attr:`ServoEmulator.torque_log`, and the count of every instruction received
+(with a valid CRC) in :attr:`ServoEmulator.instructions`.  :meth:`ServoEmulator.freeze` holds every
 servo where it is (a motion that takes as long as the plant behind it, see :mod:`postgrasp.twin`).
 
 :mod:`postgrasp.twin` closes the loop on it (goal positions drive a plant, whose pose is
@@ -34,6 +35,7 @@ chain behind the pty.
 
 from __future__ import annotations
 
+import collections
 import os
 import random
 import select
@@ -252,6 +254,7 @@ class ServoEmulator:
         self.goal_log: list[tuple[int, int]] = []
         self.torque_log: list[tuple[int, int]] = []
         self.counts = {"rx": 0, "tx": 0, "lost": 0, "corrupted": 0, "crc_errors": 0}
+        self.instructions: collections.Counter = collections.Counter()  # instruction code -> packets received
         self.on_goal = None  # callable(dict id -> goal ticks) after a write that changed goals
         self.lock = threading.RLock()
         self.master, self.slave = os.openpty()
@@ -391,6 +394,7 @@ class ServoEmulator:
             return
         body = unstuff(raw[7:-2])
         inst, params = body[0], body[1:]
+        self.instructions[inst] += 1
         replies: list[bytes] = []
         changed: dict[int, int] = {}
         with self.lock:
