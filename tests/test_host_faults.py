@@ -205,7 +205,10 @@ def test_a_log_that_cannot_grow_mid_run_stops_the_run_with_log_error(twin, tmp_p
     assert log.stat().st_size <= limit
     L = read_log(log)  # cut back to its last whole record: readable, its steps contiguous from 0
     ks = [o["k"] for o in L.observations]
-    assert L.stop is None and ks == list(range(len(ks))) and len(ks) >= 1
+    assert ks == list(range(len(ks))) and len(ks) >= 1 and L.truncated  # no summary section
+    if L.stop is not None:  # the stop record fitted where the step did not
+        assert L.stop["reason"] == "log_error" and "File too large" in L.stop["message"]
+        assert L.stop["torque_on_exit"] is False
     assert not any(h.emu.torques().values())  # torque_on_exit = "off", applied
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []  # no temporary left
 

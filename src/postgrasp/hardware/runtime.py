@@ -55,7 +55,7 @@ import signal
 import threading
 import time
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -514,16 +514,29 @@ class Runtime:
             message += f"; holding {np.round(held, 3).tolist()}°"
         message += self._torque_note
         steps = tracks[0].steps if tracks else []
+        reason, message = self._log_failed(reason, message)
         ep = Episode.from_steps(steps, self.target, reason, self.threshold, self.cfg.actions.sigma)
-        self._log(lambda lg: lg.finish(reason, message, episode=ep if steps else None, extra={
-            "held": None if held is None else [float(v) for v in held],
-            "torque_on_exit": self.torque_on, "dry_run": self.dry_run}))
-        if self._log_failure is not None and reason != "log_error":
-            if EXIT_CODES.get(reason, SAFETY_EXIT) < SAFETY_EXIT:
-                reason, message = "log_error", f"{self._log_failure}; the run had stopped: {message}"
-            else:
-                message += f"; {self._log_failure}"
+        extra = {"held": None if held is None else [float(v) for v in held], "torque_on_exit": self.torque_on,
+                 "dry_run": self.dry_run}
+        if self.logger is not None and self._log_failure is not None:
+            try:  # the stop record, small, may fit where a step did not (the writer cuts the file back if not)
+                self.logger.finish(reason, message, episode=ep if steps else None, extra=extra)
+            except (LogWriteError, OSError):
+                pass
+        else:
+            self._log(lambda lg: lg.finish(reason, message, episode=ep if steps else None, extra=extra))
+            reason, message = self._log_failed(reason, message)  # the stop record itself failed
+            ep = replace(ep, reason=reason) if reason != ep.reason else ep
         return RunResult(reason, message, steps, held, ep, self.torque_on, list(self.faults))
+
+    def _log_failed(self, reason: str, message: str) -> tuple[str, str]:
+        """The stop once the log failed: a run that ended well becomes ``log_error``; another stop keeps
+        its reason and says it."""
+        if self._log_failure is None or reason == "log_error" or self._log_failure in message:
+            return reason, message
+        if EXIT_CODES.get(reason, SAFETY_EXIT) < SAFETY_EXIT:
+            return "log_error", f"{self._log_failure}; the run had stopped: {message}"
+        return reason, f"{message}; {self._log_failure}"
 
     def _stopped(self, reason: str, message: str) -> None:
         if self.loop.tracks:

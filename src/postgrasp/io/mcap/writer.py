@@ -153,6 +153,7 @@ class EpisodeLogger:
         self._w = self._fh = None
         self._ch: dict[str, int] = {}
         self.failed: LogWriteError | None = None
+        self._cut = False  # a write failed once: the summary section is never written
         self._seq = 0
         self._t_last = time.perf_counter()
         self._logged_obs = -1
@@ -234,6 +235,7 @@ class EpisodeLogger:
         try:
             self._fh.flush()
         except OSError as exc:
+            self._cut = True
             self.failed = LogWriteError(f"{self.path}: {exc.strerror or exc} (errno {exc.errno}); "
                                         f"kept up to its last complete record, {self._fh.size} bytes")
             raise self.failed from None
@@ -317,9 +319,15 @@ class EpisodeLogger:
         self.flush()
 
     def finish(self, reason: str, message: str = "", episode=None, extra: dict | None = None) -> None:
-        """Write ``/postgrasp/stop`` (with the metrics of ``episode``) and close the file."""
+        """Write ``/postgrasp/stop`` (with the metrics of ``episode``) and close the file.
+
+        After a failed write (:attr:`failed`) the stop record is tried once more (it is small: it may
+        fit where a step did not; the file is cut back again if not), then the file is closed without
+        its summary section.
+        """
         if self.closed:
             return
+        self.failed = None  # a last try (the file is whole to its last record; _cut remembers the failure)
         metrics = None
         steps = 0
         if episode is not None:
@@ -355,7 +363,7 @@ class EpisodeLogger:
         if self._w is None:
             return
         try:
-            if self.failed is None:
+            if not self._cut:
                 self._w.finish()
                 self._fh.flush()
         except OSError:
