@@ -289,6 +289,27 @@ def test_a_refused_run_leaves_an_existing_log_byte_identical(twin, tmp_path):
     assert h.emu.counts["rx"] == rx  # nothing on the bus
 
 
+def test_port_locks_of_one_process_share_the_device_lock():
+    """Two backends of one process on one port (a backend never closed) do not lock each other out;
+    the device's lock is held until the last releases (read back from /proc/locks)."""
+    from postgrasp.locks import PortLock, holder
+
+    master, slave = os.openpty()
+    port = os.ttyname(slave)
+    try:
+        a, b = PortLock(port), PortLock(port)
+        a.acquire()
+        b.acquire()
+        assert holder(port) == os.getpid()
+        a.release()
+        assert b.held and holder(port) == os.getpid()
+        b.release()
+        assert holder(port) is None
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
 def test_a_log_another_logger_is_writing_is_refused(tmp_path):
     from postgrasp.errors import InputError
     from postgrasp.io.mcap import EpisodeLogger

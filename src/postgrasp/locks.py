@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import threading
 
 from .errors import PostgraspError
 
@@ -67,13 +68,19 @@ def _command(pid: int) -> str:
     return f" ({text[:77] + '...' if len(text) > 80 else text})" if text else ""
 
 
+#: The port locks this process holds: (st_dev, st_ino) of the device -> [descriptor, holders].
+_HELD: dict[tuple[int, int], list[int]] = {}
+_HELD_LOCK = threading.Lock()
+
+
 class PortLock:
     """The advisory lock on a serial port, held from :meth:`acquire` to :meth:`release`.
 
     The device is opened read-only, non-blocking and without becoming the controlling terminal, only
     to hold the lock: nothing is read or written through this descriptor, so taking the lock puts no
     byte on the bus.  A port that does not exist is not locked (opening it fails later, with its own
-    message).
+    message).  The lock keeps other processes out; within this process, locks of the same device
+    share one (a backend that was never closed does not lock its own process out).
 
     Parameters
     ----------
@@ -83,27 +90,41 @@ class PortLock:
 
     def __init__(self, port: str):
         self.port = port
-        self._fd: int | None = None
+        self._key: tuple[int, int] | None = None
 
     @property
     def held(self) -> bool:
-        return self._fd is not None
+        return self._key is not None
 
     def acquire(self) -> None:
         """Take the lock (again: nothing); :class:`PortInUseError` when another process holds it."""
-        if self._fd is not None:
+        if self._key is not None:
             return
         try:
             fd = os.open(self.port, os.O_RDONLY | os.O_NOCTTY | os.O_NONBLOCK | os.O_CLOEXEC)
         except OSError:
             return  # no such device (or no access): the port's own open reports it
-        if not try_lock(fd):
-            os.close(fd)
-            raise PortInUseError(self.port, holder(self.port))
-        self._fd = fd
+        st = os.fstat(fd)
+        key = (st.st_dev, st.st_ino)
+        with _HELD_LOCK:
+            if key in _HELD:
+                os.close(fd)
+                _HELD[key][1] += 1
+            elif try_lock(fd):
+                _HELD[key] = [fd, 1]
+            else:
+                os.close(fd)
+                raise PortInUseError(self.port, holder(self.port))
+        self._key = key
 
     def release(self) -> None:
-        """Release the lock (if held)."""
-        if self._fd is not None:
-            fd, self._fd = self._fd, None
-            os.close(fd)
+        """Release the lock (if held; the device's lock itself once no lock of this process holds it)."""
+        if self._key is None:
+            return
+        key, self._key = self._key, None
+        with _HELD_LOCK:
+            entry = _HELD[key]
+            entry[1] -= 1
+            if entry[1] == 0:
+                del _HELD[key]
+                os.close(entry[0])
