@@ -191,11 +191,12 @@ def test_a_second_stream_stops_the_run_and_it_never_plans_on_the_mix(tilt_twin, 
     finally:
         stop.set()
         th.join(1)
-    assert res.reason == "watchdog_pose" and "second_stream" in res.message, res.message
+    assert res.reason == "pose_conflict" and "a second stream from" in res.message, res.message
+    assert res.exit_code == 3
     assert res.steps == 4  # steps 0-3, recorded before the second stream began; none after it
     assert all(abs(r.pose[0] - 0.5) > 1e-9 for r in res.records)  # none of its poses
     log = read_log(tmp_path / "run.mcap")
-    assert log.stop["reason"] == "watchdog_pose"
+    assert log.stop["reason"] == "pose_conflict"
     assert any(f.get("kind") == "pose_second_stream" for f in log.faults)
 
 

@@ -75,6 +75,7 @@ STOP_REASONS = {
     "max_steps": "the step limit was reached without success",
     "watchdog_pose": "no valid pose arrived within the watchdog time",
     "watchdog_servo": "no servo status arrived within the watchdog time",
+    "pose_conflict": "a second pose stream was heard: which one is the tracker cannot be told",
     "servo_error": "a servo reported a hardware error",
     "comm_error": "the servo bus failed at start-up",
     "start_out_of_range": "a motor started outside the motor range",

@@ -228,6 +228,8 @@ class Link:
             for rej in self.source.rejections():
                 self.last_rejection = rej
                 self.fault(f"pose_{rej.reason}", rej.detail)
+                if rej.reason == "second_stream":  # no pose of either stream is used from now on: stop at once
+                    raise Stop("pose_conflict", rej.detail)
             if r is not None:
                 self._heard(r)
                 if r.stamp >= measured_after and time.time() - r.stamp <= max_age:

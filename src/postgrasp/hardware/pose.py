@@ -14,7 +14,7 @@ text, a newline and the 64 lowercase hex digits of its HMAC-SHA256 under the key
 Only the allowed senders count (an address, or an address and port); the first of
 them heard is *the* stream, and datagrams from another address:port are a second
 stream: from then on no pose of either is used (reason ``second_stream``), the
-runtime's pose watchdog stops the run and ``hand check`` fails.  Every reading
+runtime stops the run (``pose_conflict``) and ``hand check`` fails.  Every reading
 goes through :class:`PoseValidator`: a malformed message (not exactly
 ``{"pose": [numbers], "stamp": number}``, more than :data:`MAX_DATAGRAM` bytes,
 nested deeper), a non-finite value, an angle beyond ``max_abs_deg``, a stamp
