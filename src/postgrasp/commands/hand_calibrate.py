@@ -27,7 +27,9 @@ settle are rejected and counted. The
 table (median), its spread, a 95 % confidence interval per entry and the probes kept go to --out, a
 planner config for [planner] file = "table.toml". Every probe goes to --log as it happens: a stopped
 calibration (Ctrl-C, a watchdog, a kill) rerun with the same command resumes from the log without
-probing again what it holds (--fresh starts over).
+probing again what it holds (--fresh starts over). It ends at the grasp references it started from and
+prints where the object is: if it did not come back within --restore-tol of its start, grasp it again
+before postgrasp run (on the table twin: restart the twin).
 
 exit codes: 0 done, 2 bad input (nothing moved), 3 safety stop, 130 SIGINT, 143 SIGTERM.
 """
@@ -163,5 +165,20 @@ def cmd_hand_calibrate(args) -> int:
         print(f"# {warn}")
     write_atomic(out, config_text(result, with_online_prior(args, result, result.to_config(cfg)), command))
     print(f"wrote {out}")
+    print(_where_it_ended(policy, args.restore_tol))
     return 0
+
+
+def _where_it_ended(policy, tol: float) -> str:
+    """The line on where the object ended: back where it started, or not (then grasp it again before run)."""
+    def fmt(v) -> str:
+        return "[" + ", ".join(f"{x:.2f}" for x in v) + "]"
+
+    end, start = fmt(policy.end_pose), fmt(policy.start_pose)
+    if policy.drift <= tol:
+        return (f"# back at the grasp references, the object at {end}°, within {policy.drift:.2f}° of its start "
+                f"{start}°")
+    return (f"# back at the grasp references, but the object is at {end}°, {policy.drift:.1f}° from its start "
+            f"{start}° (more than --restore-tol {tol:g}°): grasp it again before postgrasp run "
+            "(the table twin: restart it, its pose is the sum of every motion)")
 

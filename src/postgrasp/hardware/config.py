@@ -28,6 +28,7 @@ import numpy as np
 from ..errors import ConfigError, InputError
 from ..problem import Config
 from ..io.config import PLANNER_KEYS, config_from_dict, load_config, read_text
+from ..io.config import check_kind  # a planner config given as a hand config: one line, not "unknown section"
 from ..presets import preset
 from ..validation import MAX_STEPS, defaults, document, keys, number, parse_toml, pose, section, string
 
@@ -287,7 +288,9 @@ def load_hand_config(path: str | Path) -> HandConfig:
 
 def loads_hand_config(text: str, source: str = "<string>", base: str | Path = ".") -> HandConfig:
     """Parse and validate a hand config from TOML text; ``base`` resolves ``planner.file``."""
-    return hand_config_from_dict(parse_toml(text, source), source=source, base=base)
+    data = parse_toml(text, source)
+    check_kind(data, "hand", source)
+    return hand_config_from_dict(data, source=source, base=base)
 
 
 def _planner(sec: dict, base: Path) -> Config:

@@ -19,7 +19,11 @@ watchdogs, servo-error checks, signals and torque policy:
   its reversal: the MuJoCo hand's thumb–index rotation entries then come out 0.3–0.6° off, a bias
   that more starts do not remove, docs/hardware.md); a restored pose farther than ``restore_tol`` from
   the pose before (on any axis) is counted, and establishes the start again in either mode;
-- at the end, back to the grasp.
+- at the end, back to the grasp: the hand ends at the references it started from.  The object's pose
+  there is measured against the pose at the start (:attr:`ProbePolicy.drift`): on a hand whose grasp is
+  repeatable it comes back within the hysteresis; on a plant whose pose is the sum of its motions (the
+  table twin, whose true opposite actions are not exact opposites) it does not, and the caller says so
+  (grasp the object again before ``run``; on the twin, restart it).
 
 A probe is rejected, counted and logged with its reason when a pose reading was rejected while it
 ran (``pose_jump``, ``pose_marker_missing``, ... : the pose jumped or was lost), or the motion did
@@ -209,6 +213,8 @@ class ProbePolicy:
         Each probe is written to ``/postgrasp/probe`` and flushed.
     complete : bool
         The whole plan was carried out.
+    start_pose, end_pose : ndarray or None
+        The object's pose at the first decision and back at the grasp at the end (None before).
     moves : ndarray, shape (A + 1, M)
         The runtime's ``moves``: the action set's increments, and a last row rewritten for each
         move toward given references that no action makes.
@@ -242,10 +248,13 @@ class ProbePolicy:
         self.on_probe = on_probe
         self._script = None
         self._last: tuple[int, int] = (-1, -1)  # (k, move) of the last decision
+        self.start_pose: np.ndarray | None = None
+        self.end_pose: np.ndarray | None = None
 
     def _start(self, step) -> None:
         """At the first decision: the plan from the grasp (``home``, else the references held now)."""
         home = step.refs.copy() if self.home is None else self.home
+        self.start_pose = step.pose.copy()
         self.plan = ProbePlan(self.cfg, home, self.starts, self.walk, self.seed, self.probe_start)
         done = self.begin(self) if self.begin is not None else ()
         self.records = list(done)
@@ -266,10 +275,19 @@ class ProbePolicy:
             self._last = (step.k, move)
         except StopIteration:
             self.complete = True
+            self.end_pose = step.pose.copy()
             n = len(self.records)
             kept = sum(r.kept for r in self.records)
-            raise Stop("max_steps", f"probe plan complete: {n} probes ({kept} kept), back at the grasp") from None
+            raise Stop("max_steps", f"probe plan complete: {n} probes ({kept} kept), back at the grasp references; "
+                       f"the object at {_fmt(self.end_pose)}°, {_fmt(self.start_pose)}° at the start") from None
         return [(move, None)]
+
+    @property
+    def drift(self) -> float:
+        """Largest |end − start| pose over the axes (degrees) once :attr:`complete`, else NaN."""
+        if self.start_pose is None or self.end_pose is None:
+            return float("nan")
+        return float(np.max(np.abs(self.end_pose - self.start_pose)))
 
     def use_effects(self, mu) -> None:
         """Probing does not plan: nothing to update."""

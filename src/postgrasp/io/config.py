@@ -29,7 +29,7 @@ from ..problem import (
 )
 from ..validation import defaults, document, keys, numbers, parse_toml, required, section
 
-__all__ = ["load_config", "loads_config", "config_from_dict", "config_to_dict", "dump_config"]
+__all__ = ["load_config", "loads_config", "config_from_dict", "config_to_dict", "dump_config", "check_kind"]
 
 #: The sections of a config file, in file order, and the dataclass each one holds.  ``[planner]``
 #: holds the Config's own fields (all but the sections and the top-level ``name``).
@@ -57,6 +57,36 @@ _REQUIRED = {
 }
 
 
+#: Sections only a hand config has (:mod:`postgrasp.hardware.config`), and only a planner config has.
+HAND_ONLY = ("pose_source", "hand", "safety", "runtime")
+PLANNER_ONLY = ("actions", "effects", "grasp", "weights", "task", "plant", "online")
+_KINDS = {  # kind: (its own sections, what it is, what it is for)
+    "planner": (PLANNER_ONLY, "a planner config ([actions], [effects])",
+                "for simulate, study, calibrate, ... and a hand config's [planner] file"),
+    "hand": (HAND_ONLY, "a hand config ([motors] with its servos, [pose_source])",
+             "for run, hand check, hand calibrate and twin --hand (docs/hardware.md)"),
+}
+
+
+def check_kind(data: object, want: str, source: str) -> None:
+    """Refuse a hand config where a planner config is wanted (``want="planner"``), and the reverse.
+
+    A document with a section only the other kind has, and none only ``want`` has, is the other kind.
+
+    Raises
+    ------
+    ConfigError
+        ``config = SOURCE: is a hand config (it has [pose_source]), not a planner config ...``: one line.
+    """
+    if not isinstance(data, dict):
+        return
+    other = "hand" if want == "planner" else "planner"
+    theirs = [k for k in _KINDS[other][0] if k in data]
+    if theirs and not any(k in data for k in _KINDS[want][0]):
+        raise ConfigError("config", source, f"is {_KINDS[other][1].split(' (')[0]} (it has [{theirs[0]}]), not "
+                          f"{_KINDS[want][1]}; {_KINDS[other][1].split(' (')[0]} is {_KINDS[other][2]}")
+
+
 def load_config(path: str | Path) -> Config:
     """Read and validate a TOML config file.
 
@@ -80,8 +110,10 @@ def read_text(path: str | Path, field: str = "config") -> str:
 
 
 def loads_config(text: str, source: str = "<string>") -> Config:
-    """Parse and validate a config from TOML text."""
-    return config_from_dict(parse_toml(text, source))
+    """Parse and validate a config from TOML text (a hand config is refused as one: :func:`check_kind`)."""
+    data = parse_toml(text, source)
+    check_kind(data, "planner", source)
+    return config_from_dict(data)
 
 
 def config_from_dict(data: dict[str, Any]) -> Config:
