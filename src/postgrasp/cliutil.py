@@ -20,6 +20,7 @@ __all__ = [
     "EXTRAS",
     "missing_extra",
     "extra_message",
+    "require_extra",
     "command_line",
     "provenance",
     "plural",
@@ -243,6 +244,21 @@ def extra_message(extra: str) -> str:
     return f"needs the {extra} extra: pip install 'postgrasp[{extra}]'"
 
 
+def require_extra(flag: str, value, extra: str) -> None:
+    """Refuse ``flag`` (given ``value``) before any work or output when ``extra`` is not installed.
+
+    Raises
+    ------
+    ConfigError
+        ``FLAG = VALUE: needs the EXTRA extra: pip install 'postgrasp[EXTRA]'``.
+    """
+    import importlib.util
+
+    module = next(m for m, e in EXTRAS.items() if e == extra)
+    if importlib.util.find_spec(module) is None:
+        raise ConfigError(flag, value, extra_message(extra))
+
+
 def command_line(args) -> str:
     """The command line that ran (``postgrasp ...``), quoted for a shell."""
     import shlex
@@ -251,14 +267,17 @@ def command_line(args) -> str:
 
 
 def provenance(args, config=None) -> dict:
-    """What a result file records so that it can be traced and rerun: version, command line, full config.
+    """What a result file records so that it can be traced and rerun: version, source hash, command line, config.
+
+    ``source`` is :func:`postgrasp.trials.source_hash`: the digest of the package's code that made the file.
 
     ``config`` is a :class:`~postgrasp.problem.Config`, a dict of them (by name), or None.
     """
     from . import __version__
     from .io.config import config_to_dict
+    from .trials import source_hash
 
-    doc: dict = {"version": __version__, "command": command_line(args)}
+    doc: dict = {"version": __version__, "source": source_hash(), "command": command_line(args)}
     if isinstance(config, dict):
         doc["config"] = {name: config_to_dict(c) for name, c in config.items()}
     elif config is not None:
@@ -346,10 +365,7 @@ def check_executor_args(args) -> None:
     if args.address and args.executor != "ray":
         raise ConfigError("--address", args.address, "is for --executor ray")
     if args.executor == "ray":
-        import importlib.util
-
-        if importlib.util.find_spec("ray") is None:  # before the trial store is created
-            raise ConfigError("--executor", "ray", extra_message("ray"))
+        require_extra("--executor", "ray", "ray")  # before the trial store is created
 
 
 def interrupted_message(command: str, store) -> str:
@@ -361,7 +377,10 @@ def interrupted_message(command: str, store) -> str:
 
 
 def reuse_message(command: str, store) -> str:
-    """What a rerun reuses from its trial store (so that a repeated run is never silently reused)."""
+    """What a rerun reuses from its trial store (so that a repeated run is never silently reused), or why it
+    starts over (a store of the same settings from other code: ``store.restarted``)."""
+    if getattr(store, "restarted", None):
+        return f"postgrasp {command}: {store.restarted}"
     return (
         f"postgrasp {command}: reusing {len(store.done)} of {store.total} trials from {store.path} "
         "(--fresh starts over)"

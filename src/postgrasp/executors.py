@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from .errors import InputError
-from .trials import TrialResult, TrialSpec, chunk_key, run_chunk, spec_key
+from .trials import TrialResult, TrialSpec, chunk_key, run_chunk, source_hash, spec_key
 
 __all__ = ["EXECUTORS", "TrialStore", "chunks_of", "run_specs", "signature"]
 
@@ -39,8 +39,8 @@ MAX_CHUNK = 200
 PHYSICS_CHUNK = 2
 
 
-def signature(specs: Sequence[TrialSpec]) -> str:
-    """A digest of what defines a run: the specs and the package version."""
+def settings_signature(specs: Sequence[TrialSpec]) -> str:
+    """A digest of a run's settings: the specs and the package version (the code aside)."""
     from . import __version__
 
     h = hashlib.sha256(__version__.encode())
@@ -49,23 +49,35 @@ def signature(specs: Sequence[TrialSpec]) -> str:
     return h.hexdigest()[:16]
 
 
+def signature(specs: Sequence[TrialSpec], source: str | None = None) -> str:
+    """A digest of what defines a run: its settings and the code, ``source`` (default :func:`source_hash`)."""
+    source = source_hash() if source is None else source
+    return hashlib.sha256(f"{settings_signature(specs)}:{source}".encode()).hexdigest()[:16]
+
+
 class TrialStore:
     """Finished trials as JSON lines: a header with the run's signature, then one line per trial.
 
-    A line cut short by a killed process is ignored when the store is read.
+    A line cut short by a killed process is ignored when the store is read.  A store of the same
+    settings from other code (another :func:`~postgrasp.trials.source_hash`) is not reused: it is
+    started over, and :attr:`restarted` says why.
     """
 
     def __init__(self, path: str | Path, specs: Sequence[TrialSpec], fresh: bool = False):
         self.path = Path(path)
-        self.sig = signature(specs)
+        self.source = source_hash()
+        self.settings = settings_signature(specs)
+        self.sig = signature(specs, self.source)
         self.total = len(specs)
         self.done: dict[int, dict] = {}
+        self.restarted: str | None = None
         if self.path.exists() and not fresh:
             self._load()
-        else:
+        if not self.path.exists() or fresh or self.restarted:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with open(self.path, "w", encoding="utf-8") as fh:
-                fh.write(json.dumps({"postgrasp_trials": 1, "signature": self.sig, "total": self.total}) + "\n")
+                fh.write(json.dumps({"postgrasp_trials": 1, "signature": self.sig, "settings": self.settings,
+                                     "source": self.source, "total": self.total}) + "\n")
 
     def _load(self) -> None:
         with open(self.path, encoding="utf-8") as fh:
@@ -74,6 +86,10 @@ class TrialStore:
             head = json.loads(lines[0])
         except (json.JSONDecodeError, IndexError):
             raise InputError("store", str(self.path.parent), f"{self.path.name} is not a postgrasp trial store") from None
+        if head.get("signature") != self.sig and head.get("settings", head.get("signature")) == self.settings:
+            self.restarted = (f"{self.path} holds trials of these settings from other code (source "
+                              f"{head.get('source', 'unrecorded')}, now {self.source}): starting over")
+            return
         if head.get("signature") != self.sig:
             raise InputError(
                 "store",

@@ -20,6 +20,7 @@ import weakref
 from collections import OrderedDict
 from dataclasses import dataclass, fields, is_dataclass
 from functools import lru_cache
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -43,6 +44,7 @@ __all__ = [
     "run_chunk",
     "spec_key",
     "chunk_key",
+    "source_hash",
 ]
 
 #: Paper tasks whose specs may leave out the config (it is then the paper's preset).
@@ -175,6 +177,35 @@ def config_digest(cfg: Config) -> str:
         digest = hashlib.sha256(_canonical(cfg).encode()).hexdigest()[:16]
         _DIGESTS[cfg] = digest
         return digest
+
+
+def source_hash(root: str | Path | None = None) -> str:
+    """A digest of the package's source: sha256 over every ``.py`` file under ``root``, 16 hex digits.
+
+    The files are taken in the order of their paths relative to ``root``, each hashed with its path, so
+    an edit, a new file, a removed or a renamed one changes it.  ``root`` defaults to the installed
+    ``postgrasp`` package, computed once per process (a few milliseconds); a given root is hashed anew
+    on every call.  Result stores are keyed by it (:func:`postgrasp.executors.signature`), so results
+    of other code are never reused, and every provenance block records it next to the version.
+    """
+    if root is None:
+        return _own_source_hash()
+    return _hash_tree(Path(root))
+
+
+@lru_cache(maxsize=1)
+def _own_source_hash() -> str:
+    return _hash_tree(Path(__file__).resolve().parent)
+
+
+def _hash_tree(root: Path) -> str:
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py"), key=lambda p: p.relative_to(root).as_posix()):
+        rel = path.relative_to(root).as_posix().encode()
+        data = path.read_bytes()
+        h.update(b"%d:%s%d:" % (len(rel), rel, len(data)))
+        h.update(data)
+    return h.hexdigest()[:16]
 
 
 def _is_paper(spec: TrialSpec) -> bool:

@@ -65,7 +65,7 @@ def cmd_hand_calibrate(args) -> int:
     import numpy as np
 
     from ..calibration_config import config_text
-    from ..cliutil import check_output_path, write_atomic
+    from ..cliutil import check_output_path, require_extra, write_atomic
     from ..hardware.config import load_hand_config
     from ..hardware.probing import HandCalibration, ProbePlan, ProbePolicy, check_log, log_home, logged_probes
     from ..hardware.runtime import Runtime, make_io
@@ -78,6 +78,8 @@ def cmd_hand_calibrate(args) -> int:
         raise ConfigError("--restore-tol", args.restore_tol, "must be > 0")
     out = check_output_path("--out", args.out, ".toml")
     logp = check_output_path("--log", args.log, ".mcap")
+    if logp is not None:
+        require_extra("--log", args.log, "mcap")  # before the bus is touched
     if out is None and not args.dry_run:
         raise ConfigError("--out", None, "is required (the calibrated planner config), or --dry-run")
     hand = load_hand_config(args.config)
@@ -149,10 +151,8 @@ def cmd_hand_calibrate(args) -> int:
     policy.faults = rt.faults
     res = rt.run()  # a taken pose port is a ConfigError here, before the bus is touched
     if not policy.complete:
-        n = len(policy.records)
-        total = len(policy.plan.probes) if policy.plan is not None else "?"
-        tail = f"; {n} of {total} probes in {logp}: rerun the same command to resume" if logp is not None else ""
-        print(f"postgrasp hand calibrate: {res.reason}: {res.message}{tail}", file=sys.stderr, flush=True)
+        print(f"postgrasp hand calibrate: {res.reason}: {res.message}{_log_tail(policy, logp, old)}", file=sys.stderr,
+              flush=True)
         return res.exit_code if res.exit_code != 1 else 3
     cal = HandCalibration(policy.plan, policy.records,
                           seconds=sum(s.timings.get("step", 0.0) / 1000 for s in res.records if s.timings))
@@ -167,6 +167,16 @@ def cmd_hand_calibrate(args) -> int:
     print(f"wrote {out}")
     print(_where_it_ended(policy, args.restore_tol))
     return 0
+
+
+def _log_tail(policy, logp, old) -> str:
+    """What a stopped calibration's line says of its log: only a log that exists (nothing if none was written)."""
+    if policy.logger is not None:
+        return (f"; {len(policy.records)} of {len(policy.plan.probes)} probes in {logp}: rerun the same command "
+                "to resume")
+    if old is not None:
+        return f"; {logp} is as it was ({len(old.probes)} probes): rerun the same command to resume"
+    return "; no log written" if logp is not None else ""
 
 
 def _where_it_ended(policy, tol: float) -> str:

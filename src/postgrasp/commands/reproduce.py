@@ -92,7 +92,7 @@ def cmd_reproduce(args) -> int:
     table_specs = paper_protocol(args.repeats, args.seed, args.trials, args.search) if physics else []
     everything = specs + table_specs
     store = TrialStore(out / "trials.jsonl", everything, fresh=args.fresh)
-    if not args.quiet and store.done:
+    if store.restarted or (not args.quiet and store.done):
         print(reuse_message("reproduce", store), file=sys.stderr)
     reused = len(store.done)
     try:
@@ -203,8 +203,9 @@ def _reproduce_calibration(args, outputs, out):
     res, cfg = calibrate_config(base, starts=args.starts, walk=4, seed=args.seed,
                                 progress=Progress("reproduce: calibrate", not args.quiet, unit="start"))
     line = f"postgrasp calibrate --plant {args.plant} --starts {args.starts} --walk 4 --seed {args.seed}"
-    outputs.add(out / "calibrated.toml", config_text(res, cfg, f"{line} (postgrasp {__version__}, in: "
-                                                                 f"{provenance(args)['command']})"))
+    prov = provenance(args)
+    outputs.add(out / "calibrated.toml", config_text(res, cfg, f"{line} (postgrasp {__version__}, source "
+                                                                 f"{prov['source']}, in: {prov['command']})"))
     from ..presets import PAPER_MU
 
     outputs.add(out / "calibration.md", f"Calibration on the {args.plant} hand: {line}\n\n" + res.markdown(PAPER_MU))

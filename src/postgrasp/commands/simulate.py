@@ -7,7 +7,15 @@ import sys
 
 import numpy as np
 
-from ..cliutil import Outputs, load_config_args, plural, provenance, search_help, unreachable_warning
+from ..cliutil import (
+    Outputs,
+    load_config_args,
+    plural,
+    provenance,
+    require_extra,
+    search_help,
+    unreachable_warning,
+)
 from ..errors import ConfigError
 
 EXAMPLES = """examples:
@@ -66,6 +74,8 @@ def cmd_simulate(args) -> int:
     plot = outputs.file("--plot", args.plot, ".png")
     outp = outputs.file("--out", args.out, ".json")
     logp = outputs.file("--log", args.log, ".mcap")
+    if logp is not None:
+        require_extra("--log", args.log, "mcap")  # before the episode runs and prints
     cfg = load_config_args(args)
     modelp = outputs.file("--save-model", args.save_model, ".toml")
     learner = make_learner(cfg, args.online)

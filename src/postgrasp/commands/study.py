@@ -15,6 +15,7 @@ from ..cliutil import (
     check_executor_args,
     interrupted_message,
     provenance,
+    require_extra,
     reuse_message,
     search_help,
 )
@@ -147,10 +148,7 @@ def cmd_study_adapt(args) -> int:
         if n not in STUDY_LEARNERS:
             raise ConfigError("--learners", n, f"must be one of {', '.join(STUDY_LEARNERS)}")
     if args.plant == "mujoco":
-        try:
-            import mujoco  # noqa: F401
-        except ModuleNotFoundError:
-            raise ConfigError("--plant", "mujoco", "needs the mujoco extra: pip install 'postgrasp[mujoco]'") from None
+        require_extra("--plant", "mujoco", "mujoco")  # before the trial store is written
     check_executor_args(args)
     outputs = Outputs()
     out = outputs.folder("--out", args.out)
@@ -174,7 +172,7 @@ def _run_study(name: str, specs, args, out):
     from ..executors import TrialStore, run_specs
 
     store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
-    if not args.quiet and store.done:
+    if store.restarted or (not args.quiet and store.done):
         print(reuse_message(f"study {name}", store), file=sys.stderr)
     try:
         return run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
@@ -250,6 +248,8 @@ def cmd_study_baselines(args) -> int:
     trials = args.trials if args.trials is not None else (3 if mujoco else 20)
     best = BEST_HORIZON if args.best_horizon is None else args.best_horizon
     check_counts(args, positive=("repeats", "trials", "best_horizon"))
+    if mujoco:
+        require_extra("--plant", "mujoco", "mujoco")  # before the trial store is written
     check_executor_args(args)
     outputs = Outputs()
     out = outputs.folder("--out", args.out)
