@@ -8,8 +8,9 @@ import time
 import pytest
 
 import postgrasp as pg
-from postgrasp.executors import TrialStore, chunks_of, run_specs, signature
+from postgrasp.executors import TrialStore, chunks_of, run_specs, settings_signature, signature
 from postgrasp.experiments import paper_protocol, run_trial
+from postgrasp.trials import source_hash
 
 
 @pytest.fixture(scope="module")
@@ -209,16 +210,39 @@ def test_a_user_config_through_the_process_pool_equals_serial(tmp_path):
         TrialStore(path, other)
 
 
-def test_existing_paper_stores_keep_their_signature(specs):
+def test_existing_paper_stores_keep_their_settings_signature(specs):
     import hashlib
 
     from postgrasp import __version__
 
-    # the signature a store of the paper's protocol had before specs carried configs
+    # the signature a store of the paper's protocol had before specs carried configs (and before the source)
     h = hashlib.sha256(__version__.encode())
     for s in specs:
         h.update(repr((s.task, s.horizon, s.target, s.seed, s.key, s.group, s.search)).encode())
-    assert signature(specs) == h.hexdigest()[:16]
+    assert settings_signature(specs) == h.hexdigest()[:16]
+    assert signature(specs) != settings_signature(specs) and signature(specs, "0" * 16) != signature(specs)
+
+
+def test_a_store_of_the_same_settings_from_other_code_starts_over(tmp_path, specs):
+    path = tmp_path / "trials.jsonl"
+    # a store written before stores recorded the source: its signature is the settings' signature
+    path.write_text(json.dumps({"postgrasp_trials": 1, "signature": settings_signature(specs), "total": len(specs)})
+                    + "\n" + json.dumps({"i": 0, "m": {"steps": 3}}) + "\n")
+    store = TrialStore(path, specs)
+    assert store.done == {} and "from other code (source unrecorded, now " in store.restarted
+    head = json.loads(path.read_text().splitlines()[0])
+    assert head["source"] == source_hash() and head["settings"] == settings_signature(specs)
+    assert len(path.read_text().splitlines()) == 1  # the old trials are gone
+    # the same store read back by the same code resumes
+    store.add([(0, {"steps": 4})])
+    again = TrialStore(path, specs)
+    assert again.restarted is None and again.done == {0: {"steps": 4}}
+    # ... and a store written by other code of these settings starts over, naming both sources
+    lines = path.read_text().splitlines()
+    lines[0] = json.dumps(dict(head, signature=signature(specs, "feedfacefeedface"), source="feedfacefeedface"))
+    path.write_text("\n".join(lines) + "\n")
+    other = TrialStore(path, specs)
+    assert other.done == {} and f"source feedfacefeedface, now {source_hash()}): starting over" in other.restarted
 
 
 @pytest.mark.slow

@@ -37,6 +37,7 @@ from postgrasp.hardware.config import hand_config_from_dict  # noqa: E402
 from postgrasp.io.config import load_config  # noqa: E402
 from postgrasp.io.mcap import read_log  # noqa: E402
 from postgrasp.plants import TablePlant  # noqa: E402
+from postgrasp.problem import PlantSpec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TRUTH = ROOT / "examples" / "twin-table-truth.toml"
@@ -71,6 +72,12 @@ def test_ten_starts_recover_the_true_table_and_run_converges_with_it(tmp_path, t
     assert re.search(r"# probes kept 1[01]\d/110; rejected: ", r.stdout)
     lg = read_log(log)
     assert lg.complete and len(lg.probes) == 110 and lg.meta["calibration"]["starts"] == 10
+    # back at the grasp references, but the table plant's object is not back (its pose is the sum of every
+    # motion, and the truth's opposite actions are not exact opposites): said, with what to do
+    last = r.stdout.strip().splitlines()[-1]
+    assert last.startswith("# back at the grasp references, but the object is at ") and last.endswith(
+        "grasp it again before postgrasp run (the table twin: restart it, its pose is the sum of every motion)"), last
+    assert "back at the grasp references; the object at " in lg.stop["message"]
     # run with the calibrated table ([planner] file = "table.toml") from a fresh grasp: the table plant's pose
     # is a random walk of its noise, so after the ~800 moves of the calibration it has drifted by degrees
     twin.stop()
@@ -191,6 +198,40 @@ def test_bad_input_is_one_line_exit_2_nothing_moves_nothing_written(bench, tmp_p
         assert emu.counts["rx"] == rx and not log.exists()
     finally:
         taken.close()
+
+
+def test_on_a_plant_that_returns_the_object_it_ends_where_it_started(tmp_path, capsys):
+    """A noise-free plant with exact opposite actions: back at the grasp, the object at its start, said so."""
+    udp = free_udp_port()
+    emu = ServoEmulator([1, 2, 3, 4, 5])
+    data = example_hand_dict(emu.port, udp)
+    hand = hand_config_from_dict(data)
+    emu.place(start_positions(hand))
+    exact = hand.planner.replace(plant=PlantSpec(kind="table", effect_error=0.0, noise_sd=0.0))
+    emu.start()
+    rig = Rig(hand, emu, TablePlant(exact, seed=1), udp).start()
+    try:
+        path = tmp_path / "hand.toml"
+        path.write_text(toml_dumps(data))
+        out = tmp_path / "t.toml"
+        assert main(["hand", "calibrate", "--config", str(path), "--starts", "2", "--out", str(out), "--quiet"]) == 0
+    finally:
+        rig.stop()
+        emu.stop()
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last == "# back at the grasp references, the object at [0.00, 0.00]°, within 0.00° of its start [0.00, 0.00]°"
+    assert [s.ticks_to_deg(emu.goals()[s.id]) for s in hand.servos] == pytest.approx([45.0] * 5)
+
+
+def test_without_hardware_it_names_no_log_it_did_not_write(tmp_path):
+    data = example_hand_dict(str(tmp_path / "no-such-port"), free_udp_port())
+    (tmp_path / "hand.toml").write_text(toml_dumps(data))
+    log = tmp_path / "c.mcap"
+    r = cli("hand", "calibrate", "--config", str(tmp_path / "hand.toml"), "--out", str(tmp_path / "t.toml"),
+            "--log", str(log))
+    assert r.returncode == 3 and not log.exists() and not (tmp_path / "t.toml").exists()
+    line = r.stderr.strip().splitlines()[-1]
+    assert "no-such-port" in line and line.endswith("; no log written") and "c.mcap" not in line, r.stderr
 
 
 # ----------------------------------------------------------------------------- the MuJoCo hand: probe history
