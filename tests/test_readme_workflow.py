@@ -18,7 +18,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from extras import needs
 from servo_emulator import free_udp_port
 
@@ -30,7 +29,7 @@ def rehearsal_block() -> str:
     """The bash block under "The rehearsal, step by step" in docs/hardware.md."""
     text = DOC.read_text(encoding="utf-8")
     start = text.index("**The rehearsal, step by step**")
-    m = re.compile(r"```bash\n(.*?)```", re.S).search(text, start)
+    m = re.compile(r"```bash\n(.*?)```", re.DOTALL).search(text, start)
     assert m is not None
     return m.group(1)
 
@@ -84,7 +83,7 @@ def test_the_rehearsal_reaches_the_target_as_written(tmp_path):
     assert code == 0, out[-3000:] + err[-3000:]
     assert "postgrasp hand check: ok" in out
     assert "grasp it again before postgrasp run (the table twin: restart it" in out  # step 3 says so
-    assert re.search(r"^stop: success", out, re.M), out[-2000:]  # step 6: log summary of step 5
+    assert re.search(r"^stop: success", out, re.MULTILINE), out[-2000:]  # step 6: log summary of step 5
     assert (work / "run.png").stat().st_size > 0 and (work / "table.toml").exists()
 
 

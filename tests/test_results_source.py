@@ -46,7 +46,7 @@ def test_the_hash_is_the_packages_and_changes_with_one_edited_file(tmp_path):
 def _reproduce(src: Path, out: Path):
     env = dict(os.environ, PYTHONPATH=str(src))
     p = subprocess.run([sys.executable, "-m", "postgrasp", "reproduce", "--trials", "1", "--out", str(out)],
-                       capture_output=True, text=True, timeout=120, env=env, cwd=src.parent)
+                       capture_output=True, text=True, timeout=120, env=env, cwd=src.parent, check=False)
     assert p.returncode == 0, p.stderr
     return p
 
@@ -65,8 +65,8 @@ def test_a_rerun_after_editing_the_planner_starts_over_and_says_why(tmp_path):
     new = source_hash(root)
     edited = _reproduce(root.parent, out)
     line = [ln for ln in edited.stderr.splitlines() if "starting over" in ln]
-    assert line == [f"postgrasp reproduce: {out / 'trials.jsonl'} holds trials of these settings from other code "
-                    f"(source {source_hash()}, now {new}): starting over"], edited.stderr
+    assert line == [(f"postgrasp reproduce: {out / 'trials.jsonl'} holds trials of these settings from other code "
+                     f"(source {source_hash()}, now {new}): starting over")], edited.stderr
     assert "reusing" not in edited.stderr
     assert json.loads((out / "trials.jsonl").read_text().splitlines()[0])["source"] == new
     assert json.loads((out / "results.json").read_text())["provenance"]["source"] == new
