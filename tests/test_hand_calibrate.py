@@ -124,6 +124,10 @@ def test_stopped_mid_way_it_resumes_and_probes_nothing_twice(tmp_path, twin, sig
     assert f"# {44 - held} probes now, {held} from the log" in r.stdout
     keys = [(m["start"], m["action"]) for m in read_log(log).probes]
     assert len(keys) == 44 and len(set(keys)) == 44  # every probe once
+    # where it ended is against the grasp's pose when the calibration first started (the log's first probe)
+    first = read_log(log).probes[0]["before"]
+    start = "[" + ", ".join(f"{x:.2f}" for x in first) + "]"
+    assert f"of its start {start}°" in r.stdout or f"from its start {start}°" in r.stdout, r.stdout[-500:]
     assert load_config(out).effects.mu.shape == (11, 2)
 
 

@@ -184,11 +184,14 @@ def _where_it_ended(policy, tol: float) -> str:
     def fmt(v) -> str:
         return "[" + ", ".join(f"{x:.2f}" for x in v) + "]"
 
-    end, start = fmt(policy.end_pose), fmt(policy.start_pose)
+    end = fmt(policy.end_pose)
+    if policy.start_pose is None:
+        return (f"# back at the grasp references, the object at {end}° (its pose at the grasp when the "
+                "calibration started is unknown: check it before postgrasp run)")
+    start = fmt(policy.start_pose)
     if policy.drift <= tol:
         return (f"# back at the grasp references, the object at {end}°, within {policy.drift:.2f}° of its start "
                 f"{start}°")
     return (f"# back at the grasp references, but the object is at {end}°, {policy.drift:.1f}° from its start "
             f"{start}° (more than --restore-tol {tol:g}°): grasp it again before postgrasp run "
             "(the table twin: restart it, its pose is the sum of every motion)")
-

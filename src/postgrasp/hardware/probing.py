@@ -214,7 +214,8 @@ class ProbePolicy:
     complete : bool
         The whole plan was carried out.
     start_pose, end_pose : ndarray or None
-        The object's pose at the first decision and back at the grasp at the end (None before).
+        The object's pose at the grasp when the calibration first started (a resumed one's from its
+        log; None if unknown) and back at the grasp at the end (None before).
     moves : ndarray, shape (A + 1, M)
         The runtime's ``moves``: the action set's increments, and a last row rewritten for each
         move toward given references that no action makes.
@@ -254,10 +255,10 @@ class ProbePolicy:
     def _start(self, step) -> None:
         """At the first decision: the plan from the grasp (``home``, else the references held now)."""
         home = step.refs.copy() if self.home is None else self.home
-        self.start_pose = step.pose.copy()
         self.plan = ProbePlan(self.cfg, home, self.starts, self.walk, self.seed, self.probe_start)
         done = self.begin(self) if self.begin is not None else ()
         self.records = list(done)
+        self.start_pose = self._grasp_pose(step, home)
         self.done = {(r.start, r.action) for r in self.records}
         self._script = self._run()
         next(self._script)  # to the first observation
@@ -278,13 +279,25 @@ class ProbePolicy:
             self.end_pose = step.pose.copy()
             n = len(self.records)
             kept = sum(r.kept for r in self.records)
+            start = "unknown" if self.start_pose is None else _fmt(self.start_pose) + "°"
             raise Stop("max_steps", f"probe plan complete: {n} probes ({kept} kept), back at the grasp references; "
-                       f"the object at {_fmt(self.end_pose)}°, {_fmt(self.start_pose)}° at the start") from None
+                       f"the object at {_fmt(self.end_pose)}°, {start} at the start") from None
         return [(move, None)]
+
+    def _grasp_pose(self, step, home) -> np.ndarray | None:
+        """The object's pose at the grasp when the calibration first started: a resumed one's first probe's
+        (start 0 is the grasp, its first probe the first motion), else the pose now if the hand is at the
+        grasp, else None."""
+        first = self.records[0] if self.records else None
+        if first is not None and (first.start, first.action) == self.plan.probes[0]:
+            return first.before.copy()
+        if np.max(np.abs(step.refs - home)) < self.tol:
+            return step.pose.copy()
+        return None
 
     @property
     def drift(self) -> float:
-        """Largest |end − start| pose over the axes (degrees) once :attr:`complete`, else NaN."""
+        """Largest |end − start| pose over the axes (degrees) once :attr:`complete`, else (or unknown) NaN."""
         if self.start_pose is None or self.end_pose is None:
             return float("nan")
         return float(np.max(np.abs(self.end_pose - self.start_pose)))
