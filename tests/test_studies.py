@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 from postgrasp.studies import horizon_specs
+from postgrasp.trials import source_hash
 
 
 def test_horizons_share_seed_streams():
@@ -33,6 +34,19 @@ def test_study_horizon_cli(tmp_path):
     doc2 = json.loads((out / "horizon_study.json").read_text())
     strip = lambda d: [{k: v for k, v in r.items() if k != "latency_ms"} for r in d["rows"]]  # noqa: E731
     assert strip(doc) == strip(doc2)
+    assert f"reusing 66 of 66 trials from {out / 'trials.jsonl'}" in q.stderr
+    assert doc2["provenance"]["source"] == source_hash()
+    # a store of the same settings written by other code (another source hash) is not reused: said, and redone
+    store = out / "trials.jsonl"
+    lines = store.read_text().splitlines()
+    lines[0] = json.dumps(dict(json.loads(lines[0]), signature="0" * 16, source="feedfacefeedface"))
+    store.write_text("\n".join(lines) + "\n")
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "reusing" not in r.stderr
+    assert (f"postgrasp study horizon: {store} holds trials of these settings from other code (source "
+            f"feedfacefeedface, now {source_hash()}): starting over") in r.stderr
+    assert json.loads(store.read_text().splitlines()[0])["source"] == source_hash()
+    assert strip(json.loads((out / "horizon_study.json").read_text())) == strip(doc)
 
 
 def test_study_bad_input(tmp_path):
