@@ -13,7 +13,7 @@ import pytest
 
 #: The module each pip extra provides.
 MODULES = {"dynamixel": "dynamixel_sdk", "mcap": "mcap", "mujoco": "mujoco", "ray": "ray", "vision": "cv2",
-           "gym": "gymnasium", "live": "foxglove"}
+           "gym": "gymnasium", "live": "foxglove", "ros2": "rosbags"}
 
 
 def missing(extra: str) -> bool:

@@ -32,6 +32,7 @@ CASES = [
     ("mcap", ["log", "summary", "{d}/run.mcap"]),
     ("mcap", ["log", "plot", "{d}/run.mcap", "--out", "{d}/run.png"]),
     ("mcap", ["log", "export", "{d}/run.mcap", "--csv", "{d}/csv"]),
+    ("ros2", ["log", "export", "{d}/run.mcap", "--ros2", "{d}/bag"]),
     ("dynamixel", ["hand", "check", "--config", HAND, "--listen", "0.1"]),
     ("dynamixel", ["run", "--config", HAND, "--dry-run", "--quiet"]),
     ("vision", ["track", "--camera", "0", "--intrinsics", "{d}/cam.toml", "--out", "{d}/p.jsonl"]),

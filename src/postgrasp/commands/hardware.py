@@ -33,6 +33,7 @@ failed its HMAC, came from a second stream, or was a jump, a replay or malformed
 EXAMPLES_LOG = """examples:
   postgrasp log summary run.mcap
   postgrasp log export run.mcap --csv run-csv/
+  postgrasp log export run.mcap --ros2 run-bag/     # a ROS 2 bag (pip install 'postgrasp[ros2]')
   postgrasp log plot run.mcap --out run.png
 """
 
@@ -95,10 +96,14 @@ def register(sub, parser_class, formatter_class) -> None:
     s = lsub.add_parser("summary", help="print the episode, its stop reason, metrics, faults and timing",
                         epilog=EXAMPLES_LOG, formatter_class=formatter_class)
     s.add_argument("file", help=log_help)
-    e = lsub.add_parser("export", help="write steps.csv and faults.csv", epilog=EXAMPLES_LOG,
-                        formatter_class=formatter_class)
+    e = lsub.add_parser("export", help="write steps.csv and faults.csv (--csv) or a ROS 2 bag (--ros2)",
+                        epilog=EXAMPLES_LOG, formatter_class=formatter_class)
     e.add_argument("file", help=log_help)
-    e.add_argument("--csv", required=True, metavar="DIR", help="output folder (created if needed)")
+    e.add_argument("--csv", metavar="DIR", help="write steps.csv and faults.csv in this folder (created if needed)")
+    e.add_argument("--ros2", metavar="DIR", help="write a ROS 2 bag (rosbag2 folder with standard messages: "
+                   "JointState, /tf, PoseStamped, /rosout, String) in this new or empty folder (pip extra 'ros2')")
+    e.add_argument("--ros2-storage", choices=("mcap", "sqlite3"), default="mcap",
+                   help="the bag's storage (default mcap; sqlite3 for ROS 2 Humble without the mcap plugin)")
     p = lsub.add_parser("plot", help="draw the paper-style figure of the logged episode (and the servos' "
                         "commanded and measured positions and currents, when logged)", epilog=EXAMPLES_LOG,
                         formatter_class=formatter_class)
@@ -257,14 +262,21 @@ def _listen(source, hand, seconds: float) -> list[str]:
 
 def cmd_log(args) -> int:
     from ..cliutil import Outputs
-    from ..io.mcap import export_csv, log_episode, read_log, summary_text
+    from ..io.mcap import log_episode, read_log, summary_text
 
     action = getattr(args, "log_action", None)
     if action is None:
         raise ConfigError("log", None, "needs an action: summary, export or plot")
     outputs = Outputs()
     if action == "export":
+        if args.csv is None and args.ros2 is None:
+            raise ConfigError("log export", args.file, "needs an output: --csv DIR and/or --ros2 DIR")
         folder = outputs.folder("--csv", args.csv)
+        bag = outputs.folder("--ros2", args.ros2, empty=True)
+        if bag is not None:
+            from ..io.ros2 import check_rosbags
+
+            check_rosbags("--ros2", args.ros2)  # before reading the log: the one line of a missing extra
     if action == "plot":
         out = outputs.file("--out", args.out, ".png")
     log = read_log(args.file)
@@ -272,14 +284,7 @@ def cmd_log(args) -> int:
         sys.stdout.write(summary_text(log))
         return 0
     if action == "export":
-        import tempfile
-        from pathlib import Path
-
-        with tempfile.TemporaryDirectory() as tmp:  # then all files at once into --csv
-            for f in export_csv(log, tmp):
-                outputs.add(folder / f.name, Path(f).read_bytes())
-        print("wrote " + ", ".join(str(f) for f in outputs.commit()))
-        return 0
+        return _export(log, args, outputs, folder, bag)
     if action == "plot":
         from ..plots import figure_png
 
@@ -291,6 +296,41 @@ def cmd_log(args) -> int:
         print(f"wrote {out}")
         return 0
     raise ConfigError("log", action, "needs an action: summary, export or plot")
+
+
+def _export(log, args, outputs, folder, bag) -> int:
+    """``log export``: the CSV files (staged, then all at once) and/or the ROS 2 bag (temp folder, then renamed)."""
+    import tempfile
+    from pathlib import Path
+
+    from ..io.mcap import export_csv
+
+    summary = None
+    if bag is not None:
+        from ..io.ros2 import export_ros2
+
+        if not log.observations:  # checked before anything is written, --csv included
+            raise ConfigError("--ros2", args.ros2, f"{log.path} has no /postgrasp/observation message: a ROS 2 "
+                              "bag needs at least one")
+    if folder is not None:
+        with tempfile.TemporaryDirectory() as tmp:
+            for f in export_csv(log, tmp):
+                outputs.add(folder / f.name, Path(f).read_bytes())
+    if bag is not None:
+        summary = export_ros2(log, bag, storage=args.ros2_storage)
+    try:
+        written = outputs.commit()
+    except BaseException:
+        if summary is not None:  # all or nothing: no bag without its CSV files
+            import shutil
+
+            shutil.rmtree(summary.path, ignore_errors=True)
+        raise
+    if written:
+        print("wrote " + ", ".join(str(f) for f in written))
+    if summary is not None:
+        print("wrote ROS 2 bag " + summary.text())
+    return 0
 
 
 def servo_series(log) -> dict | None:
