@@ -174,7 +174,7 @@ class _Messages:
         return self.T["tf2_msgs/msg/TFMessage"](transforms=[ts])
 
     def string(self, doc) -> object:
-        return self.T["std_msgs/msg/String"](data=json.dumps(doc, allow_nan=False))
+        return self.T["std_msgs/msg/String"](data=json.dumps(doc))
 
     def log(self, doc: dict, seconds: float):
         ts = doc.get("timestamp") or {}
