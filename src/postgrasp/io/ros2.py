@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError, LogError
+from .live import _AXES, OBJECT_HEIGHT, _quaternion  # the live view's pose convention, one definition
 
 __all__ = ["ROS2_TOPICS", "STORAGES", "BagSummary", "check_rosbags", "export_ros2"]
 
@@ -110,16 +111,8 @@ def _log_times(path) -> dict[str, list[int]]:
     return times
 
 
-def _quaternion(rotvec_deg) -> tuple[float, float, float, float]:
-    from .live import _quaternion as q
-
-    return q(rotvec_deg)
-
-
 def _rotvec(axes, pose) -> list[float] | None:
     """The pose as a rotation vector about palm (x, y, z), degrees; None when a component is missing."""
-    from .live import _AXES
-
     if pose is None or any(v is None or not math.isfinite(float(v)) for v in pose):
         return None
     rv = [0.0, 0.0, 0.0]
@@ -154,8 +147,6 @@ class _Messages:
                                                     velocity=np.zeros(0, dtype=np.float64), effort=eff)
 
     def pose(self, rv):
-        from .live import OBJECT_HEIGHT
-
         x, y, z, w = _quaternion(rv)
         G = "geometry_msgs/msg/"
         return (self.T[G + "Point"](x=0.0, y=0.0, z=OBJECT_HEIGHT), self.T[G + "Quaternion"](x=x, y=y, z=z, w=w))
