@@ -22,7 +22,8 @@ from .errors import ConfigError, InputError, PostgraspError
 EXIT_CODES = """exit codes (every command):
   0    done: the command ran and, where it has one, reached its goal
   1    ran, but did not reach the goal: simulate or run stopped without reaching the
-       threshold (step limit, plant failure); reproduce: a trial missed the threshold
+       threshold (step limit, plant failure); reproduce: a trial missed the threshold;
+       track: no frame gave a pose
   2    bad input, nothing run or written: a bad argument, config value or output path,
        a missing file, a serial port in use by another process, or a missing extra
        (the line names the pip install)
