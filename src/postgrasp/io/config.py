@@ -231,10 +231,10 @@ def dump_config(cfg: Config) -> str:
     data = config_to_dict(cfg)
     lines = ["# postgrasp config. Edit and run: postgrasp simulate --config FILE --target ...", ""]
     lines.append(f"name = {_toml(data.pop('name'))}")
-    for section, values in data.items():
+    for name, values in data.items():
         lines.append("")
-        lines.append(f"# {_COMMENTS[section]}")
-        lines.append(f"[{section}]")
+        lines.append(f"# {_COMMENTS[name]}")
+        lines.append(f"[{name}]")
         subtables = {k: v for k, v in values.items() if isinstance(v, dict)}
         for key, value in values.items():
             if isinstance(value, dict):
@@ -246,7 +246,7 @@ def dump_config(cfg: Config) -> str:
                 lines.append(f"{key} = {_toml(value)}")
         for key, table in subtables.items():
             lines.append("")
-            lines.append(f"[{section}.{key}]")
+            lines.append(f"[{name}.{key}]")
             for k, v in table.items():
                 lines.append(f"{k} = {_toml(v)}")
     return "\n".join(lines) + "\n"
