@@ -511,8 +511,8 @@ def _host(host: str, kind: str) -> str:
     if kind != "udp":
         return host
     if host in WILDCARD_HOSTS:
-        print(f"postgrasp: warning: pose_source.host = {host!r} binds the pose port on every network interface: "
-              "any host that can reach it can send poses; bind the tracker's interface (e.g. 127.0.0.1)",
+        print(f"postgrasp: warning: pose_source.host = {host!r} binds the pose port on every network interface "
+              "(only pose_source.senders are heard, default loopback); bind the tracker's interface instead",
               file=sys.stderr)
         return host
     try:
