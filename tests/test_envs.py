@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
+import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,12 +21,28 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import postgrasp as pg  # noqa: E402
 from postgrasp.costs import build_terms, evaluate_sequence  # noqa: E402
+from postgrasp.envs import MAX_EPISODE_STEPS, PoseAdjustEnv, stage_cost  # noqa: E402
 from postgrasp.errors import ConfigError, InputError  # noqa: E402
 from postgrasp.presets import TILT_TARGETS, TWO_DIM_TARGETS  # noqa: E402
 from postgrasp.problem import MotorRange, PlantSpec  # noqa: E402
 
 TABLE = "postgrasp/PoseAdjust-v0"
 MUJOCO = "postgrasp/PoseAdjustMujoco-v0"
+ROOT = Path(__file__).resolve().parent.parent
+#: Stable-Baselines3 (the ``rl`` extra): its checker, vector env and evaluate_policy.
+needs_sb3 = pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
+                               reason="needs the rl extra (pip install torch 'postgrasp[rl]')")
+
+
+@pytest.fixture(scope="module")
+def sb3():
+    """Stable-Baselines3, imported once for the module (torch's import is most of a test's time)."""
+    import stable_baselines3.common.env_checker
+    import stable_baselines3.common.evaluation
+    import stable_baselines3.common.monitor
+    import stable_baselines3.common.vec_env
+
+    return stable_baselines3.common
 
 
 def _run(code: str) -> str:
@@ -53,7 +72,18 @@ def _check_quietly(env):
 
 def test_check_env_table():
     _check_quietly(gym.make(TABLE))
+    _check_quietly(gym.make(TABLE, observation="dict", infeasible="terminate"))
     _check_quietly(gym.make(TABLE, task="tilt", render_mode="rgb_array"))
+
+
+@needs_sb3
+def test_sb3_check_env_table(sb3):
+    sb3_check_env = sb3.env_checker.check_env
+    for kwargs in ({}, {"observation": "dict"}, {"task": "tilt", "infeasible": "terminate"}):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sb3_check_env(gym.make(TABLE, **kwargs))
+        assert [str(w.message) for w in caught] == [], kwargs
 
 
 def test_check_env_mujoco():
@@ -65,6 +95,21 @@ def test_check_env_mujoco():
         "with warnings.catch_warnings(record=True) as w:\n"
         "    warnings.simplefilter('always')\n"
         "    check_env(gym.make('postgrasp/PoseAdjustMujoco-v0').unwrapped)\n"
+        "print([str(x.message) for x in w])\n"
+    )
+    assert _run(code) == "[]"
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_sb3_check_env_mujoco():
+    require("mujoco")
+    code = (
+        "import warnings, gymnasium as gym, postgrasp\n"
+        "from stable_baselines3.common.env_checker import check_env\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    check_env(gym.make('postgrasp/PoseAdjustMujoco-v0'))\n"
         "print([str(x.message) for x in w])\n"
     )
     assert _run(code) == "[]"
@@ -111,7 +156,7 @@ def test_receding_horizon_mujoco_through_the_env_is_run_episode():
 def test_reward_is_minus_the_stage_cost_and_the_return_the_realised_objective():
     # Noise-free plant: the observed step is the predicted one, so the reward is evaluate_sequence of H = 1.
     cfg = pg.paper_config("2d").replace(plant=PlantSpec(effect_error=0.0, noise_sd=0.0))
-    env = gym.make(TABLE, config=cfg, target=[10.0, 5.0])
+    env = gym.make(TABLE, config=cfg, target=[10.0, 5.0], observation="dict")
     obs, info = env.reset(seed=0)
     terms = build_terms(cfg)
     policy = pg.policies.RecedingHorizon(cfg)
@@ -129,27 +174,135 @@ def test_reward_is_minus_the_stage_cost_and_the_return_the_realised_objective():
     assert total < 0
 
 
-def test_action_mask_and_an_infeasible_action_is_refused_never_executed():
-    cfg = pg.paper_config("2d").replace(motors=MotorRange(initial=np.array([0.0, 45, 45, 45, 45])))
-    env = gym.make(TABLE, config=cfg, target=[10.0, 5.0])
+AT_LIMITS = {"lower": np.array([0.0, 0, 0, 45, 45]), "upper": np.array([90.0, 90, 90, 45, 45])}
+
+
+def _env_at(limit: str, **kwargs):
+    cfg = pg.paper_config("2d").replace(motors=MotorRange(initial=AT_LIMITS[limit]))
+    return gym.make(TABLE, config=cfg, target=[10.0, 5.0], observation="dict", **kwargs)
+
+
+@pytest.mark.parametrize("rule", ["hold", "terminate"])
+@pytest.mark.parametrize("limit", ["lower", "upper"])
+def test_every_action_is_accepted_at_the_motor_limits(rule, limit):
+    env = _env_at(limit, infeasible=rule)
+    u = env.unwrapped
     obs, info = env.reset(seed=0)
     mask = info["action_mask"]
     assert mask.dtype == np.int8 and mask.shape == (11,)
-    # a4 (thumb −) and a8 (thumb −, index +) would take the thumb below 0°.
-    assert [a for a in range(11) if not mask[a]] == [4, 8]
-    np.testing.assert_array_equal(env.unwrapped.action_masks(), mask.astype(bool))
-    with pytest.raises(InputError, match=r"action = 4: would move the motor references"):
-        env.step(4)
-    np.testing.assert_array_equal(env.unwrapped.motors, obs["motors"])
-    assert env.unwrapped.k == 0
-    with pytest.raises(InputError, match="action index in 0..10"):
-        env.step(11)
-    rng = np.random.default_rng(0)
-    for _ in range(30):  # the masked-action convention keeps a random policy feasible
-        a = env.action_space.sample(mask=info["action_mask"])
-        obs, _, term, trunc, info = env.step(a)
-        if term or trunc:
-            obs, info = env.reset(seed=int(rng.integers(100)))
+    np.testing.assert_array_equal(u.action_masks(), mask.astype(bool))
+    refused = [a for a in range(11) if not mask[a]]
+    # at the lower limit every "−" of motors 0–2 leaves the range, at the upper every "+"
+    assert refused == ([4, 5, 6, 7, 8, 9, 10] if limit == "lower" else [1, 2, 3, 7, 8, 9, 10])
+    for a in range(11):
+        obs, info = env.reset(seed=0)
+        if mask[a]:
+            obs, r, term, trunc, info = env.step(a)
+            assert not info["infeasible"] and u.k == 1 and obs["previous"] == a
+            continue
+        asked = obs["motors"] + u.cfg.actions.increments[a]
+        cost = sum(stage_cost(u.cfg, u.terms, u.target, obs["pose"], asked, a, None).values())
+        assert cost > u.cfg.weights.limit  # P_lim charges the overshoot beyond the limit
+        before = obs
+        obs, r, term, trunc, info = env.step(a)
+        assert info["infeasible"] and not info["is_success"]
+        for key in ("pose", "motors", "previous"):  # nothing executed: the state and previous are unchanged
+            np.testing.assert_array_equal(obs[key], before[key])
+        assert u.plant.steps == 0 and len(u.episode().actions) == 0 and u.k == 1
+        if rule == "hold":
+            assert (term, trunc) == (False, False) and r == pytest.approx(-cost)
+            obs, r, term, trunc, info = env.step(0)  # the episode goes on
+            assert info["terms"] and not info["infeasible"]
+        else:  # terminate: charged as holding until the step limit
+            assert term and not trunc and r == pytest.approx(-MAX_EPISODE_STEPS * cost)
+            with pytest.raises(gym.error.ResetNeeded):
+                env.step(0)
+
+
+def test_random_actions_never_raise_and_holding_truncates_at_the_limit():
+    # What crashed PPO: unmasked random actions.  Here 2,000 of them at the lower limits, under both rules.
+    for rule in ("hold", "terminate"):
+        env = _env_at("lower", infeasible=rule)
+        env.action_space.seed(0)
+        env.reset(seed=0)
+        ends = 0
+        for _ in range(2000):
+            obs, r, term, trunc, info = env.step(env.action_space.sample())
+            assert np.isfinite(r) and r <= 0
+            if term or trunc:
+                ends += 1
+                env.reset()
+        assert ends > 0
+    env = _env_at("lower")
+    env.reset(seed=0)
+    for k in range(1, MAX_EPISODE_STEPS + 1):
+        obs, r, term, trunc, info = env.step(4)  # always refused: held
+        assert info["infeasible"] and not term and trunc == (k == MAX_EPISODE_STEPS)
+    with pytest.raises(InputError, match=r"action = 11: must be an action index in 0..10"):
+        env.unwrapped.step(11)  # outside the action space: still a bad input
+
+
+def test_is_success_and_success():
+    env = gym.make(TABLE, target=[15.0, -8.0])
+    policy = pg.policies.RecedingHorizon(env.unwrapped.cfg)
+    *_, term, trunc, info = _rollout(env, policy, 0)
+    assert term and info["is_success"] is True and info["success"] is True
+    env = _env_at("lower")
+    env.reset(seed=0)
+    obs, r, term, trunc, info = env.step(0)
+    assert info["is_success"] is False and info["success"] is False
+
+
+def test_max_episode_steps_is_the_one_step_limit():
+    assert gym.spec(TABLE).max_episode_steps == MAX_EPISODE_STEPS == 50
+    assert gym.spec(MUJOCO).max_episode_steps == 50
+
+    def length(env) -> int:
+        env.reset(seed=0)
+        for k in range(1, 1000):
+            *_, term, trunc, _ = env.step(4)  # refused and held: never succeeds
+            if term or trunc:
+                assert trunc and not term
+                return k
+        raise AssertionError("no truncation")
+
+    assert length(_env_at("lower")) == 50
+    assert length(_env_at("lower", max_episode_steps=100)) == 100  # the env's own limit does not cut it at 50
+    assert length(_env_at("lower", max_episode_steps=7)) == 7
+    cfg = pg.paper_config("2d").replace(motors=MotorRange(initial=AT_LIMITS["lower"]))
+    cfg = cfg.replace(task=pg.Task(initial_pose=cfg.task.initial_pose, threshold=1.5, max_steps=12))
+    assert length(PoseAdjustEnv(config=cfg, target=[10.0, 5.0])) == 12  # made directly: the config's limit
+    # feasible steps count the same: a random masked policy to an unreachable target, 100 steps
+    env = gym.make(TABLE, target=[170.0, 170.0], max_episode_steps=100)
+    obs, info = env.reset(seed=0)
+    for k in range(1, 101):
+        obs, r, term, trunc, info = env.step(env.action_space.sample(mask=info["action_mask"]))
+        assert not term and trunc == (k == 100)
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    ({"infeasible": "explode"}, "infeasible"),
+    ({"observation": "image"}, "observation"),
+    ({"max_steps": 10}, "max_steps"),
+])
+def test_bad_option_values_name_the_option(kwargs, field):
+    with pytest.raises(ConfigError) as exc:
+        gym.make(TABLE, **kwargs)
+    assert exc.value.field == field and field in str(exc.value)
+
+
+def test_flat_observation_is_gymnasiums_flattening_of_the_dict():
+    flat, dict_ = gym.make(TABLE, target=[10.0, 5.0]), gym.make(TABLE, target=[10.0, 5.0], observation="dict")
+    u = flat.unwrapped
+    assert flat.observation_space == gym.spaces.flatten_space(u.dict_space)
+    assert dict_.observation_space == u.dict_space
+    o1, i1 = flat.reset(seed=4)
+    o2, i2 = dict_.reset(seed=4)
+    for a in (9, 9, 1, 0):
+        np.testing.assert_array_equal(o1, gym.spaces.flatten(u.dict_space, o2))
+        assert flat.unwrapped.observation_space.contains(o1)
+        o1, *_ = flat.step(a)
+        o2, *_ = dict_.step(a)
 
 
 @pytest.mark.parametrize("kwargs,field", [
@@ -191,7 +344,7 @@ def test_seeding_contract_and_target_sampler():
         env.reset()
         targets.add(tuple(env.unwrapped.target))
     assert targets == set(TWO_DIM_TARGETS)
-    custom = gym.make(TABLE, target=lambda rng: rng.uniform(-5, 5, size=2))
+    custom = gym.make(TABLE, target=lambda rng: rng.uniform(-5, 5, size=2), observation="dict")
     o1, _ = custom.reset(seed=2)
     o2, _ = custom.reset(seed=2)
     np.testing.assert_array_equal(o1["target"], o2["target"])
@@ -199,36 +352,81 @@ def test_seeding_contract_and_target_sampler():
 
 def test_vector_envs_and_a_batched_policy():
     targets = [(10.0, 5.0), (15.0, -8.0), (-10.0, 8.0)]
-    fns = [lambda t=t: gym.make(TABLE, target=t) for t in targets]
-    venv = gym.vector.SyncVectorEnv(fns)
     cfg = pg.paper_config("2d")
-    policy = pg.policies.RecedingHorizon(cfg)
-    obs, info = venv.reset(seed=[0, 1, 2])
-    first = []
-    for _ in range(5):
-        a = policy(obs, info)
-        first.append(a.copy())
-        obs, r, term, trunc, info = venv.step(a)
     eps = [pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), t, seed=s) for s, t in enumerate(targets)]
-    got = np.array(first)
-    for b, ep in enumerate(eps):
-        np.testing.assert_array_equal(got[:, b], ep.actions[:5])
-    venv.close()
+    policy = pg.policies.RecedingHorizon(cfg)
+    for observation in ("flat", "dict"):
+        fns = [lambda t=t, o=observation: gym.make(TABLE, target=t, observation=o) for t in targets]
+        venv = gym.vector.SyncVectorEnv(fns)
+        obs, info = venv.reset(seed=[0, 1, 2])
+        first = []
+        for _ in range(5):
+            a, state = policy.predict(obs, state=None, episode_start=np.ones(3, bool), deterministic=True)
+            assert a.shape == (3,) and a.dtype == np.int64 and state is None
+            np.testing.assert_array_equal(a, policy(obs, info))
+            first.append(a)
+            obs, r, term, trunc, info = venv.step(a)
+        got = np.array(first)
+        for b, ep in enumerate(eps):
+            np.testing.assert_array_equal(got[:, b], ep.actions[:5])
+        venv.close()
     avenv = gym.vector.AsyncVectorEnv([lambda: gym.make(TABLE)] * 2)
     obs, info = avenv.reset(seed=3)
     for _ in range(3):
-        obs, r, term, trunc, info = avenv.step(policy(obs, info))
-    assert obs["pose"].shape == (2, 2) and r.shape == (2,) and np.all(r < 0)
+        obs, r, term, trunc, info = avenv.step(policy.predict(obs)[0])
+    assert obs.shape == (2, 21) and r.shape == (2,) and np.all(r < 0)
     avenv.close()
 
 
+def test_predict_on_one_env():
+    env = gym.make(TABLE, target=[15.0, -8.0])
+    policy = pg.policies.RecedingHorizon(env.unwrapped.cfg)
+    obs, info = env.reset(seed=0)
+    actions = []
+    while True:
+        a, state = policy.predict(obs)
+        assert a.shape == () and state is None and env.action_space.contains(a)
+        actions.append(int(a))
+        obs, r, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    ep = pg.run_episode(pg.Planner(env.unwrapped.cfg), pg.TablePlant(env.unwrapped.cfg), [15.0, -8.0], seed=0)
+    assert actions == ep.actions.tolist()
+    with pytest.raises(InputError, match="obs"):
+        policy.predict(np.zeros(5))
+
+
+@needs_sb3
+@pytest.mark.parametrize("observation", ["flat", "dict"])
+def test_sb3_evaluate_policy_and_vecnormalize(sb3, observation):
+    evaluate_policy, Monitor = sb3.evaluation.evaluate_policy, sb3.monitor.Monitor
+    DummyVecEnv, VecNormalize = sb3.vec_env.DummyVecEnv, sb3.vec_env.VecNormalize
+
+    targets = [(10.0, 5.0), (15.0, -8.0), (-10.0, 8.0)]
+    venv = DummyVecEnv([lambda t=t: Monitor(gym.make(TABLE, target=t, observation=observation)) for t in targets])
+    venv.seed(0)  # sub-environment i: seed i
+    cfg = pg.paper_config("2d")
+    policy = pg.policies.RecedingHorizon(cfg)
+    returns, lengths = evaluate_policy(policy, venv, n_eval_episodes=3, return_episode_rewards=True)
+    want = [len(pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), t, seed=i).actions) for i, t in enumerate(targets)]
+    assert sorted(lengths) == sorted(want) and all(r < 0 for r in returns)
+    if observation == "flat":  # VecNormalize with its defaults: no norm_obs_keys
+        norm = VecNormalize(DummyVecEnv([lambda: gym.make(TABLE)] * 2))
+        obs = norm.reset()
+        for _ in range(3):
+            obs, r, done, infos = norm.step(np.array([1, 2]))
+        assert obs.shape == (2, 21) and np.all(np.isfinite(obs)) and "is_success" in infos[0]
+
+
 def test_render_rgb_array():
-    env = gym.make(TABLE, render_mode="rgb_array")
-    env.reset(seed=0)
-    env.step(9)
-    frame = env.render()
-    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
-    assert frame.std() > 10  # a drawn figure, not a blank canvas
+    for task in ("2d", "tilt"):
+        env = gym.make(TABLE, task=task, render_mode="rgb_array")
+        env.reset(seed=0)
+        first = env.render()
+        env.step(9)
+        frame = env.render()
+        assert frame.dtype == np.uint8 and frame.shape == (240, 480, 3)
+        assert frame.std() > 10 and np.any(frame != first)  # a drawn frame, and it follows the episode
 
 
 def test_render_mujoco_frame():
@@ -237,3 +435,17 @@ def test_render_mujoco_frame():
             "env = gym.make('postgrasp/PoseAdjustMujoco-v0', render_mode='rgb_array')\n"
             "env.reset(seed=0)\nf = env.render()\nprint(f.shape, f.dtype, f.std() > 5)")
     assert _run(code) == "(240, 640, 3) uint8 True"
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_example_gym_ppo_runs_at_a_tiny_budget():
+    t = time.perf_counter()
+    out = subprocess.run([sys.executable, str(ROOT / "examples" / "gym_ppo.py"), "--timesteps", "2000",
+                          "--episodes", "2"], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert "| policy | success | steps | switches | infeasible tries | return |" in lines
+    assert any(x.startswith("| planner (H = 3) | ") for x in lines)
+    assert any(x.startswith("| PPO, 2000 steps | ") for x in lines)
+    print(f"examples/gym_ppo.py --timesteps 2000 --episodes 2: {time.perf_counter() - t:.1f} s")

@@ -30,12 +30,14 @@ are the metrics of :func:`postgrasp.episode_metrics` unchanged.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
 from .episode import Episode
-from .errors import ConfigError, PlantError
+from .errors import ConfigError, InputError, PlantError
 from .loop import Loop, PlannerPolicy, PlantActuator, Stop, StopRules
 from .planner import Planner
 from .plants import make_plant
@@ -51,7 +53,7 @@ ONLINE = "planner+online:"
 
 
 class RecedingHorizon:
-    """The receding-horizon planner as a policy: ``policy(obs, info) -> action``.
+    """The receding-horizon planner as a policy: ``policy(obs, info) -> action``, or SB3's ``predict``.
 
     Parameters
     ----------
@@ -64,25 +66,49 @@ class RecedingHorizon:
 
     Notes
     -----
-    The observation's ``previous`` entry is the switching term's a_{k−1}
-    (A: none); with a predictive margin model the observed margins come
-    from ``info["margin"]``.  A batch (a vector environment's stacked
-    observations) is planned with :meth:`~postgrasp.planner.Planner.plan_batch`,
-    whose plans equal the single ones.
+    It reads both observation layouts of :class:`postgrasp.envs.PoseAdjustEnv`:
+    the dict one and the flat one (Gymnasium's flattening of the dict: margin
+    (K, predictive configs only), motors (M), pose (D), previous one-hot (A + 1),
+    target (D)), unnormalised (a ``VecNormalize`` in front would change them).
+    ``previous`` is the switching term's a_{k−1} (A: none); with a predictive
+    margin model the observed margins come from the observation (or ``info["margin"]``).
+    A batch (a vector environment's stacked observations) is planned with
+    :meth:`~postgrasp.planner.Planner.plan_batch`, whose plans equal the single ones.
     """
 
     def __init__(self, cfg: Config, search: str | None = None, horizon: int | None = None):
         self.planner = Planner(cfg, search=search, horizon=horizon)
         self.n_actions = cfg.actions.n_actions
+        K, M, D = cfg.grasp.n_margins, cfg.actions.n_motors, cfg.n_axes
+        edges = np.cumsum([0, K, M, D, self.n_actions + 1, D])
+        self._flat = dict(zip(("margin", "motors", "pose", "previous", "target"),
+                              (slice(int(lo), int(hi)) for lo, hi in pairwise(edges))))
+        self._size = int(edges[-1])
+        self._margins = K > 0
         self.plan = None
 
     def _previous(self, value) -> int | None:
         p = int(value)
         return None if p == self.n_actions else p
 
-    def __call__(self, obs: dict, info: dict | None = None):
+    def _fields(self, obs) -> dict:
+        """The dict observation (one or a batch) of either layout."""
+        if isinstance(obs, Mapping):
+            return obs
+        x = np.asarray(obs, dtype=float)
+        if x.shape[-1:] != (self._size,):
+            raise InputError("obs", list(x.shape), f"must be a dict observation or a flat one of {self._size} "
+                             "entries (the environment's observation_space)")
+        out = {k: x[..., s] for k, s in self._flat.items()}
+        out["previous"] = np.argmax(out["previous"], axis=-1)
+        if not self._margins:
+            del out["margin"]
+        return out
+
+    def __call__(self, obs, info: dict | None = None):
+        obs = self._fields(obs)
         pose = np.asarray(obs["pose"], dtype=float)
-        margin = None if info is None else info.get("margin")
+        margin = obs.get("margin", None if info is None else info.get("margin"))
         if pose.ndim == 1:
             self.plan = self.planner.plan(pose, obs["motors"], obs["target"], self._previous(obs["previous"]), margin)
             return self.plan.first
@@ -91,6 +117,27 @@ class RecedingHorizon:
         plans = self.planner.plan_batch(pose, obs["motors"], obs["target"], prev, margins)
         self.plan = plans
         return np.array([p.first for p in plans], dtype=np.int64)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """Stable-Baselines3's ``predict``: ``(actions, state)`` for one observation or a vector env's batch.
+
+        Parameters
+        ----------
+        observation : ndarray or dict of ndarray
+            One observation of the environment's space, or a batch with a leading axis.
+        state, episode_start
+            Unused (the planner has no recurrent state); ``state`` is returned as given.
+        deterministic : bool
+            Unused: the planner is deterministic.
+
+        Returns
+        -------
+        actions : ndarray of int64
+            Shape () for one observation, (n,) for a batch.
+        state
+            ``state`` unchanged.
+        """
+        return np.asarray(self(observation), dtype=np.int64), state
 
 
 # ----------------------------------------------------------------------------- baselines (loop policies)
