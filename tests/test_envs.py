@@ -63,6 +63,16 @@ def test_import_postgrasp_does_not_import_gymnasium_but_registers_when_it_is():
     assert _run(probed) == expected  # probing for the extra does not use the hook up
 
 
+def test_importing_postgrasp_envs_registers_gymnasiums_idiom():
+    # The module that defines the environments registers them when imported, even as the first import.
+    expected = str(sorted([TABLE, MUJOCO]))
+    first = ("from postgrasp.envs import PoseAdjustEnv; import gymnasium; "
+             "print(sorted(i for i in gymnasium.registry if i.startswith('postgrasp/')))")
+    assert _run(first) == expected
+    idiom = "import gymnasium as gym; print(gym.make('postgrasp.envs:postgrasp/PoseAdjust-v0').spec.max_episode_steps)"
+    assert _run(idiom) == "50"
+
+
 def _check_quietly(env):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -1,14 +1,17 @@
 """Register the Gymnasium environments without importing Gymnasium (``import postgrasp`` stays light).
 
-Gymnasium 1.x has no plugin entry points, so :func:`install` registers
-:data:`postgrasp.envs.ENV_IDS` at once if Gymnasium is already imported, and
-otherwise puts a finder on ``sys.meta_path`` that registers them right after
-Gymnasium's own package has been imported (removing itself when Gymnasium is imported).  Nothing
-happens when Gymnasium is not installed.
+The registration itself is Gymnasium's idiom: importing :mod:`postgrasp.envs`
+registers :data:`postgrasp.envs.ENV_IDS` (so ``gymnasium.make("postgrasp.envs:postgrasp/PoseAdjust-v0")``
+works in any process).  Gymnasium 1.x has no plugin entry points, so that a plain
+``import postgrasp`` is enough too, :func:`install` imports :mod:`postgrasp.envs` at once if
+Gymnasium is already imported, and otherwise puts a finder on ``sys.meta_path`` that imports it
+right after Gymnasium's own package has been imported (removing itself when Gymnasium is imported).
+Nothing happens when Gymnasium is not installed.
 """
 
 from __future__ import annotations
 
+import importlib
 import importlib.abc
 import importlib.util
 import sys
@@ -17,9 +20,10 @@ __all__ = ["install"]
 
 
 def _register() -> None:
-    from .envs import register_envs
-
-    register_envs()
+    # postgrasp.envs registers at its import; when it is the module importing Gymnasium
+    # (``from postgrasp.envs import ...`` first), it is half-initialised here and registers at its end.
+    if "postgrasp.envs" not in sys.modules:
+        importlib.import_module("postgrasp.envs")
 
 
 class _Loader(importlib.abc.Loader):

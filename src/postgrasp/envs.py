@@ -510,3 +510,6 @@ def _motor_panel(env: PoseAdjustEnv) -> np.ndarray:
 def _table_frame(env: PoseAdjustEnv) -> np.ndarray:
     """The table plant's frame (240, 480, 3) uint8: the pose panel and the motor panel side by side."""
     return np.concatenate([_pose_panel(env), _motor_panel(env)], axis=1)
+
+
+register_envs()  # Gymnasium's idiom: importing the module that defines the environments registers them
