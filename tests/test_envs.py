@@ -252,6 +252,26 @@ def test_random_actions_never_raise_and_holding_truncates_at_the_limit():
         env.unwrapped.step(11)  # outside the action space: still a bad input
 
 
+def test_a_lost_grasp_ends_the_episode_never_raises():
+    require("mujoco")
+    # The real hand with a 0.2 mm drop distance: its first move "drops" the object (the plant raises PlantError).
+    cfg = gym.make(MUJOCO).unwrapped.cfg
+    cfg = cfg.replace(plant=PlantSpec(kind="mujoco", effect_error=cfg.plant.effect_error, noise_sd=cfg.plant.noise_sd,
+                                      options={"drop_distance": 2e-4}))
+    env = gym.make(MUJOCO, config=cfg, target=[4.0, 8.0], observation="dict")
+    obs, info = env.reset(seed=0)
+    u = env.unwrapped
+    new, r, term, trunc, info = env.step(9)
+    assert term and not trunc and not info["is_success"] and not info["infeasible"]
+    assert info["plant_error"].startswith("grasp lost after action 9")
+    cost = sum(stage_cost(u.cfg, u.terms, u.target, obs["pose"], obs["motors"] + u.cfg.actions.increments[9], 9,
+                          None).values())
+    assert r == pytest.approx(-MAX_EPISODE_STEPS * cost)  # charged as holding until the limit
+    np.testing.assert_array_equal(new["pose"], obs["pose"])
+    obs, info = env.reset(seed=1)  # the plant starts over
+    assert info["k"] == 0
+
+
 def test_is_success_and_success():
     env = gym.make(TABLE, target=[15.0, -8.0])
     policy = pg.policies.RecedingHorizon(env.unwrapped.cfg)
@@ -420,6 +440,9 @@ def test_sb3_evaluate_policy_and_vecnormalize(sb3, observation):
     returns, lengths = evaluate_policy(policy, venv, n_eval_episodes=3, return_episode_rewards=True)
     want = [len(pg.run_episode(pg.Planner(cfg), pg.TablePlant(cfg), t, seed=i).actions) for i, t in enumerate(targets)]
     assert sorted(lengths) == sorted(want) and all(r < 0 for r in returns)
+    venv.reset()  # what sb3-contrib's MaskablePPO calls through the wrappers: env_method("action_masks")
+    masks = venv.env_method("action_masks")
+    assert len(masks) == 3 and all(m.dtype == bool and m.shape == (11,) and m.all() for m in masks)
     if observation == "flat":  # VecNormalize with its defaults: no norm_obs_keys
         norm = VecNormalize(DummyVecEnv([lambda: gym.make(TABLE)] * 2))
         obs = norm.reset()

@@ -174,7 +174,8 @@ class PoseAdjustEnv(gym.Env):
                  render_mode: str | None = None, infeasible: str = "hold", observation: str = "flat", **unknown):
         if unknown:
             key = next(iter(unknown))
-            raise ConfigError(key, unknown[key], f"is not an option of the postgrasp environments ({', '.join(_OPTIONS)})")
+            raise ConfigError(key, unknown[key],
+                              f"is not an option of the postgrasp environments ({', '.join(_OPTIONS)})")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError("render_mode", render_mode, "must be None or 'rgb_array'")
         self.infeasible = _choice("infeasible", infeasible, INFEASIBLE_RULES)
@@ -203,7 +204,6 @@ class PoseAdjustEnv(gym.Env):
         self._history: list | None = None
         self._done = False
         self._limit: int | None = None
-        self._frame = None
 
     # ------------------------------------------------------------------ Gymnasium API
 
@@ -253,7 +253,10 @@ class PoseAdjustEnv(gym.Env):
         return self._obs(), -float(sum(terms.values())), bool(terminated), bool(truncated), self._info(terms)
 
     def _refused(self, a: int, end: bool, extra: dict):
-        """A step that executes nothing: charged at the pose held and the references ``a`` asked for."""
+        """A step that executes nothing: charged at the pose held and the references ``a`` asked for.
+
+        ``info["terms"]`` is that one step's cost; ending the episode charges it once per step left.
+        """
         asked = self.motors + self._incr[a]
         terms = stage_cost(self.cfg, self.terms, self.target, self.pose, asked, a, self.previous, self.margin)
         times = max(1, self.rules.max_steps - self.k) if end else 1
