@@ -34,7 +34,8 @@ def register(sub, parser_class, formatter_class) -> None:
     s.add_argument("--trials", type=int, default=10, metavar="N", help="trials per target (default 10)")
     s.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
     s.add_argument("--plant", metavar="KIND", help="override the config's plant kind: table or mujoco (default: the config's)")
-    s.add_argument("--out", metavar="JSON", help="write the results")
+    s.add_argument("--out", metavar="JSON", help="write the results, and a table next to them, one row per "
+                   "trial (the same name, .csv)")
     s.add_argument("--plot", metavar="PNG", help="write the reach map (targets coloured by outcome)")
     s.add_argument("--load", metavar="JSON", help="summarise (and --plot) a results file of an earlier run instead of running")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -47,6 +48,7 @@ def cmd_reach(args) -> int:
 
     outputs = Outputs()
     out = outputs.file("--out", args.out, ".json")
+    table = None if out is None else outputs.file("--out", str(out.with_suffix(".csv")), ".csv")
     plot = outputs.file("--plot", args.plot, ".png")
     check_counts(args, positive=("trials",))
     if args.load is not None:
@@ -83,11 +85,20 @@ def cmd_reach(args) -> int:
            "provenance": provenance(args, cfg)}
     _print_reach(doc, rows)
     if out is not None:
-        outputs.add(out, json.dumps(doc, indent=1) + "\n")
+        _write_reach(outputs, out, table, doc, cfg)
     if plot is not None:
         outputs.add(plot, reach_png(doc, f"{cfg.name} on the {cfg.plant.kind} plant, H = {cfg.horizon}"))
     outputs.commit()
     return 0
+
+
+def _write_reach(outputs, out: Path, table: Path, doc: dict, cfg) -> None:
+    """Stage ``--out``: the JSON document and its table, one row per trial (the same name, .csv)."""
+    from ..io.results import csv_text, reach_rows
+    from ..trials import config_digest
+
+    outputs.add(out, json.dumps(doc, indent=1) + "\n")
+    outputs.add(table, csv_text(reach_rows(doc, config_digest(cfg))))
 
 
 def _print_reach(doc: dict, rows: list[dict]) -> None:

@@ -53,7 +53,8 @@ def register(sub, parser_class, formatter_class) -> None:
                         "(its mean), median (per action) or off; default: the config's [online] method")
     s.add_argument("--save-model", metavar="TOML",
                    help="write the learned table (and its covariance) as a config, to start the next run warm")
-    s.add_argument("--out", metavar="JSON", help="write the episode as JSON (with each step's cost terms and plan)")
+    s.add_argument("--out", metavar="JSON", help="write the episode as JSON (with each step's cost terms and plan), and as a table "
+                   "next to it, one row per step (the same name, .csv)")
     s.add_argument("--log", metavar="MCAP", help="write every step to an MCAP log as it goes (pip extra mcap)")
     from .liveopts import add_live_args
 
@@ -73,6 +74,7 @@ def cmd_simulate(args) -> int:
     outputs = Outputs()
     plot = outputs.file("--plot", args.plot, ".png")
     outp = outputs.file("--out", args.out, ".json")
+    table = None if outp is None else outputs.file("--out", str(outp.with_suffix(".csv")), ".csv")
     logp = outputs.file("--log", args.log, ".mcap")
     if logp is not None:
         require_extra("--log", args.log, "mcap")  # before the episode runs and prints
@@ -164,6 +166,9 @@ def cmd_simulate(args) -> int:
             "provenance": provenance(args, cfg),
         }
         outputs.add(outp, json.dumps(doc, indent=2) + "\n")
+        from ..io.results import csv_text, episode_rows
+
+        outputs.add(table, csv_text(episode_rows(ep, cfg, args.seed, plans)))  # one row per step (docs/results.md)
     if plot is not None:
         outputs.add(plot, figure_png(ep, cfg, f"{cfg.name}, target {list(map(float, target))}"))
     if modelp is not None:

@@ -26,8 +26,8 @@ EXAMPLES = """examples:
   postgrasp study horizon --horizons 1 3 6 --repeats 17 --workers 2 --out runs/h
   postgrasp study horizon --executor ray --address auto    # on an existing Ray cluster
 
-Writes DIR/horizon_study.json, .md and .png; finished trials are saved in
-DIR/trials.jsonl as they finish, and rerunning the same command resumes.
+Writes DIR/horizon_study.json, .md, .png and trials.csv (one row per trial); finished
+trials are saved in DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 """
 
 
@@ -35,7 +35,7 @@ EXAMPLES_BASELINES = """examples:
   postgrasp study baselines --out runs/b                                  # table plant, paper's 2-D targets
   postgrasp study baselines --plant mujoco --config examples/mujoco-2d-calibrated.toml --workers 2
 
-Writes DIR/baselines.json, .md and .png; finished trials are saved in DIR/trials.jsonl
+Writes DIR/baselines.json, .md, .png and trials.csv; finished trials are saved in DIR/trials.jsonl
 as they finish, and rerunning the same command resumes.
 """
 
@@ -121,7 +121,7 @@ EXAMPLES_ADAPT = """examples:
   postgrasp study adapt --mismatches mirror drift --learners off thompson oracle
   postgrasp study adapt --plant mujoco --trials 5 --out runs/adapt-mujoco
 
-Writes DIR/adapt_study.json, .md and .png; finished trials are saved in
+Writes DIR/adapt_study.json, .md, .png and trials.csv; finished trials are saved in
 DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 """
 
@@ -161,7 +161,7 @@ def cmd_study_adapt(args) -> int:
     doc.update(plant=args.plant, trials=args.trials, seed=args.seed, targets=[list(t) for t in targets],
                provenance=provenance(args, paper_config("2d")))
     md = adapt_study_markdown(doc)
-    return _write_study(outputs, out, "adapt_study", doc, md, adapt_study_png(doc), len(specs), t0)
+    return _write_study(outputs, out, "adapt_study", doc, md, adapt_study_png(doc), results, t0)
 
 
 def _run_study(name: str, specs, args, out):
@@ -182,9 +182,13 @@ def _run_study(name: str, specs, args, out):
         return None
 
 
-def _write_study(outputs, out, stem: str, doc: dict, md: str, png: bytes, episodes: int, t0: float) -> int:
-    """Write a study's JSON, Markdown and figure all at once; print the Markdown and a summary line."""
+def _write_study(outputs, out, stem: str, doc: dict, md: str, png: bytes, results, t0: float) -> int:
+    """Write a study's JSON, trial table, Markdown and figure all at once; print the Markdown and a summary line."""
+    from ..io.results import trials_csv
+
+    episodes = len(results)
     outputs.add(out / f"{stem}.json", json.dumps(doc, indent=2) + "\n")
+    outputs.add(out / "trials.csv", trials_csv(results))  # one row per trial (docs/results.md)
     outputs.add(out / f"{stem}.md", md)
     outputs.add(out / f"{stem}.png", png)
     names = outputs.names
@@ -232,7 +236,7 @@ def cmd_study_horizon(args) -> int:
     doc["provenance"] = provenance(args, {"tilt": paper_trial_config("tilt", horizons[0], args.search),
                                           "2d": paper_trial_config("2d", horizons[0], args.search)})
     md = horizon_study_markdown(doc)
-    return _write_study(outputs, out, "horizon_study", doc, md, horizon_study_png(doc), len(specs), t0)
+    return _write_study(outputs, out, "horizon_study", doc, md, horizon_study_png(doc), results, t0)
 
 
 def cmd_study_baselines(args) -> int:
@@ -264,4 +268,4 @@ def cmd_study_baselines(args) -> int:
     doc = baseline_summary(results, contenders, targets, repeats, args.seed, trials, cfg)
     doc["provenance"] = provenance(args, cfg)
     md = baselines_markdown(doc)
-    return _write_study(outputs, out, "baselines", doc, md, baselines_png(doc), len(specs), t0)
+    return _write_study(outputs, out, "baselines", doc, md, baselines_png(doc), results, t0)

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
-from typing import Any
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
 
 from ..experiments import TABLE_METRICS
 from ..presets import PAPER_SWITCHES, PAPER_TABLE2, PAPER_TABLE3
 
-__all__ = ["table2_markdown", "table3_markdown", "horizon_markdown", "horizon_study_markdown", "to_json"]
+__all__ = ["table2_markdown", "table3_markdown", "horizon_markdown", "horizon_study_markdown", "to_json", "csv_text",
+           "trial_rows", "trials_csv", "episode_rows", "reach_rows"]
 
 _HEAD = "| Target (°) | Final error (°) | Average error (°) | Steps | Action energy | Success |"
 _RULE = "|---|---|---|---|---|---|"
@@ -179,3 +185,135 @@ def adapt_study_markdown(doc: dict) -> str:
     lines += [f"- `{name}`: {what}" for name, what in doc["mismatches"].items()
               if any(row["mismatch"] == name for row in doc["rows"])]
     return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- flat tables (CSV)
+#
+# Every JSON document a command writes comes with a flat table next to it, one pandas call away
+# (``pd.read_csv``): booleans as True/False, missing numbers as empty fields (NaN), one type per column.
+# The columns are documented in docs/results.md and by the JSON Schemas in postgrasp/schemas/.
+
+
+def _csv_cell(value) -> str:
+    """A CSV field: True/False, exact floats (repr), empty for None and NaN."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return "True" if value else "False"
+    if isinstance(value, (float, np.floating)):
+        return "" if math.isnan(value) else repr(float(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    return str(value)
+
+
+def csv_text(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> str:
+    """``rows`` (dicts) as CSV text; ``columns`` default to every key, in first-seen order.
+
+    A row without a column leaves its field empty (NaN in pandas).
+    """
+    if columns is None:
+        columns = list(dict.fromkeys(k for row in rows for k in row))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for row in rows:
+        w.writerow([_csv_cell(row.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def _target_columns(axes: Sequence[str], target) -> dict:
+    return {f"target_{a}": float(v) for a, v in zip(axes, target)}
+
+
+def trial_rows(results) -> list[dict]:
+    """One row per trial (:class:`~postgrasp.trials.TrialResult`): who ran what, towards which target, and its metrics.
+
+    The columns: ``trial_index`` (the trial's place in the run), ``task``, ``group``, ``policy``
+    (``planner`` for the receding-horizon planner), ``horizon``, ``search``, ``plant``, ``config``
+    (its name), ``config_digest`` (:func:`postgrasp.trials.config_digest`), ``seed``, ``repeat``,
+    ``key`` (the spawn key, space-separated), ``target_<axis>`` per pose axis (empty for an axis the
+    trial's config lacks), then the metrics (``final_error``, ``average_error``, ``steps``,
+    ``action_energy``, ``switches``, ``success``, ``motor_min``, ``motor_max``, ``reason``).
+    """
+    from ..trials import config_digest
+
+    rows = []
+    for i, res in enumerate(results):
+        s, cfg = res.spec, res.spec.config
+        row = {"trial_index": i, "task": s.task, "group": s.group, "policy": s.policy or "planner",
+               "horizon": s.horizon, "search": s.search, "plant": cfg.plant.kind, "config": cfg.name,
+               "config_digest": config_digest(cfg), "seed": s.seed, "repeat": s.repeat,
+               "key": " ".join(str(k) for k in s.key), **_target_columns(cfg.effects.axes, s.target)}
+        clash = set(row) & set(res.metrics)
+        if clash:
+            raise ValueError(f"trial metrics {sorted(clash)} clash with the table's columns")
+        rows.append({**row, **res.metrics})
+    return rows
+
+
+def trials_csv(results) -> str:
+    """:func:`trial_rows` as CSV (``DIR/trials.csv`` of ``reproduce`` and ``study``)."""
+    rows = trial_rows(results)
+    first = list(dict.fromkeys(k for row in rows for k in row if not k.startswith("target_") and k in TRIAL_ID))
+    targets = list(dict.fromkeys(k for row in rows for k in row if k.startswith("target_")))
+    rest = list(dict.fromkeys(k for row in rows for k in row if k not in TRIAL_ID and not k.startswith("target_")))
+    return csv_text(rows, first + targets + rest)
+
+
+#: The identity columns of :func:`trial_rows`, before the targets and the metrics.
+TRIAL_ID = ("trial_index", "task", "group", "policy", "horizon", "search", "plant", "config", "config_digest", "seed",
+            "repeat", "key")
+
+
+def episode_rows(ep, cfg, seed: int, plans: Sequence[Mapping[str, Any]] | None = None) -> list[dict]:
+    """One row per observation of an episode (``simulate --out X.json`` writes them to ``X.csv``).
+
+    Row ``k`` is step k: the pose s_k, its error, the motor references m_k, then the decision taken
+    there (``action``, ``action_name``, ``cost``, ``cost_<term>``, ``plan``: the planned sequence,
+    space-separated), empty on the last row (no decision follows it).  Every row repeats the run's
+    ``config``, ``config_digest``, ``seed`` and ``target_<axis>``, so tables of many runs concatenate.
+    """
+    from ..costs import TERM_NAMES
+    from ..trials import config_digest
+
+    axes, motors, names = cfg.effects.axes, cfg.actions.motors, cfg.actions.names
+    head = {"config": cfg.name, "config_digest": config_digest(cfg), "seed": int(seed),
+            **_target_columns(axes, ep.target)}
+    errors = np.linalg.norm(ep.poses - ep.target, axis=1)
+    rows = []
+    for k in range(len(ep.poses)):
+        row = {"k": k, **head, **{f"pose_{a}": float(v) for a, v in zip(axes, ep.poses[k])}, "error": float(errors[k]),
+               **{f"ref_{m}": float(v) for m, v in zip(motors, ep.motors[k])}}
+        last = k >= len(ep.actions)
+        row["action"] = None if last else int(ep.actions[k])
+        row["action_name"] = None if last else names[int(ep.actions[k])]
+        row["cost"] = None if last else float(ep.costs[k])
+        for j, t in enumerate(TERM_NAMES):
+            row[f"cost_{t}"] = None if last or k >= len(ep.terms) else float(ep.terms[k, j])
+        row["plan"] = None if last or plans is None else " ".join(plans[k]["sequence"])
+        row["success"] = bool(ep.success)
+        row["reason"] = ep.reason
+        rows.append(row)
+    return rows
+
+
+def reach_rows(doc: Mapping[str, Any], digest: str) -> list[dict]:
+    """One row per trial of ``postgrasp reach`` (``--out X.json`` writes them to ``X.csv``).
+
+    The columns: ``config``, ``config_digest``, ``plant``, ``horizon``, ``seed`` (the run's root seed),
+    ``trial``, ``target_<axis>``, ``outcome``, ``success``, ``steps``, ``final_error``, ``min_error``,
+    ``final_<axis>``, ``min_margin``, ``wall_s``, ``detail`` (empty numbers for a trial whose grasp was lost).
+    """
+    axes = doc["axes"]
+    rows = []
+    for rec in doc["records"]:
+        final = rec.get("final_pose") or [None] * len(axes)
+        rows.append({"config": doc["config"], "config_digest": digest, "plant": doc["plant"], "horizon": doc["horizon"],
+                     "seed": doc["seed"], "trial": rec["trial"], **_target_columns(axes, rec["target"]),
+                     "outcome": rec["outcome"], "success": bool(rec["success"]),
+                     "steps": None if rec.get("steps") is None else float(rec["steps"]),
+                     "final_error": rec.get("final_error"), "min_error": rec.get("min_error"),
+                     **{f"final_{a}": v for a, v in zip(axes, final)},
+                     "min_margin": rec.get("min_margin"), "wall_s": rec.get("wall_s"), "detail": rec.get("detail")})
+    return rows

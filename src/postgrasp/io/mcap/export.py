@@ -78,7 +78,11 @@ def summary_text(log: RunLog) -> str:
 
 
 def export_csv(log: RunLog, folder) -> list[Path]:
-    """Write ``steps.csv`` (one row per observation, with its decision and timing) and ``faults.csv``."""
+    """Write ``steps.csv`` (one row per observation, with its decision and timing) and ``faults.csv``.
+
+    Columns and types: ``postgrasp/schemas/log-steps.schema.json`` and ``log-faults.schema.json``
+    (docs/results.md); booleans are True/False, a missing number an empty field (NaN in pandas).
+    """
     out = Path(folder)
     if out.exists() and not out.is_dir():
         raise InputError("csv", str(folder), "exists and is not a folder")
@@ -99,7 +103,9 @@ def export_csv(log: RunLog, folder) -> list[Path]:
                      *(o.get("currents") or [""] * M),
                      *([p["first"], names[p["first"]], p["cost"], *[p["terms"][n] for n in TERM_NAMES]]
                        if p else [""] * (3 + len(TERM_NAMES))),
-                     *((c["refs"] + [c["clamped"], c["executed"]]) if c else [""] * (M + 2)),
+                     # no command (the last observation, or a stop before it): nothing clamped or executed,
+                     # so the two columns stay booleans for pandas (docs/results.md)
+                     *((c["refs"] + [bool(c["clamped"]), bool(c["executed"])]) if c else [""] * M + [False, False]),
                      *[t.get(n, "") for n in tkeys]])
     files = []
     fault_rows = [[f["k"], f["kind"], f["message"]] for f in log.faults]
