@@ -21,7 +21,8 @@ def test_reproduce_writes_everything(tmp_path):
     p = run("reproduce", "--trials", "2", "--out", str(out), "--seed", "4")
     assert p.returncode == 0, p.stderr
     names = {f.name for f in out.iterdir()}
-    assert names == {"results.json", "table2.md", "table3.md", "horizon.md", "fig1.png", "fig2.png", "trials.jsonl"}
+    assert names == {"results.json", "table2.md", "table3.md", "horizon.md", "fig1.png", "fig2.png", "trials.jsonl",
+             "trials.csv"}
     doc = json.loads((out / "results.json").read_text())
     assert doc["repeats"] == 1 and doc["seed"] == 4 and doc["trials"] == 2
     assert doc["single_axis"][0]["final_error"]["sd"] == 0.0

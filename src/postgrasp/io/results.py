@@ -6,7 +6,8 @@ import csv
 import io
 import json
 import math
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -14,7 +15,7 @@ from ..experiments import TABLE_METRICS
 from ..presets import PAPER_SWITCHES, PAPER_TABLE2, PAPER_TABLE3
 
 __all__ = ["table2_markdown", "table3_markdown", "horizon_markdown", "horizon_study_markdown", "to_json", "csv_text",
-           "trial_rows", "trials_csv", "episode_rows", "reach_rows"]
+           "trial_rows", "trials_csv", "episode_rows", "reach_rows", "SCHEMAS", "schema"]
 
 _HEAD = "| Target (°) | Final error (°) | Average error (°) | Steps | Action energy | Success |"
 _RULE = "|---|---|---|---|---|---|"
@@ -317,3 +318,27 @@ def reach_rows(doc: Mapping[str, Any], digest: str) -> list[dict]:
                      **{f"final_{a}": v for a, v in zip(axes, final)},
                      "min_margin": rec.get("min_margin"), "wall_s": rec.get("wall_s"), "detail": rec.get("detail")})
     return rows
+
+
+#: The JSON Schemas shipped in ``postgrasp/schemas`` (docs/results.md), by the file they describe.
+SCHEMAS = {
+    "results.json": "results.schema.json",
+    "trials.csv": "trials.schema.json",
+    "trials.jsonl": "trials-store.schema.json",
+    "episode.json": "episode.schema.json",
+    "episode.csv": "episode-steps.schema.json",
+    "reach.csv": "reach-trials.schema.json",
+    "steps.csv": "log-steps.schema.json",
+    "faults.csv": "log-faults.schema.json",
+}
+
+
+def schema(name: str) -> dict:
+    """The JSON Schema ``name`` (a file of ``postgrasp/schemas``, e.g. ``"trials.schema.json"``), as a dict.
+
+    For a CSV file the schema describes one row, as ``pandas.read_csv(...).to_dict("records")`` gives it
+    (NaN read as None).
+    """
+    from importlib.resources import files
+
+    return json.loads(files("postgrasp").joinpath("schemas", name).read_text(encoding="utf-8"))
