@@ -22,7 +22,7 @@ def test_reproduce_writes_everything(tmp_path):
     assert p.returncode == 0, p.stderr
     names = {f.name for f in out.iterdir()}
     assert names == {"results.json", "table2.md", "table3.md", "horizon.md", "fig1.png", "fig2.png", "trials.jsonl",
-             "trials.csv"}
+             "trials.csv", "results.csv"}
     doc = json.loads((out / "results.json").read_text())
     assert doc["repeats"] == 1 and doc["seed"] == 4 and doc["trials"] == 2
     assert doc["single_axis"][0]["final_error"]["sd"] == 0.0

@@ -11,7 +11,7 @@ from postgrasp.cli import main
 CALIBRATED = "examples/mujoco-v2-2d-calibrated.toml"
 #: What the table-plant reproduce writes; the MuJoCo run writes the same (and, with --calibrate, more).
 TABLE_FILES = {"results.json", "table2.md", "table3.md", "horizon.md", "fig1.png", "fig2.png", "trials.jsonl",
-             "trials.csv"}
+             "trials.csv", "results.csv"}
 
 
 def _error(capsys, args, tmp_path):

@@ -19,8 +19,8 @@ jsonschema = pytest.importorskip("jsonschema")
 
 
 def run(*args, cwd=None):
-    p = subprocess.run([sys.executable, "-m", "postgrasp", *args], capture_output=True, text=True, timeout=300, cwd=cwd)
-    return p
+    return subprocess.run([sys.executable, "-m", "postgrasp", *args], capture_output=True, text=True, timeout=300,
+                          cwd=cwd, check=False)
 
 
 def validate(instance, name):
@@ -61,6 +61,7 @@ def test_every_schema_is_shipped_and_valid():
         jsonschema.Draft202012Validator.check_schema(schema(name))
 
 
+@pytest.mark.slow  # the module's reproduce run (about 5 s) is set up by the first of these
 def test_reproduce_trials_csv_is_one_row_per_trial(reproduce):
     df = pd.read_csv(reproduce / "trials.csv")
     assert len(df) == (6 + 5 + 5) * 2  # Table 2's 6 targets, Table 3's 5 at H = 3 and at H = 1, 2 trials each
@@ -82,6 +83,20 @@ def test_reproduce_trials_csv_is_one_row_per_trial(reproduce):
     assert [two[tuple(r["target"])] for r in doc["two_dim"]] == [r["steps"]["mean"] for r in doc["two_dim"]]
 
 
+@pytest.mark.slow  # the module's reproduce run (about 5 s) is set up by the first of these
+def test_reproduce_results_csv_holds_the_tables_rows(reproduce):
+    doc = json.loads((reproduce / "results.json").read_text())
+    df = pd.read_csv(reproduce / "results.csv")
+    assert df["table"].tolist() == ["single_axis"] * 6 + ["two_dim"] * 5 + ["horizon_comparison"] * 2
+    assert df["final_error_mean"].dtype == float and df["target_rotation"].dtype == float
+    assert df["final_error_mean"].tolist() == [r["final_error"]["mean"] for t in ("single_axis", "two_dim",
+                                                                                    "horizon_comparison") for r in doc[t]]
+    assert df["horizon"].tolist()[-2:] == [r["horizon"] for r in doc["horizon_comparison"]]
+    assert df["outcomes_success"].sum() == doc["total_trials"] + 5 * 2  # the H = 3 2-D trials: Table 3 and comparison
+    check_csv_rows(df, "results-rows.schema.json")
+
+
+@pytest.mark.slow  # the module's reproduce run (about 5 s) is set up by the first of these
 def test_reproduce_trial_store_lines_match_their_schema(reproduce):
     lines = [json.loads(line) for line in (reproduce / "trials.jsonl").read_text().splitlines()]
     assert len(lines) == 1 + 32 and "source" in lines[0]
@@ -92,6 +107,7 @@ def test_reproduce_trial_store_lines_match_their_schema(reproduce):
     assert [steps[i] for i in table["trial_index"]] == table["steps"].tolist()
 
 
+@pytest.mark.slow
 def test_study_horizon_trials_csv(tmp_path):
     out = tmp_path / "h"
     p = run("study", "horizon", "--horizons", "1", "--trials", "2", "--quiet", "--out", str(out))
@@ -102,6 +118,34 @@ def test_study_horizon_trials_csv(tmp_path):
     assert set(df["config_digest"]) == {config_digest(paper_trial_config(t, 1)) for t in ("tilt", "2d")}
     check_csv_rows(df, "trials.schema.json")
     assert "trials.csv" in p.stdout
+    rows = pd.read_csv(out / "horizon_study.csv")
+    assert rows["task"].tolist() == ["tilt", "2d"] and rows["latency_ms_p99"].dtype == float
+    check_csv_rows(rows, "horizon-study-rows.schema.json")
+
+
+@pytest.mark.slow
+def test_study_baselines_tables(tmp_path):
+    out = tmp_path / "b"
+    p = run("study", "baselines", "--repeats", "1", "--trials", "1", "--quiet", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    trials = pd.read_csv(out / "trials.csv")
+    assert len(trials) == 7 * 5 and trials["success"].dtype == bool  # 7 contenders, the paper's 5 2-D targets
+    assert "planner" in set(trials["policy"]) and "random" in set(trials["policy"])
+    check_csv_rows(trials, "trials.schema.json")
+    rows = pd.read_csv(out / "baselines.csv")
+    assert len(rows) == 7 * (1 + 5) and rows.loc[rows["scope"] == "overall", "target_tilt"].isna().all()
+    check_csv_rows(rows, "baselines-rows.schema.json")
+
+
+def test_calibrate_json_comes_with_a_table(tmp_path):
+    js = tmp_path / "c.json"
+    p = run("calibrate", "--preset", "paper-2d", "--starts", "2", "--json", str(js))
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(js.read_text())
+    df = pd.read_csv(tmp_path / "c.csv")
+    assert df["action"].tolist() == doc["names"] and df["mu_rotation"].tolist() == [m[1] for m in doc["mu"]]
+    assert df["kept"].tolist() == doc["kept"]
+    check_csv_rows(df, "calibration-rows.schema.json")
 
 
 def test_simulate_episode_json_and_its_steps_table(simulated):

@@ -57,7 +57,8 @@ def register(sub, parser_class, formatter_class) -> None:
                    "fitted to the probes of the start states ([effects] jacobian; ridge RIDGE, default 1); "
                    "use with --walk/--spread so that the starts span the workspace")
     add_online_prior_arg(c)
-    c.add_argument("--json", metavar="JSON", help="write the calibration statistics")
+    c.add_argument("--json", metavar="JSON", help="write the calibration statistics, and a table next to them, one row per "
+                   "action (the same name, .csv)")
     c.add_argument("--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=cmd_calibrate)
 
@@ -95,6 +96,7 @@ def cmd_calibrate(args) -> int:
     outputs = Outputs()
     out = outputs.file("--out", args.out, ".toml")
     js = outputs.file("--json", args.json, ".json")
+    table = None if js is None else outputs.file("--json", str(js.with_suffix(".csv")), ".csv")
     check_counts(args, positive=("starts",), nonneg=("walk", "seed"))
     if args.margin_scale <= 0:
         raise ConfigError("--margin-scale", args.margin_scale, "must be > 0")
@@ -161,7 +163,11 @@ def cmd_calibrate(args) -> int:
         outputs.add(out, config_text(res, new, f"postgrasp {__version__} on the {cfg.plant.kind} plant: "
                                                 f"{command_line(args)}"))
     if js is not None:
-        outputs.add(js, json.dumps({**res.as_dict(), "provenance": provenance(args, cfg)}, indent=2) + "\n")
+        from ..io.results import calibration_rows, csv_text
+
+        doc = res.as_dict()
+        outputs.add(js, json.dumps({**doc, "provenance": provenance(args, cfg)}, indent=2) + "\n")
+        outputs.add(table, csv_text(calibration_rows(doc)))  # one row per action (docs/results.md)
     for path in outputs.commit():
         print(f"wrote {path}")
     return 0

@@ -42,7 +42,7 @@ def register(sub, parser_class, formatter_class) -> None:
         help="run the paper's protocol; write Tables 2 and 3, the horizon comparison and Figs. 1-2",
         description="Run the paper's protocol R times (6 tilt targets and 5 2-D targets, 20 trials each, "
         "H = 3, and the 2-D task with H = 1), print the tables next to the paper's values and "
-        "write results.json, trials.csv (one row per trial), table2.md, table3.md, horizon.md, fig1.png and "
+        "write results.json (and its rows as results.csv), trials.csv (one row per trial), table2.md, table3.md, horizon.md, fig1.png and "
         "fig2.png to DIR.",
         epilog=EXAMPLES,
         formatter_class=formatter_class,
@@ -70,6 +70,7 @@ def register(sub, parser_class, formatter_class) -> None:
 def cmd_reproduce(args) -> int:
     from ..experiments import aggregate, paper_protocol, run_trial, run_trials
     from ..io.results import horizon_markdown, table2_markdown, table3_markdown, to_json, trials_csv
+    from ..io.results import csv_text, summary_rows
     from ..plots import figure_png
 
     check_counts(args, positive=("repeats", "trials"), search=True)
@@ -129,7 +130,8 @@ def cmd_reproduce(args) -> int:
     outputs.add(out / "results.json", to_json(doc))
     for name, data in text.items():
         outputs.add(out / name, data)
-    outputs.add(out / "trials.csv", trials_csv(results))  # one row per trial (docs/results.md)
+    outputs.add(out / "results.csv", csv_text(summary_rows("reproduce", doc)))  # the tables' rows (docs/results.md)
+    outputs.add(out / "trials.csv", trials_csv(results))  # one row per trial
     # Representative episodes: trial 0 of repeat 0 for the 20° and [15, -8] targets.
     fig1 = run_trial(replace(_first(specs, "single_axis", (20.0,)), keep_episode=True))
     fig2 = run_trial(replace(_first(specs, "two_dim", (15.0, -8.0)), keep_episode=True))

@@ -26,7 +26,7 @@ EXAMPLES = """examples:
   postgrasp study horizon --horizons 1 3 6 --repeats 17 --workers 2 --out runs/h
   postgrasp study horizon --executor ray --address auto    # on an existing Ray cluster
 
-Writes DIR/horizon_study.json, .md, .png and trials.csv (one row per trial); finished
+Writes DIR/horizon_study.json, .csv, .md, .png and trials.csv (one row per trial); finished
 trials are saved in DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 """
 
@@ -35,7 +35,7 @@ EXAMPLES_BASELINES = """examples:
   postgrasp study baselines --out runs/b                                  # table plant, paper's 2-D targets
   postgrasp study baselines --plant mujoco --config examples/mujoco-2d-calibrated.toml --workers 2
 
-Writes DIR/baselines.json, .md, .png and trials.csv; finished trials are saved in DIR/trials.jsonl
+Writes DIR/baselines.json, .csv, .md, .png and trials.csv; finished trials are saved in DIR/trials.jsonl
 as they finish, and rerunning the same command resumes.
 """
 
@@ -121,7 +121,7 @@ EXAMPLES_ADAPT = """examples:
   postgrasp study adapt --mismatches mirror drift --learners off thompson oracle
   postgrasp study adapt --plant mujoco --trials 5 --out runs/adapt-mujoco
 
-Writes DIR/adapt_study.json, .md, .png and trials.csv; finished trials are saved in
+Writes DIR/adapt_study.json, .csv, .md, .png and trials.csv; finished trials are saved in
 DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 """
 
@@ -184,10 +184,12 @@ def _run_study(name: str, specs, args, out):
 
 def _write_study(outputs, out, stem: str, doc: dict, md: str, png: bytes, results, t0: float) -> int:
     """Write a study's JSON, trial table, Markdown and figure all at once; print the Markdown and a summary line."""
-    from ..io.results import trials_csv
+    from ..io.results import csv_text, summary_rows, trials_csv
 
     episodes = len(results)
     outputs.add(out / f"{stem}.json", json.dumps(doc, indent=2) + "\n")
+    kind = {"horizon_study": "horizon", "adapt_study": "adapt"}.get(stem, stem)
+    outputs.add(out / f"{stem}.csv", csv_text(summary_rows(kind, doc)))  # the document's rows (docs/results.md)
     outputs.add(out / "trials.csv", trials_csv(results))  # one row per trial (docs/results.md)
     outputs.add(out / f"{stem}.md", md)
     outputs.add(out / f"{stem}.png", png)

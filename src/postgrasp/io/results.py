@@ -15,7 +15,8 @@ from ..experiments import TABLE_METRICS
 from ..presets import PAPER_SWITCHES, PAPER_TABLE2, PAPER_TABLE3
 
 __all__ = ["table2_markdown", "table3_markdown", "horizon_markdown", "horizon_study_markdown", "to_json", "csv_text",
-           "trial_rows", "trials_csv", "episode_rows", "reach_rows", "SCHEMAS", "schema"]
+           "trial_rows", "trials_csv", "episode_rows", "reach_rows", "summary_rows",
+           "calibration_rows", "SCHEMAS", "schema"]
 
 _HEAD = "| Target (°) | Final error (°) | Average error (°) | Steps | Action energy | Success |"
 _RULE = "|---|---|---|---|---|---|"
@@ -323,6 +324,10 @@ def reach_rows(doc: Mapping[str, Any], digest: str) -> list[dict]:
 #: The JSON Schemas shipped in ``postgrasp/schemas`` (docs/results.md), by the file they describe.
 SCHEMAS = {
     "results.json": "results.schema.json",
+    "results.csv": "results-rows.schema.json",
+    "horizon_study.csv": "horizon-study-rows.schema.json",
+    "baselines.csv": "baselines-rows.schema.json",
+    "calibration.csv": "calibration-rows.schema.json",
     "trials.csv": "trials.schema.json",
     "trials.jsonl": "trials-store.schema.json",
     "episode.json": "episode.schema.json",
@@ -342,3 +347,80 @@ def schema(name: str) -> dict:
     from importlib.resources import files
 
     return json.loads(files("postgrasp").joinpath("schemas", name).read_text(encoding="utf-8"))
+
+
+# ----------------------------------------------------------------------------- summary tables (the JSON documents' rows)
+
+
+def _flat(row: Mapping[str, Any], axes: Sequence[str]) -> dict:
+    """A summary row made flat: ``{mean, sd}`` -> ``k_mean``, ``k_sd``; the target -> ``target_<axis>``;
+    another dict of numbers -> ``k_<key>``; nested rows (``per_target``) are left out."""
+    out: dict = {}
+    for k, v in row.items():
+        if k == "target":
+            out.update(_target_columns(axes, v))
+        elif isinstance(v, Mapping):
+            if all(not isinstance(x, (Mapping, list)) for x in v.values()):
+                out.update({f"{k}_{sub}": x for sub, x in v.items()})
+        elif not isinstance(v, list):
+            out[k] = v
+    return out
+
+
+def _reproduce_rows(doc: Mapping[str, Any], plant: str) -> list[dict]:
+    axes = {"single_axis": ("tilt",), "two_dim": ("tilt", "rotation"), "horizon_comparison": ()}
+    rows = []
+    for table, names in axes.items():
+        for row in doc[table]:
+            base = {"table": table, "plant": plant, "horizon": 3, "seed": doc["seed"], "repeats": doc["repeats"],
+                    "trials": doc["trials"], "target_tilt": None, "target_rotation": None}  # empty: not an axis
+            rows.append({**base, **_flat(row, names)})
+    return rows
+
+
+def summary_rows(kind: str, doc: Mapping[str, Any]) -> list[dict]:
+    """The rows of a command's JSON document as flat dicts (``X.csv`` next to ``X.json``).
+
+    ``kind`` is the document: ``"reproduce"`` (``results.json``: one row per row of Tables 2 and 3 and
+    of the horizon comparison, on each plant it ran), ``"horizon"`` (``horizon_study.json``: one row per
+    task and horizon), ``"baselines"`` (one row per contender and target, and its overall row with empty
+    targets) or ``"adapt"`` (one row per mismatch and learner).  Statistics ``{mean, sd}`` become
+    ``<metric>_mean`` and ``<metric>_sd``; counts per outcome ``outcomes_<reason>``.
+    """
+    if kind == "reproduce":
+        rows = _reproduce_rows(doc, doc.get("plant", "table"))
+        return rows + (_reproduce_rows(doc["table_plant"], "table") if "table_plant" in doc else [])
+    if kind == "baselines":
+        rows = []
+        for row in doc["rows"]:
+            head = {"name": row["name"], "label": row["label"], "policy": row["policy"], "horizon": row["horizon"],
+                    "plant": doc["plant"], "config": doc["config"], "seed": doc["seed"],
+                    **{f"target_{a}": None for a in doc["axes"]}}
+            rows.append({**head, "scope": "overall", **_flat(row["overall"], doc["axes"])})
+            rows += [{**head, "scope": "target", **_flat(t, doc["axes"])} for t in row["per_target"]]
+        return rows
+    if kind in ("horizon", "adapt"):
+        return [_flat(row, ()) for row in doc["rows"]]
+    raise ValueError(f"unknown summary kind {kind!r}")
+
+
+def calibration_rows(doc: Mapping[str, Any]) -> list[dict]:
+    """One row per action of ``calibrate --json X.json`` (written to ``X.csv``): its identified effect per axis
+    (``mu_<axis>``, ``spread_<axis>``, ``ci_low_<axis>``, ``ci_high_<axis>``) and its probe counts."""
+    axes = doc["axes"]
+    rows = []
+    for a, name in enumerate(doc["names"]):
+        row: dict = {"action": name}
+        for key in ("mu", "spread", "ci_low", "ci_high"):
+            values = doc.get(key)
+            for d, axis in enumerate(axes):
+                row[f"{key}_{axis}"] = None if values is None else values[a][d]
+        for key in ("kept", "probes", "timeouts"):
+            row[key] = doc[key][a]
+        margin = (doc.get("margin_effect") or [None] * len(doc["names"]))[a]
+        if isinstance(margin, list):  # one effect per margin key
+            row.update({f"margin_effect_{j}": v for j, v in enumerate(margin)})
+        else:
+            row["margin_effect"] = margin
+        rows.append(row)
+    return rows
