@@ -83,7 +83,7 @@ def test_reproduce_trials_csv_is_one_row_per_trial(reproduce):
     assert [two[tuple(r["target"])] for r in doc["two_dim"]] == [r["steps"]["mean"] for r in doc["two_dim"]]
 
 
-@pytest.mark.slow  # the module's reproduce run (about 5 s) is set up by the first of these
+@pytest.mark.slow
 def test_reproduce_results_csv_holds_the_tables_rows(reproduce):
     doc = json.loads((reproduce / "results.json").read_text())
     df = pd.read_csv(reproduce / "results.csv")
@@ -96,7 +96,7 @@ def test_reproduce_results_csv_holds_the_tables_rows(reproduce):
     check_csv_rows(df, "results-rows.schema.json")
 
 
-@pytest.mark.slow  # the module's reproduce run (about 5 s) is set up by the first of these
+@pytest.mark.slow
 def test_reproduce_trial_store_lines_match_their_schema(reproduce):
     lines = [json.loads(line) for line in (reproduce / "trials.jsonl").read_text().splitlines()]
     assert len(lines) == 1 + 32 and "source" in lines[0]
