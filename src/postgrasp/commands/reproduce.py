@@ -69,8 +69,15 @@ def register(sub, parser_class, formatter_class) -> None:
 
 def cmd_reproduce(args) -> int:
     from ..experiments import aggregate, paper_protocol, run_trial, run_trials
-    from ..io.results import horizon_markdown, table2_markdown, table3_markdown, to_json, trials_csv
-    from ..io.results import csv_text, summary_rows
+    from ..io.results import (
+        csv_text,
+        horizon_markdown,
+        summary_rows,
+        table2_markdown,
+        table3_markdown,
+        to_json,
+        trials_csv,
+    )
     from ..plots import figure_png
 
     check_counts(args, positive=("repeats", "trials"), search=True)
