@@ -137,6 +137,22 @@ def test_study_baselines_tables(tmp_path):
     check_csv_rows(rows, "baselines-rows.schema.json")
 
 
+def test_study_adapt_tables(tmp_path):
+    out = tmp_path / "a"
+    p = run("study", "adapt", "--mismatches", "mirror", "--learners", "off", "oracle", "--trials", "1", "--quiet",
+            "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    trials = pd.read_csv(out / "trials.csv")
+    assert set(trials["group"]) == {"mirror/off", "mirror/oracle"} and trials["success"].dtype == bool
+    assert trials.groupby("group")["config_digest"].nunique().eq(1).all() and trials["config_digest"].nunique() == 2
+    check_csv_rows(trials, "trials.schema.json")
+    rows = pd.read_csv(out / "adapt_study.csv")
+    doc = json.loads((out / "adapt_study.json").read_text())
+    assert rows["learner"].tolist() == ["off", "oracle"] and rows["steps_mean"].tolist() == [
+        r["steps"]["mean"] for r in doc["rows"]]
+    check_csv_rows(rows, "adapt-rows.schema.json")
+
+
 def test_calibrate_json_comes_with_a_table(tmp_path):
     js = tmp_path / "c.json"
     p = run("calibrate", "--preset", "paper-2d", "--starts", "2", "--json", str(js))

@@ -327,6 +327,7 @@ SCHEMAS = {
     "results.csv": "results-rows.schema.json",
     "horizon_study.csv": "horizon-study-rows.schema.json",
     "baselines.csv": "baselines-rows.schema.json",
+    "adapt_study.csv": "adapt-rows.schema.json",
     "calibration.csv": "calibration-rows.schema.json",
     "trials.csv": "trials.schema.json",
     "trials.jsonl": "trials-store.schema.json",
