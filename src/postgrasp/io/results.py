@@ -1,4 +1,4 @@
-"""Result tables: Markdown next to the paper's values (and of the horizon study), and JSON."""
+"""Result tables: Markdown next to the paper's values (and of the horizon study), JSON, and flat CSV tables."""
 
 from __future__ import annotations
 
@@ -228,6 +228,11 @@ def _target_columns(axes: Sequence[str], target) -> dict:
     return {f"target_{a}": float(v) for a, v in zip(axes, target)}
 
 
+#: The identity columns of :func:`trial_rows`, before the targets and the metrics.
+TRIAL_ID = ("trial_index", "task", "group", "policy", "horizon", "search", "plant", "config", "config_digest", "seed",
+            "repeat", "key")
+
+
 def trial_rows(results) -> list[dict]:
     """One row per trial (:class:`~postgrasp.trials.TrialResult`): who ran what, towards which target, and its metrics.
 
@@ -257,15 +262,9 @@ def trial_rows(results) -> list[dict]:
 def trials_csv(results) -> str:
     """:func:`trial_rows` as CSV (``DIR/trials.csv`` of ``reproduce`` and ``study``)."""
     rows = trial_rows(results)
-    first = list(dict.fromkeys(k for row in rows for k in row if not k.startswith("target_") and k in TRIAL_ID))
-    targets = list(dict.fromkeys(k for row in rows for k in row if k.startswith("target_")))
-    rest = list(dict.fromkeys(k for row in rows for k in row if k not in TRIAL_ID and not k.startswith("target_")))
-    return csv_text(rows, first + targets + rest)
-
-
-#: The identity columns of :func:`trial_rows`, before the targets and the metrics.
-TRIAL_ID = ("trial_index", "task", "group", "policy", "horizon", "search", "plant", "config", "config_digest", "seed",
-            "repeat", "key")
+    keys = list(dict.fromkeys(k for row in rows for k in row))
+    targets = [k for k in keys if k.startswith("target_")]
+    return csv_text(rows, list(TRIAL_ID) + targets + [k for k in keys if k not in TRIAL_ID and k not in targets])
 
 
 def episode_rows(ep, cfg, seed: int, plans: Sequence[Mapping[str, Any]] | None = None) -> list[dict]:
