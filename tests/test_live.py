@@ -117,7 +117,7 @@ def test_run_live_on_a_simulated_hand_streams_the_runtime_steps(tmp_path):
 
 
 def test_quaternion_of_the_rotation_vector():
-    from postgrasp.io.live import _quaternion
+    from postgrasp.io.scene import quaternion as _quaternion
 
     x, y, z, w = _quaternion([90.0, 0.0, 0.0])
     assert (x, y, z) == pytest.approx((2 ** -0.5, 0.0, 0.0)) and w == pytest.approx(2 ** -0.5)

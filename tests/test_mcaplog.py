@@ -22,6 +22,7 @@ from postgrasp.io.mcap import (  # noqa: E402
     read_log,
     summary_text,
 )
+from postgrasp.io.scene import frame_transform  # noqa: E402
 from postgrasp.metrics import episode_metrics  # noqa: E402
 
 
@@ -70,7 +71,7 @@ def test_messages_match_their_json_schemas(tmp_path):
             assert json.loads(schema.data) == TOPICS[channel.topic]
             seen.add(channel.topic)
     assert seen == {"/postgrasp/meta", "/postgrasp/observation", "/postgrasp/plan", "/postgrasp/command",
-                    "/postgrasp/timing", "/postgrasp/stop", "/postgrasp/log"}
+                    "/postgrasp/timing", "/postgrasp/stop", "/postgrasp/log", "/postgrasp/tf", "/postgrasp/scene"}
 
 
 def test_a_log_cut_anywhere_reads_up_to_its_last_complete_step(tmp_path):
@@ -79,7 +80,8 @@ def test_a_log_cut_anywhere_reads_up_to_its_last_complete_step(tmp_path):
     raw = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     previous = -1
-    for n in range(len(raw) // 3, len(raw), max(1, len(raw) // 60)):
+    first = raw.index(b'"child_frame_id": "object"')  # in the transform written right after observation 0
+    for n in range(first, len(raw), max(1, len(raw) // 60)):
         cut.write_bytes(raw[:n])
         log = read_log(cut)
         assert not log.complete
@@ -143,3 +145,127 @@ def test_meta_with_odd_toml_values_is_still_json(tmp_path):
     L = read_log(path)
     assert L.meta["hand"] == {"when": "2026-01-02", "x": None} and L.meta["seed"] == 3
     assert L.stop["held"] == [1.0, None]
+
+
+# ----------------------------------------------------------------------------- Foxglove's 3D panel from the file
+
+
+def _messages(path):
+    """(topic, schema name, schema encoding, message encoding, log time, JSON doc) of every message, in order."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        return [(c.topic, s.name, s.encoding, c.message_encoding, m.log_time, json.loads(m.data), json.loads(s.data))
+                for s, c, m in make_reader(fh).iter_messages(log_time_order=False)]
+
+
+def test_the_log_carries_foxglove_transforms_and_the_scene(tmp_path):
+    jsonschema = pytest.importorskip("jsonschema")
+    path = tmp_path / "sim.mcap"
+    ep, _ = _simulate(path)
+    msgs = _messages(path)
+    by = {}
+    for topic, name, s_enc, m_enc, t, doc, schema in msgs:
+        by.setdefault(topic, []).append((t, doc))
+        if topic in ("/postgrasp/tf", "/postgrasp/scene"):
+            assert (name, s_enc, m_enc) == ({"/postgrasp/tf": "foxglove.FrameTransform",
+                                              "/postgrasp/scene": "foxglove.SceneUpdate"}[topic], "jsonschema", "json")
+            assert schema["title"] == name
+            jsonschema.validate(doc, schema)  # the schema record written into the file
+    assert [m[0] for m in msgs[:2]] == ["/postgrasp/meta", "/postgrasp/scene"]  # the scene first, at the meta's time
+    assert msgs[0][4] == msgs[1][4]
+    (t_scene, scene), = by["/postgrasp/scene"]
+    assert [(e["id"], e["frame_id"], e["frame_locked"], e["lifetime"]) for e in scene["entities"]] == [
+        ("palm", "palm", True, {"sec": 0, "nsec": 0}), ("object", "object", True, {"sec": 0, "nsec": 0})]
+    assert [e["cubes"][0]["size"] for e in scene["entities"]] == [{"x": 0.11, "y": 0.18, "z": 0.02},
+                                                                  {"x": 0.08, "y": 0.05, "z": 0.04}]
+    assert scene["entities"][0]["timestamp"] == {"sec": t_scene // 10**9, "nsec": t_scene % 10**9}
+    obs, tfs = by["/postgrasp/observation"], by["/postgrasp/tf"]
+    assert len(tfs) == len(obs) == ep.steps + 1
+    for (t_obs, o), (t_tf, tf) in zip(obs, tfs):
+        assert t_tf == t_obs and tf["timestamp"] == {"sec": t_tf // 10**9, "nsec": t_tf % 10**9}  # the log's time
+        assert abs(o["stamp"] * 1e9 - t_obs) < 1e3
+        assert (tf["parent_frame_id"], tf["child_frame_id"], tf["translation"]) == (
+            "palm", "object", {"x": 0.0, "y": 0.0, "z": 0.07})
+        v = np.radians([o["pose"][0], 0.0, o["pose"][1]])  # (tilt, rotation) about palm (x, z): axis-angle
+        angle = np.linalg.norm(v)
+        want = (0.0, 0.0, 0.0, 1.0) if angle == 0 else (*(v / angle * np.sin(angle / 2)), np.cos(angle / 2))
+        q = tf["rotation"]
+        assert (q["x"], q["y"], q["z"], q["w"]) == pytest.approx(want, abs=1e-12)
+
+
+@pytest.mark.parametrize("pose,q", [
+    ([90.0, 0.0], (2 ** -0.5, 0.0, 0.0, 2 ** -0.5)),  # tilt: about palm x
+    ([0.0, 90.0], (0.0, 0.0, 2 ** -0.5, 2 ** -0.5)),  # rotation: about palm z
+    ([30.0, 40.0], (0.6 * np.sin(np.radians(25)), 0.0, 0.8 * np.sin(np.radians(25)), np.cos(np.radians(25)))),
+    ([0.0, 0.0], (0.0, 0.0, 0.0, 1.0)),
+])
+def test_the_transform_of_a_known_pose(tmp_path, pose, q):
+    """Axis-angle: (30°, 0, 40°) is 50° about (0.6, 0, 0.8), so q = (0.6 sin 25°, 0, 0.8 sin 25°, cos 25°)."""
+    path = tmp_path / "pose.mcap"
+    cfg = paper_config("2d")  # axes (tilt, rotation)
+    with EpisodeLogger(path, cfg, [0.0, 0.0]) as log:
+        log.observation(0, pose, [45.0] * 5, stamp=1_700_000_000.25)
+        log.finish("max_steps", "test")
+    tfs = [(t, doc) for topic, *_, t, doc, _ in _messages(path) if topic == "/postgrasp/tf"]
+    assert len(tfs) == 1
+    t, tf = tfs[0]
+    assert t == 1_700_000_000_250_000_000 and tf["timestamp"] == {"sec": 1_700_000_000, "nsec": 250_000_000}
+    r = tf["rotation"]
+    assert (r["x"], r["y"], r["z"], r["w"]) == pytest.approx(q, abs=1e-12)
+    assert frame_transform(cfg.effects.axes, [float("nan"), 1.0], t) is None  # a pose with a hole: no transform
+    assert frame_transform(cfg.effects.axes, [None, 1.0], t) is None
+
+
+def test_the_foxglove_schemas_are_the_sdk_definitions():
+    """Every type of the two JSON schemas has the fields, kinds and enum values of foxglove-sdk's own definitions."""
+    messages = pytest.importorskip("foxglove.messages")
+    descriptor_pb2 = pytest.importorskip("google.protobuf.descriptor_pb2")
+    from google.protobuf.descriptor_pb2 import FieldDescriptorProto as F
+
+    from postgrasp.io.scene import FOXGLOVE_TYPES
+
+    sdk: dict[str, list] = {}
+    for cls in (messages.FrameTransform, messages.SceneUpdate):
+        for f in descriptor_pb2.FileDescriptorSet.FromString(cls.get_schema().data).file:
+            for m in f.message_type:
+                sdk[f"{f.package}.{m.name}"] = (m, {e.name: tuple(v.name for v in sorted(e.value, key=lambda v: v.number))
+                                                    for e in m.enum_type})
+    scalar = {F.TYPE_DOUBLE: "number", F.TYPE_FLOAT: "number", F.TYPE_UINT32: "integer", F.TYPE_FIXED32: "integer", F.TYPE_BOOL: "boolean",
+              F.TYPE_STRING: "string", F.TYPE_BYTES: "bytes"}
+    special = {".google.protobuf.Timestamp": "time", ".google.protobuf.Duration": "duration"}
+    used = set()
+
+    def walk(name):
+        used.add(name)
+        msg, enums = sdk[name]
+        kinds = []
+        for fl in msg.field:
+            if fl.type == F.TYPE_ENUM:
+                kind = enums[fl.type_name.rsplit(".", 1)[1]]
+            elif fl.type == F.TYPE_MESSAGE:
+                kind = special.get(fl.type_name) or fl.type_name.lstrip(".")
+                if kind not in ("time", "duration"):
+                    walk(kind)
+            else:
+                kind = scalar[fl.type]
+            kinds.append((fl.name, kind + "[]" if fl.label == F.LABEL_REPEATED else kind))
+        assert tuple(kinds) == FOXGLOVE_TYPES[name], name
+
+    walk("foxglove.FrameTransform")
+    walk("foxglove.SceneUpdate")
+    assert used == set(FOXGLOVE_TYPES)
+
+
+def test_the_log_records_the_source_hash_next_to_the_version(tmp_path):
+    from mcap.reader import make_reader
+
+    from postgrasp import __version__
+    from postgrasp.trials import source_hash
+
+    path = tmp_path / "sim.mcap"
+    _simulate(path)
+    meta = read_log(path).meta
+    assert meta["version"] == __version__ and meta["source_hash"] == source_hash() and meta["source"] == "simulate"
+    with open(path, "rb") as fh:
+        assert make_reader(fh).get_header().library == f"postgrasp {__version__} source {source_hash()}"

@@ -1,7 +1,8 @@
 """``--live [HOST:]PORT``, ``--live-any-host``, ``--live-origin URL`` and ``--live-wait`` for the commands
 that run the loop (``simulate``, ``run``); the server is :class:`postgrasp.io.live.LiveView`.
 
-Refused connections (a browser origin not allowed, a handshake not sent in time) are printed on
+Refused connections (a browser origin not allowed, no supported subprotocol offered, a handshake not
+sent in time) are printed on
 stderr as they happen (the first of each origin and reason; then counted) and summed up when the
 server stops."""
 
@@ -59,8 +60,7 @@ def start_live(args, axes, name: str):
         view = LiveView(host, port, axes=axes, name=name, origins=allowed, on_refused=_RefusalLog())
     except InputError as exc:
         raise ConfigError("--live", exc.value, exc.reason) from None
-    print(f"# live view: ws://{host}:{view.port} (Foxglove: open connection, Foxglove WebSocket)", file=sys.stderr,
-          flush=True)
+    print(f"# live view: {view.url} (Foxglove: open connection, Foxglove WebSocket)", file=sys.stderr, flush=True)
     if args.live_wait > 0:
         if view.wait_for_client(args.live_wait):
             time.sleep(SETTLE)  # a viewer subscribes to its channels one after the other
@@ -76,14 +76,19 @@ class _RefusalLog:
         self.seen: set = set()
         self.lock = threading.Lock()
 
-    def __call__(self, reason: str, origin, peer) -> None:
+    def __call__(self, reason: str, value, peer) -> None:
+        from ..io.live import SUBPROTOCOLS, host_port
+
         with self.lock:
-            if (reason, origin) in self.seen or len(self.seen) >= 10:  # bounded: origins are the client's choice
+            if (reason, value) in self.seen or len(self.seen) >= 10:  # bounded: the values are the client's choice
                 return
-            self.seen.add((reason, origin))
-        who = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) and len(peer) >= 2 else str(peer)
+            self.seen.add((reason, value))
+        who = host_port(peer)
         if reason == "origin":
-            why = f"Origin {origin} is not allowed (HTTP 403; allow it with --live-origin {origin})"
+            why = f"Origin {value} is not allowed (HTTP 403; allow it with --live-origin {value})"
+        elif reason == "subprotocol":
+            why = (f"it offered the WebSocket subprotocol(s) {value or 'none'} (HTTP 400; a Foxglove client offers "
+                   f"{SUBPROTOCOLS[0]} or {SUBPROTOCOLS[1]})")
         elif reason == "handshake_timeout":
             why = "no WebSocket handshake in time (closed)"
         else:

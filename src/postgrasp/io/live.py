@@ -3,18 +3,24 @@
 :class:`LiveView` serves, with the official ``foxglove-sdk`` (imported here
 only), every channel of the MCAP log (:data:`postgrasp.io.mcap.TOPICS`, the
 same JSON messages: :class:`~postgrasp.io.mcap.EpisodeLogger` hands each one
-to the view as it writes it) plus what Foxglove's panels understand:
+to the view as it writes it), among them those Foxglove's panels understand
+(:data:`LIVE_TOPICS`, built by :mod:`postgrasp.io.scene`, the same in a file):
 
 ======================= ================================================================
-``/postgrasp/tf``       ``foxglove.FrameTransform`` palm → object: the observed pose as a
-                        rotation (tilt about palm x, rotation about palm z, twist about
-                        palm y, degrees, the MuJoCo hand's convention) of the object held
-                        70 mm above the palm
-``/postgrasp/scene``    ``foxglove.SceneUpdate``: the palm and the box, for the 3D panel (sent
-                        when a viewer subscribes: the entities are frame-locked and
-                        live until replaced)
-``/postgrasp/log``      (a log channel already) ``foxglove.Log``: faults and the stop
+``/postgrasp/tf``       ``foxglove.FrameTransform`` palm → object at each observation
+``/postgrasp/scene``    ``foxglove.SceneUpdate``: the palm and the box, for the 3D panel
+                        (written once per log; the view sends it again to each viewer
+                        that subscribes later: the entities are frame-locked and live
+                        until replaced)
+``/postgrasp/log``      ``foxglove.Log``: faults and the stop
 ======================= ================================================================
+
+The protocol: foxglove-sdk (0.30) speaks the subprotocol ``foxglove.sdk.v1``, the renamed
+``foxglove.websocket.v1`` (the same messages).  A client that offers only the old name (older
+Foxglove and Lichtblick versions, ``foxglove-websocket`` clients) is served too: the gate offers
+both names to the SDK and answers with the old one when the SDK chose the new one
+(:data:`SUBPROTOCOLS`).  A client that offers neither gets HTTP 400 and a one-line body naming
+them (counted as ``subprotocol``).
 
 Viewers never slow the loop: :meth:`LiveView.publish` only appends the
 message to a bounded queue (the oldest is dropped when it is full) that a
@@ -46,7 +52,6 @@ import collections
 import errno
 import ipaddress
 import json
-import math
 import os
 import select
 import socket
@@ -58,7 +63,8 @@ from urllib.parse import urlsplit
 from ..errors import InputError
 from .mcap.schema import TOPICS
 
-__all__ = ["DEFAULT_PORT", "LIVE_TOPICS", "LiveView", "OriginGate", "origin_allowed", "parse_address", "parse_origin"]
+__all__ = ["DEFAULT_PORT", "LIVE_TOPICS", "SUBPROTOCOLS", "LiveView", "OriginGate", "origin_allowed", "parse_address",
+           "parse_origin", "ws_url"]
 
 DEFAULT_PORT = 8765
 #: Seconds a new connection has to send its whole WebSocket handshake request.
@@ -71,13 +77,11 @@ RELAY_BUFFER = 1 << 20
 CLOSE_GRACE = 0.5
 #: Seconds between the background thread's hand-overs to the SDK.
 POLL = 0.005
-#: The channels only the live view has (besides the log's).
+#: The channels for Foxglove's 3D panel (:mod:`postgrasp.io.scene`; in the log too, since issue 23).
 LIVE_TOPICS = ("/postgrasp/tf", "/postgrasp/scene")
-#: Palm and object of the scene (m): the MuJoCo hand's defaults (docs/mujoco.md).
-PALM_SIZE = (0.11, 0.18, 0.02)
-OBJECT_SIZE = (0.08, 0.05, 0.04)
-OBJECT_HEIGHT = 0.07
-_AXES = {"tilt": 0, "twist": 1, "rotation": 2}  # pose axis -> palm axis (x, y, z)
+_SCENE = "/postgrasp/scene"
+#: The WebSocket subprotocols a client may offer: the SDK's, and its former name (same messages).
+SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 
 
 def parse_address(value: str, any_host: bool = False, field: str = "live") -> tuple[str, int]:
@@ -101,6 +105,20 @@ def parse_address(value: str, any_host: bool = False, field: str = "live") -> tu
         raise InputError(field, value, f"host {host} is not a loopback address; the live view carries the robot's "
                                        "state: allow other hosts explicitly with --live-any-host")
     return host, port
+
+
+def ws_url(host: str, port: int) -> str:
+    """The ``ws://`` URL of ``host:port``; an IPv6 address in brackets (``ws://[::1]:8765``)."""
+    host = str(host).strip("[]")
+    return f"ws://[{host}]:{int(port)}" if ":" in host else f"ws://{host}:{int(port)}"
+
+
+def host_port(peer) -> str:
+    """A socket address ``(host, port, ...)`` as text: ``127.0.0.1:50312``, ``[::1]:50312``."""
+    if isinstance(peer, tuple) and len(peer) >= 2:
+        host = str(peer[0])
+        return f"[{host}]:{peer[1]}" if ":" in host else f"{host}:{peer[1]}"
+    return str(peer)
 
 
 def _loopback(host: str) -> bool:
@@ -160,15 +178,20 @@ class OriginGate:
     allowed : sequence of str
         Origins allowed besides loopback ones (normalised by :func:`parse_origin`).
     on_refused : callable, optional
-        ``on_refused(reason, origin, peer)`` for each refused connection (from the gate's thread).
+        ``on_refused(reason, value, peer)`` for each refused connection (from the gate's thread);
+        ``value`` is the header refused: the ``Origin`` for ``origin``, the offered subprotocols
+        (``Sec-WebSocket-Protocol``, None without one) for ``subprotocol``, else None.
 
     Attributes
     ----------
     refused : collections.Counter
-        Refused connections by reason: ``origin`` (HTTP 403), ``handshake_timeout`` (no complete
-        request within :data:`HANDSHAKE_TIMEOUT`), ``oversize`` (a head over :data:`MAX_HEAD`, HTTP 431).
+        Refused connections by reason: ``origin`` (HTTP 403), ``subprotocol`` (none of
+        :data:`SUBPROTOCOLS` offered, HTTP 400), ``handshake_timeout`` (no complete request within
+        :data:`HANDSHAKE_TIMEOUT`), ``oversize`` (a head over :data:`MAX_HEAD`, HTTP 431).
     relayed : int
         Connections handed to the SDK.
+    renamed : int
+        Of those, connections that offered only ``foxglove.websocket.v1`` and were answered with it.
 
     Raises
     ------
@@ -194,6 +217,7 @@ class OriginGate:
         self.on_refused = on_refused
         self.refused: collections.Counter = collections.Counter()
         self.relayed = 0
+        self.renamed = 0
         self._conns: list[_Conn] = []
         self._wake_r, self._wake_w = socket.socketpair()
         self._stop = threading.Event()
@@ -294,9 +318,17 @@ class OriginGate:
             if len(c.head) > MAX_HEAD:
                 self._refuse(c, "oversize", None, b"HTTP/1.1 431 Request Header Fields Too Large\r\n")
             return
-        origin = _header(bytes(c.head[:end]), b"origin")
+        head = bytes(c.head[:end])
+        origin = _header(head, b"origin")
         if not origin_allowed(origin, self.allowed):
             self._refuse(c, "origin", origin, b"HTTP/1.1 403 Forbidden\r\n")
+            return
+        offered = _protocols(head)
+        if not set(offered) & set(SUBPROTOCOLS):
+            text = ", ".join(offered) if offered else None
+            body = (f"postgrasp live view: offer the WebSocket subprotocol {SUBPROTOCOLS[0]} (or {SUBPROTOCOLS[1]}); "
+                    f"offered: {text or 'none'}\n").encode()
+            self._refuse(c, "subprotocol", text, b"HTTP/1.1 400 Bad Request\r\n", body)
             return
         try:
             up = socket.create_connection(("127.0.0.1", self.upstream_port), timeout=1.0)
@@ -304,16 +336,21 @@ class OriginGate:
             c.close()
             return
         up.setblocking(False)
+        if SUBPROTOCOLS[0] not in offered:  # only the old name: offer both, answer with the old one
+            c.rename = True
+            self.renamed += 1
+            c.head[:end] = _with_protocols(head, SUBPROTOCOLS)
         c.upstream, c.to_upstream = up, bytearray(c.head)
         self.relayed += 1
 
-    def _refuse(self, c: _Conn, reason: str, origin, status: bytes) -> None:
+    def _refuse(self, c: _Conn, reason: str, value, status: bytes, body: bytes = b"") -> None:
         self.refused[reason] += 1
         if self.on_refused is not None:
-            self.on_refused(reason, origin, c.peer)
+            self.on_refused(reason, value, c.peer)
         if status:
+            kind = b"Content-Type: text/plain; charset=utf-8\r\n" if body else b""
             try:
-                c.client.send(status + b"Content-Length: 0\r\nConnection: close\r\n\r\n")
+                c.client.send(status + kind + b"Content-Length: %d\r\nConnection: close\r\n\r\n" % len(body) + body)
             except OSError:
                 pass
         c.close()
@@ -324,6 +361,33 @@ def _close_frame() -> bytes:
     mask = os.urandom(4)
     payload = struct.pack("!H", 1001)
     return b"\x88\x82" + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+
+
+def _protocols(head: bytes) -> list[str]:
+    """The subprotocols a request head offers (every ``Sec-WebSocket-Protocol`` header, comma-separated)."""
+    names = []
+    for line in head.split(b"\r\n")[1:]:
+        key, sep, value = line.partition(b":")
+        if sep and key.strip().lower() == b"sec-websocket-protocol":
+            names += [p.strip() for p in value.decode("latin-1").split(",") if p.strip()]
+    return names
+
+
+def _with_protocols(head: bytes, names) -> bytes:
+    """``head`` with its ``Sec-WebSocket-Protocol`` headers replaced by one offering ``names``."""
+    lines = [line for line in head.split(b"\r\n")
+             if line.partition(b":")[0].strip().lower() != b"sec-websocket-protocol"]
+    return b"\r\n".join([*lines, b"Sec-WebSocket-Protocol: " + ", ".join(names).encode()])
+
+
+def _renamed_answer(head: bytes) -> bytes:
+    """The SDK's handshake answer with the subprotocol it chose, ``foxglove.sdk.v1``, named by its old name."""
+    lines = head.split(b"\r\n")
+    for i, line in enumerate(lines):
+        key, sep, value = line.partition(b":")
+        if sep and key.strip().lower() == b"sec-websocket-protocol" and value.strip() == SUBPROTOCOLS[0].encode():
+            lines[i] = key + b": " + SUBPROTOCOLS[1].encode()
+    return b"\r\n".join(lines)
 
 
 def _header(head: bytes, name: bytes) -> str | None:
@@ -346,6 +410,8 @@ class _Conn:
         self.upstream: socket.socket | None = None
         self.to_upstream = bytearray()
         self.to_client = bytearray()
+        self.rename = False  # the SDK's answer still to be renamed (the client offered only the old subprotocol)
+        self.answer = bytearray()  # the SDK's answer head so far, while it is to be renamed
         self.closed = False
 
     def interest(self):
@@ -369,8 +435,23 @@ class _Conn:
             self.close()
         elif sock is self.client:
             self.to_upstream += data
+        elif self.rename:
+            self._rename(data)
         else:
             self.to_client += data
+
+    def _rename(self, data: bytes) -> None:
+        """Collect the SDK's answer head, rename its subprotocol, then relay as usual (frames untouched)."""
+        self.answer += data
+        end = self.answer.find(b"\r\n\r\n")
+        if end < 0 and len(self.answer) <= MAX_HEAD:
+            return
+        if end >= 0:
+            self.to_client += _renamed_answer(bytes(self.answer[:end])) + self.answer[end:]
+        else:  # not an HTTP answer: relay it unchanged
+            self.to_client += self.answer
+        self.answer.clear()
+        self.rename = False
 
     def flush(self, sock: socket.socket) -> None:
         """Send what can be sent now to ``sock`` without blocking."""
@@ -402,16 +483,6 @@ class _Conn:
                         pass
 
 
-def _quaternion(rotvec_deg) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of the rotation vector ``rotvec_deg`` (degrees)."""
-    v = [math.radians(float(c)) for c in rotvec_deg]
-    angle = math.sqrt(sum(c * c for c in v))
-    if angle < 1e-12:
-        return 0.0, 0.0, 0.0, 1.0
-    s = math.sin(angle / 2) / angle
-    return v[0] * s, v[1] * s, v[2] * s, math.cos(angle / 2)
-
-
 class LiveView:
     """A Foxglove WebSocket server for one run.
 
@@ -420,7 +491,8 @@ class LiveView:
     host, port : str, int
         Where to listen (port 0: any free port; :attr:`port` tells which).
     axes : sequence of str
-        The pose axis names (which palm axis each angle turns about).
+        The pose axis names.  Not needed any more (the transforms are the logger's, from its
+        config's axes, :mod:`postgrasp.io.scene`); accepted so that callers keep working.
     name : str
         The server's name shown in Foxglove.
     backlog : int
@@ -440,11 +512,9 @@ class LiveView:
                  name: str = "postgrasp", backlog: int = 1024, origins=(), on_refused=None):
         try:
             import foxglove
-            from foxglove.channels import FrameTransformChannel, SceneUpdateChannel
         except ModuleNotFoundError as exc:
             raise InputError("live", f"{host}:{port}", f"needs the live extra: pip install 'postgrasp[live]' "
                                                        f"({exc.name})") from None
-        self._fx = foxglove
         self.origins = tuple(parse_origin(o) for o in origins)
         self.axes = tuple(axes)
         self._subscribed = threading.Event()
@@ -453,8 +523,7 @@ class LiveView:
         for topic, schema in TOPICS.items():
             sch = foxglove.Schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
             self._channels[topic] = foxglove.Channel(topic, schema=sch, message_encoding="json", context=self.context)
-        self._tf = FrameTransformChannel("/postgrasp/tf", context=self.context)
-        self._scene = SceneUpdateChannel("/postgrasp/scene", context=self.context)
+        self._scene: bytes | None = None  # the scene written last, for viewers that subscribe later
         listener = _Listener(self._subscribed)
         self.publish_ns = 0  # time spent in publish(), for benchmarks/bench_live.py
         try:
@@ -480,15 +549,20 @@ class LiveView:
 
     @property
     def topics(self) -> tuple[str, ...]:
-        """Every channel served."""
-        return (*TOPICS, *LIVE_TOPICS)
+        """Every channel served (the log's, :data:`LIVE_TOPICS` among them)."""
+        return tuple(TOPICS)
+
+    @property
+    def url(self) -> str:
+        """Where viewers connect, e.g. ``ws://127.0.0.1:8765`` or ``ws://[::1]:8765``."""
+        return ws_url(self.host, self.port)
 
     def wait_for_client(self, timeout: float) -> bool:
         """Block until a client subscribes to a channel (True) or ``timeout`` seconds pass (False)."""
         return self._subscribed.wait(max(0.0, float(timeout)))
 
-    def publish(self, topic: str, data: bytes, log_time: int, payload: dict | None = None) -> None:
-        """Queue one log message (its JSON ``data``); an observation also updates the transform and the scene.
+    def publish(self, topic: str, data: bytes, log_time: int) -> None:
+        """Queue one log message (its JSON ``data``, its log time in Unix ns).
 
         Never blocks: when the queue is full the oldest message is dropped
         (counted in :attr:`dropped`).  Nothing is encoded for a channel nobody
@@ -499,54 +573,29 @@ class LiveView:
         q = self._queue
         if len(q) == q.maxlen:
             self.dropped += 1
-        q.append((topic, data, log_time, payload))
+        q.append((topic, data, log_time))
         self.publish_ns += time.perf_counter_ns() - t0
 
     def _drain(self) -> None:
-        """The background thread: hand queued messages to the SDK (only to channels someone subscribes to)."""
+        """The background thread: hand queued messages to the SDK (only to channels someone subscribes to),
+        and the scene again to a viewer that subscribed after it was written."""
         q = self._queue
+        scene = self._channels[_SCENE]
         while True:
             stopping = self._stop.wait(POLL)
             while q:
-                topic, data, log_time, payload = q.popleft()
+                topic, data, log_time = q.popleft()
                 ch = self._channels.get(topic)
+                if topic == _SCENE:
+                    self._scene = data
+                    self._listener.scene_due = False
                 if ch is not None and ch.has_sinks():
                     ch.base.log(data, log_time)
-                if topic == "/postgrasp/observation" and payload is not None:
-                    self._pose(payload.get("pose"), log_time)
+            if self._listener.scene_due and self._scene is not None and scene.has_sinks():
+                self._listener.scene_due = False
+                scene.base.log(self._scene, time.time_ns())
             if stopping:
                 return
-
-    def _pose(self, pose, log_time: int) -> None:
-        if pose is None:
-            return
-        m = self._fx.messages
-        stamp = m.Timestamp(sec=log_time // 1_000_000_000, nsec=log_time % 1_000_000_000)
-        if self._tf.has_sinks():
-            rv = [0.0, 0.0, 0.0]
-            for name, value in zip(self.axes, pose):
-                if name in _AXES and value is not None:
-                    rv[_AXES[name]] = float(value)
-            x, y, z, w = _quaternion(rv)
-            self._tf.log(m.FrameTransform(timestamp=stamp, parent_frame_id="palm", child_frame_id="object",
-                                          translation=m.Vector3(x=0.0, y=0.0, z=OBJECT_HEIGHT),
-                                          rotation=m.Quaternion(x=x, y=y, z=z, w=w)), log_time=log_time)
-        if self._listener.scene_due and self._scene.has_sinks():
-            self._listener.scene_due = False
-            self._scene.log(self._scene_update(stamp), log_time=log_time)
-
-    def _scene_update(self, stamp):
-        m = self._fx.messages
-        ident = m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-
-        def box(frame, ident_name, size, z, rgba):
-            cube = m.CubePrimitive(pose=m.Pose(position=m.Vector3(x=0.0, y=0.0, z=z), orientation=ident),
-                                   size=m.Vector3(x=size[0], y=size[1], z=size[2]),
-                                   color=m.Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]))
-            return m.SceneEntity(timestamp=stamp, frame_id=frame, id=ident_name, frame_locked=True, cubes=[cube])
-
-        return m.SceneUpdate(entities=[box("palm", "palm", PALM_SIZE, -PALM_SIZE[2] / 2, (0.55, 0.55, 0.6, 1.0)),
-                                       box("object", "object", OBJECT_SIZE, 0.0, (0.9, 0.5, 0.1, 0.9))])
 
     @property
     def refused(self) -> collections.Counter:
@@ -577,7 +626,7 @@ class _Listener:
         self.scene_due = False
 
     def on_subscribe(self, client, channel) -> None:
-        if getattr(channel, "topic", "/postgrasp/scene") == "/postgrasp/scene":
+        if getattr(channel, "topic", _SCENE) == _SCENE:
             self.scene_due = True
         self.event.set()
 

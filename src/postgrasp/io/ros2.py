@@ -42,7 +42,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError, LogError
-from .live import _AXES, OBJECT_HEIGHT, _quaternion  # the live view's pose convention, one definition
+from .scene import OBJECT_HEIGHT  # the pose convention (io/scene.py), one definition
+from .scene import POSE_AXES as _AXES
+from .scene import quaternion as _quaternion
 
 __all__ = ["ROS2_TOPICS", "STORAGES", "BagSummary", "check_rosbags", "export_ros2"]
 

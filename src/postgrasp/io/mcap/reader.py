@@ -14,6 +14,8 @@ from ...loop import Step
 
 __all__ = ["RunLog", "read_log", "log_steps", "log_episode"]
 
+_UNREAD = frozenset({"/postgrasp/tf", "/postgrasp/scene"})
+
 
 @dataclass
 class RunLog:
@@ -66,6 +68,8 @@ def read_log(path) -> RunLog:
         reader = NonSeekingReader(fh)
         try:
             for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                if channel.topic in _UNREAD:
+                    continue  # Foxglove's scene (io/scene.py): nothing the episode needs
                 try:
                     doc = json.loads(message.data)
                 except ValueError:

@@ -1,7 +1,7 @@
 """The channels of a postgrasp MCAP log and their JSON schemas (message encoding ``json``).
 
 ======================== ================================================================
-``/postgrasp/meta``      once: planner config, hand config, target, names, σ, version
+``/postgrasp/meta``      once: planner config, hand config, target, names, σ, version, source hash
 ``/postgrasp/observation`` per step k = 0..K: pose, target, error, references m_k,
                          present positions, currents, servo error bits
 ``/postgrasp/plan``      per decision: sequence, first action, cost J and cost per term,
@@ -12,6 +12,8 @@
 ``/postgrasp/log``       faults and the stop as ``foxglove.Log`` messages (Foxglove's Log panel)
 ``/postgrasp/probe``     hand calibrate, per probe: start, action, poses before/after/restored, kept or why not
 ``/postgrasp/stop``      once: reason, message, metrics, held references, torque on exit
+``/postgrasp/tf``        per observation: ``foxglove.FrameTransform`` palm → object (:mod:`postgrasp.io.scene`)
+``/postgrasp/scene``     once: ``foxglove.SceneUpdate``, the palm and the object (Foxglove's 3D panel)
 ======================== ================================================================
 
 The per-term names come from :data:`postgrasp.costs.TERM_NAMES`, the timing
@@ -25,6 +27,7 @@ import numpy as np
 
 from ...costs import TERM_NAMES
 from ...loop import TIMING_KEYS
+from ..scene import FRAME_TRANSFORM_SCHEMA, SCENE_UPDATE_SCHEMA
 
 __all__ = ["TOPICS", "plain", "num_list"]
 
@@ -39,6 +42,7 @@ TOPICS: dict[str, dict] = {
         "type": "object",
         "properties": {
             "version": {"type": "string"},
+            "source_hash": {"type": "string", "description": "postgrasp.trials.source_hash() of the code that wrote it"},
             "source": {"type": "string", "description": "run or simulate"},
             "name": {"type": "string"},
             "config": {"type": "object", "description": "the planner config (postgrasp.io.config format)"},
@@ -166,6 +170,9 @@ TOPICS: dict[str, dict] = {
             "dry_run": {"type": "boolean"},
         },
     },
+    # Foxglove's 3D panel: schema names "foxglove.FrameTransform" and "foxglove.SceneUpdate" (io/scene.py).
+    "/postgrasp/tf": FRAME_TRANSFORM_SCHEMA,
+    "/postgrasp/scene": SCENE_UPDATE_SCHEMA,
 }
 
 

@@ -13,6 +13,10 @@ opened for writing, and a header that cannot be written (disk full, file-size li
 ``path`` another process is writing.  A write that fails later (:class:`LogWriteError`) cuts the file
 back to its last flushed record: it stays readable to the last complete step.
 
+Besides postgrasp's own records the log carries the scene for Foxglove's 3D panel
+(:mod:`postgrasp.io.scene`): ``/postgrasp/scene`` once, after the meta record, and
+``/postgrasp/tf`` with each observation, stamped with the observation's log time.
+
 The runtime records each :class:`~postgrasp.loop.Step` with :meth:`EpisodeLogger.step`;
 wire ``simulate`` to it with :meth:`EpisodeLogger.on_step`::
 
@@ -33,9 +37,12 @@ import numpy as np
 from ...costs import TERM_NAMES
 from ...errors import InputError, PostgraspError
 from ...locks import holder, try_lock
+from ..scene import frame_transform, scene_update
 from .schema import TOPICS, num_list, plain
 
 __all__ = ["EpisodeLogger", "LogWriteError"]
+
+_SCENE_TOPICS = ("/postgrasp/tf", "/postgrasp/scene")
 
 
 class LogWriteError(PostgraspError):
@@ -108,6 +115,12 @@ def _check_free(path: Path) -> None:
         os.close(fd)  # closing drops the lock just taken
 
 
+def _ns(stamp: float) -> int:
+    """Unix seconds as integer ns, the seconds exact (``int(stamp * 1e9)`` is off by up to 256 ns)."""
+    sec = int(stamp // 1)
+    return sec * 1_000_000_000 + min(round((stamp - sec) * 1e9), 999_999_999)
+
+
 def _mcap():
     try:
         from mcap.writer import CompressionType, Writer
@@ -143,11 +156,13 @@ class EpisodeLogger:
     def __init__(self, path, cfg, target, source: str = "simulate", hand: dict | None = None, fsync: bool = False,
                  max_steps: int | None = None, live=None, **meta):
         from ... import __version__
+        from ...trials import source_hash
         from ..config import config_to_dict
 
         self.path = None if path is None else Path(path)
         self.cfg = cfg
         self.target = np.asarray(target, dtype=float)
+        self.axes = tuple(cfg.effects.axes)
         self.fsync = fsync
         self.live = live
         self._w = self._fh = None
@@ -159,7 +174,7 @@ class EpisodeLogger:
         self._logged_obs = -1
         self.closed = False
         doc = {
-            "version": __version__,
+            "version": __version__, "source_hash": source_hash(),
             "source": source,
             "name": cfg.name,
             "config": config_to_dict(cfg),
@@ -175,9 +190,25 @@ class EpisodeLogger:
         }
         doc.update(meta)
         if self.path is None:
-            self.write("/postgrasp/meta", plain(doc))
+            self._header(plain(doc))
         else:
-            self._start(plain(doc), __version__)
+            self._start(plain(doc), f"{__version__} source {doc['source_hash']}")
+
+    def _header(self, meta: dict) -> None:
+        """The records every log starts with: postgrasp's channels, the meta record, then Foxglove's scene
+        channels (their schemas are large: a file cut short in them still has its meta) and the scene."""
+        self._register([t for t in TOPICS if t not in _SCENE_TOPICS])
+        t = time.time_ns()
+        self._emit("/postgrasp/meta", meta, t)
+        self._register(_SCENE_TOPICS)
+        self._emit("/postgrasp/scene", scene_update(t), t)
+
+    def _register(self, topics) -> None:
+        if self._w is not None:
+            for topic in topics:
+                schema = TOPICS[topic]
+                sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+                self._ch[topic] = self._w.register_channel(topic, "json", sid)
 
     def _start(self, meta: dict, version: str) -> None:
         """Write the header to a new temporary file, then rename it to :attr:`path` (see the module docstring)."""
@@ -190,10 +221,7 @@ class EpisodeLogger:
             self._fh = _Output(fd, self.fsync)
             self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
             self._w.start(profile="", library=f"postgrasp {version}")
-            for topic, schema in TOPICS.items():
-                sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-                self._ch[topic] = self._w.register_channel(topic, "json", sid)
-            self.write("/postgrasp/meta", meta)
+            self._header(meta)
             self._fh.flush()
             os.replace(tmp, self.path)
         except BaseException as exc:
@@ -212,14 +240,16 @@ class EpisodeLogger:
     # ------------------------------------------------------------------ low level
 
     def write(self, topic: str, payload: dict, stamp: float | None = None) -> None:
-        """Append one message (not yet flushed)."""
-        t = int((time.time() if stamp is None else stamp) * 1e9)
+        """Append one message (not yet flushed), logged at ``stamp`` (Unix s; default now)."""
+        self._emit(topic, payload, time.time_ns() if stamp is None else _ns(stamp))
+
+    def _emit(self, topic: str, payload: dict, t: int) -> None:
         self._seq += 1
         data = json.dumps(payload, allow_nan=False).encode()
         if self._w is not None and self.failed is None:
             self._w.add_message(self._ch[topic], log_time=t, publish_time=t, sequence=self._seq, data=data)
         if self.live is not None:
-            self.live.publish(topic, data, t, payload)
+            self.live.publish(topic, data, t)
 
     def flush(self) -> None:
         """Push everything written so far to the OS (and to disk with ``fsync``).
@@ -243,13 +273,20 @@ class EpisodeLogger:
     # ------------------------------------------------------------------ records
 
     def observation(self, k: int, pose, refs, present=None, currents=None, servo_errors=None, stamp=None) -> None:
+        """Observation k, and its palm → object transform on ``/postgrasp/tf`` (at the same log time)."""
+        stamp = time.time() if stamp is None else float(stamp)
+        t = _ns(stamp)
         pose = np.asarray(pose, dtype=float)
-        self.write("/postgrasp/observation", {
-            "k": int(k), "stamp": time.time() if stamp is None else float(stamp), "pose": num_list(pose),
+        values = num_list(pose)
+        self._emit("/postgrasp/observation", {
+            "k": int(k), "stamp": stamp, "pose": values,
             "target": num_list(self.target), "error": float(np.linalg.norm(self.target - pose)), "refs": num_list(refs),
             "present": num_list(present), "currents": num_list(currents),
             "servo_errors": None if servo_errors is None else [int(e) for e in servo_errors],
-        }, stamp)
+        }, t)
+        tf = frame_transform(self.axes, values, t)
+        if tf is not None:
+            self._emit("/postgrasp/tf", tf, t)
         self._logged_obs = max(self._logged_obs, int(k))
 
     def plan(self, k: int, plan, terms=None) -> None:
