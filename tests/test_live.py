@@ -19,7 +19,7 @@ websockets_sync = pytest.importorskip("websockets.sync.client")
 
 from postgrasp.errors import InputError  # noqa: E402
 from postgrasp.io.live import (  # noqa: E402
-    HANDSHAKE_TIMEOUT, LIVE_TOPICS, RELAY_BUFFER, LiveView, origin_allowed, parse_address, parse_origin)
+    HANDSHAKE_TIMEOUT, LIVE_TOPICS, RELAY_BUFFER, LiveView, origin_allowed, parse_address, parse_origin, ws_url)
 from postgrasp.io.mcap import TOPICS  # noqa: E402
 
 # foxglove-sdk >= 0.2x negotiates "foxglove.sdk.v1", the renamed "foxglove.websocket.v1" (same messages); a client
@@ -36,11 +36,11 @@ def _start(args):
     return p, int(m.group(1))
 
 
-def _collect(port: int, timeout: float = 30.0):
+def _collect(port: int, timeout: float = 30.0, url: str | None = None, subprotocols=SUBPROTOCOLS):
     """Connect, read the advertisement, subscribe to every channel, collect messages until the server closes."""
     channels, messages = {}, []
-    with websockets_sync.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, open_timeout=10) as ws:
-        assert ws.subprotocol in SUBPROTOCOLS
+    with websockets_sync.connect(url or f"ws://127.0.0.1:{port}", subprotocols=subprotocols, open_timeout=10) as ws:
+        assert ws.subprotocol in subprotocols
         end = time.monotonic() + timeout
         subscribed = False
         while time.monotonic() < end:
@@ -76,8 +76,9 @@ def _watch(args):
     return channels, messages, out
 
 
-def test_simulate_live_streams_the_log_channels_and_foxglove_types():
-    channels, messages, out = _watch(["simulate", "--preset", "paper-2d", "--target", "15", "-8"])
+def test_simulate_live_streams_the_log_channels_and_foxglove_types(tmp_path):
+    log = tmp_path / "run.mcap"
+    channels, messages, out = _watch(["simulate", "--preset", "paper-2d", "--target", "15", "-8", "--log", str(log)])
     topics = {c["topic"]: c for c in channels.values()}
     assert set(TOPICS) | set(LIVE_TOPICS) <= set(topics)
     assert topics["/postgrasp/tf"]["schemaName"] == "foxglove.FrameTransform"
@@ -96,6 +97,13 @@ def test_simulate_live_streams_the_log_channels_and_foxglove_types():
     assert stop and stop[0]["reason"] == "success"
     logs = [json.loads(d) for t, _, d in messages if t == "/postgrasp/log"]
     assert any(m["message"].startswith("stop: success") for m in logs)
+    # one definition of the scene: the viewer got exactly the file's transforms and scene, bytes and times
+    from mcap.reader import make_reader
+
+    with open(log, "rb") as fh:
+        filed = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(fh).iter_messages(topics=list(LIVE_TOPICS))]
+    assert [m for m in messages if m[0] in LIVE_TOPICS] == filed
+    assert all(topics[t]["encoding"] == "json" and json.loads(topics[t]["schema"]) == TOPICS[t] for t in LIVE_TOPICS)
 
 
 def test_run_live_on_a_simulated_hand_streams_the_runtime_steps(tmp_path):
@@ -114,6 +122,33 @@ def test_run_live_on_a_simulated_hand_streams_the_runtime_steps(tmp_path):
     assert obs and obs[-1]["error"] < 1.5 and obs[0]["present"] is not None
     assert any(t == "/postgrasp/tf" for t, _, _ in messages)
     assert [json.loads(d)["reason"] for t, _, d in messages if t == "/postgrasp/stop"] == ["success"]
+
+
+def test_a_viewer_that_subscribes_late_gets_the_scene_once():
+    require("mcap")
+    from postgrasp import paper_config
+    from postgrasp.io.mcap import EpisodeLogger
+
+    cfg = paper_config("2d")
+    with LiveView("127.0.0.1", 0) as view:
+        log = EpisodeLogger(None, cfg, [15.0, -8.0], live=view)  # the scene is written now, nobody watching
+        with websockets_sync.connect(view.url, subprotocols=SUBPROTOCOLS, open_timeout=5) as ws:
+            by_id = _subscribe_all(ws)
+            assert view.wait_for_client(5)
+            time.sleep(0.2)  # the SDK adds the subscriptions one after the other (liveopts.SETTLE)
+            got = []
+            for k in range(3):
+                log.observation(k, [1.0 * k, 0.0], [45.0] * 5)
+            end = time.monotonic() + 5
+            while time.monotonic() < end and len(got) < 7:
+                raw = ws.recv(timeout=5)
+                if isinstance(raw, bytes):
+                    got.append((by_id[struct.unpack_from("<I", raw, 1)[0]], json.loads(raw[13:])))
+        log.close()
+    scenes = [d for t, d in got if t == "/postgrasp/scene"]
+    assert len(scenes) == 1 and [e["id"] for e in scenes[0]["entities"]] == ["palm", "object"]
+    assert [d["rotation"]["w"] < 1.0 for t, d in got if t == "/postgrasp/tf"] == [False, True, True]
+    assert len(got) == 7  # 3 observations, their 3 transforms, the scene
 
 
 def test_quaternion_of_the_rotation_vector():
@@ -232,7 +267,8 @@ def test_a_foreign_origin_gets_403_and_is_counted_loopback_and_none_connect():
         assert view.refused == {"origin": 2} and view.gate.relayed == 5
 
 
-def _subscribe_all(ws) -> None:
+def _subscribe_all(ws) -> dict[int, str]:
+    """Subscribe to every channel once all are advertised: subscription id -> topic."""
     channels: dict = {}
     end = time.monotonic() + 10
     while time.monotonic() < end and not set(TOPICS) <= {c["topic"] for c in channels.values()}:
@@ -241,6 +277,7 @@ def _subscribe_all(ws) -> None:
             channels.update({c["id"]: c for c in json.loads(msg)["channels"]})
     ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": c}
                                                              for i, c in enumerate(channels)]}))
+    return {i: channels[c]["topic"] for i, c in enumerate(channels)}
 
 
 def test_idle_and_stalled_clients_never_block_publish_or_close():
@@ -316,3 +353,81 @@ def test_run_exits_with_an_idle_connection_and_refuses_a_foreign_origin(tmp_path
     assert "refused a connection from 127.0.0.1:" in err and "Origin http://evil.example is not allowed" in err
     assert re.search(r"refused connections: .*origin 1", err), err
     idle.close()
+
+
+# ----------------------------------------------------------------------------- subprotocols and IPv6
+
+
+@pytest.mark.parametrize("offered,chosen", [
+    (["foxglove.websocket.v1"], "foxglove.websocket.v1"),  # the old name alone: served, answered with it
+    (["foxglove.sdk.v1"], "foxglove.sdk.v1"),
+    (["foxglove.websocket.v1", "foxglove.sdk.v1"], "foxglove.sdk.v1"),
+])
+def test_a_client_offering_either_subprotocol_gets_the_stream(offered, chosen):
+    with LiveView("127.0.0.1", 0) as view:
+        with websockets_sync.connect(view.url, subprotocols=offered, open_timeout=5) as ws:
+            assert ws.subprotocol == chosen
+            assert json.loads(ws.recv(timeout=5))["op"] == "serverInfo"
+            by_id = _subscribe_all(ws)
+            assert view.wait_for_client(5)
+            time.sleep(0.2)
+            view.publish("/postgrasp/fault", b'{"k": 7, "kind": "test", "message": "m"}', 123)
+            raw = ws.recv(timeout=5)
+            while isinstance(raw, str):
+                raw = ws.recv(timeout=5)
+            sub, stamp = struct.unpack_from("<IQ", raw, 1)
+            assert (by_id[sub], stamp, json.loads(raw[13:])["k"]) == ("/postgrasp/fault", 123, 7)
+        assert view.gate.renamed == (chosen == "foxglove.websocket.v1") and not view.refused
+
+
+@pytest.mark.parametrize("offered", [None, ["foxglove.websocket.v2"]])
+def test_a_client_offering_no_known_subprotocol_gets_400_naming_them(offered, capsys):
+    from websockets.exceptions import InvalidStatus
+
+    from postgrasp.commands.liveopts import _RefusalLog
+
+    with LiveView("127.0.0.1", 0, on_refused=_RefusalLog()) as view:
+        with pytest.raises(InvalidStatus) as exc:
+            websockets_sync.connect(view.url, subprotocols=offered, open_timeout=5)
+        assert exc.value.response.status_code == 400
+        body = bytes(exc.value.response.body).decode()
+        assert body.count("\n") == 1 and "foxglove.sdk.v1" in body and "foxglove.websocket.v1" in body
+        assert f"offered: {offered[0] if offered else 'none'}" in body
+        assert view.refused == {"subprotocol": 1} and view.gate.relayed == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "refused a connection from 127.0.0.1:" in err[0] and "HTTP 400" in err[0]
+    assert "foxglove.sdk.v1 or foxglove.websocket.v1" in err[0]
+
+
+def test_ws_url_brackets_ipv6():
+    assert ws_url("127.0.0.1", 8765) == "ws://127.0.0.1:8765"
+    assert ws_url("::1", 8765) == "ws://[::1]:8765" and ws_url("[::1]", 1) == "ws://[::1]:1"
+    assert ws_url("localhost", 9) == "ws://localhost:9"
+
+
+def _ipv6_loopback() -> bool:
+    try:
+        with socket.socket(socket.AF_INET6) as s:
+            s.bind(("::1", 0))
+        return True
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not _ipv6_loopback(), reason="no IPv6 loopback (::1) on this machine")
+def test_simulate_on_ipv6_prints_a_valid_url_that_connects():
+    p = subprocess.Popen([sys.executable, "-m", "postgrasp", "simulate", "--preset", "paper-2d", "--target", "15",
+                          "-8", "--live", "[::1]:0", "--live-wait", "30"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stderr.readline()
+        m = re.search(r"(ws://\S+)", line)
+        assert m and re.fullmatch(r"ws://\[::1\]:\d+", m.group(1)), line
+        _, messages = _collect(0, url=m.group(1))
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 0, err
+    assert [json.loads(d)["reason"] for t, _, d in messages if t == "/postgrasp/stop"] == ["success"]

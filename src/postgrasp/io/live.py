@@ -583,6 +583,9 @@ class LiveView:
         scene = self._channels[_SCENE]
         while True:
             stopping = self._stop.wait(POLL)
+            if self._listener.scene_due and self._scene is not None and scene.has_sinks():
+                self._listener.scene_due = False  # before what is queued: the entities, then their transforms
+                scene.base.log(self._scene, time.time_ns())
             while q:
                 topic, data, log_time = q.popleft()
                 ch = self._channels.get(topic)
@@ -591,9 +594,6 @@ class LiveView:
                     self._listener.scene_due = False
                 if ch is not None and ch.has_sinks():
                     ch.base.log(data, log_time)
-            if self._listener.scene_due and self._scene is not None and scene.has_sinks():
-                self._listener.scene_due = False
-                scene.base.log(self._scene, time.time_ns())
             if stopping:
                 return
 
