@@ -63,8 +63,8 @@ from urllib.parse import urlsplit
 from ..errors import InputError
 from .mcap.schema import TOPICS
 
-__all__ = ["DEFAULT_PORT", "LIVE_TOPICS", "SUBPROTOCOLS", "LiveView", "OriginGate", "origin_allowed", "parse_address",
-           "parse_origin", "ws_url"]
+__all__ = ["DEFAULT_PORT", "LIVE_TOPICS", "SUBPROTOCOLS", "LiveView", "OriginGate", "host_port", "origin_allowed",
+           "parse_address", "parse_origin", "ws_url"]
 
 DEFAULT_PORT = 8765
 #: Seconds a new connection has to send its whole WebSocket handshake request.
