@@ -148,7 +148,7 @@ def test_rosbags_convert_turns_it_into_a_ros1_bag(sim_log, tmp_path):
 def test_a_log_cut_short_exports_up_to_its_last_step(sim_log, tmp_path):
     raw = sim_log.read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(raw[: len(raw) * 2 // 3])
+    cut.write_bytes(raw[: raw.index(b'"k": 4, "stamp"')])  # inside observation 4 (not a fraction: the summary varies)
     log = read_log(cut)
     assert log.truncated and 0 < len(log.observations) < 8
     summary = export_ros2(log, tmp_path / "bag")
