@@ -19,7 +19,8 @@ websockets_sync = pytest.importorskip("websockets.sync.client")
 
 from postgrasp.errors import InputError  # noqa: E402
 from postgrasp.io.live import (  # noqa: E402
-    HANDSHAKE_TIMEOUT, LIVE_TOPICS, RELAY_BUFFER, LiveView, origin_allowed, parse_address, parse_origin, ws_url)
+    HANDSHAKE_TIMEOUT, LIVE_TOPICS, RELAY_BUFFER, LiveView, host_port, origin_allowed, parse_address, parse_origin,
+    ws_url)
 from postgrasp.io.mcap import TOPICS  # noqa: E402
 
 # foxglove-sdk >= 0.2x negotiates "foxglove.sdk.v1", the renamed "foxglove.websocket.v1" (same messages); a client
@@ -399,10 +400,11 @@ def test_a_client_offering_no_known_subprotocol_gets_400_naming_them(offered, ca
     assert "foxglove.sdk.v1 or foxglove.websocket.v1" in err[0]
 
 
-def test_ws_url_brackets_ipv6():
+def test_urls_and_peers_bracket_ipv6():
     assert ws_url("127.0.0.1", 8765) == "ws://127.0.0.1:8765"
     assert ws_url("::1", 8765) == "ws://[::1]:8765" and ws_url("[::1]", 1) == "ws://[::1]:1"
     assert ws_url("localhost", 9) == "ws://localhost:9"
+    assert host_port(("::1", 50312, 0, 0)) == "[::1]:50312" and host_port(("127.0.0.1", 5)) == "127.0.0.1:5"
 
 
 def _ipv6_loopback() -> bool:
