@@ -229,10 +229,10 @@ def test_the_foxglove_schemas_are_the_sdk_definitions():
     for cls in (messages.FrameTransform, messages.SceneUpdate):
         for f in descriptor_pb2.FileDescriptorSet.FromString(cls.get_schema().data).file:
             for m in f.message_type:
-                sdk[f"{f.package}.{m.name}"] = (m, {e.name: tuple(v.name for v in sorted(e.value, key=lambda v: v.number))
-                                                    for e in m.enum_type})
-    scalar = {F.TYPE_DOUBLE: "number", F.TYPE_FLOAT: "number", F.TYPE_UINT32: "integer", F.TYPE_FIXED32: "integer", F.TYPE_BOOL: "boolean",
-              F.TYPE_STRING: "string", F.TYPE_BYTES: "bytes"}
+                enums = {e.name: tuple(v.name for v in sorted(e.value, key=lambda v: v.number)) for e in m.enum_type}
+                sdk[f"{f.package}.{m.name}"] = (m, enums)
+    scalar = {F.TYPE_DOUBLE: "number", F.TYPE_FLOAT: "number", F.TYPE_UINT32: "integer", F.TYPE_FIXED32: "integer",
+              F.TYPE_BOOL: "boolean", F.TYPE_STRING: "string", F.TYPE_BYTES: "bytes"}
     special = {".google.protobuf.Timestamp": "time", ".google.protobuf.Duration": "duration"}
     used = set()
 

@@ -42,7 +42,7 @@ TOPICS: dict[str, dict] = {
         "type": "object",
         "properties": {
             "version": {"type": "string"},
-            "source_hash": {"type": "string", "description": "postgrasp.trials.source_hash() of the code that wrote it"},
+            "source_hash": {"type": "string", "description": "postgrasp.trials.source_hash() of the writing code"},
             "source": {"type": "string", "description": "run or simulate"},
             "name": {"type": "string"},
             "config": {"type": "object", "description": "the planner config (postgrasp.io.config format)"},
