@@ -34,7 +34,6 @@ observation's own stamp.  The JSON strings are the log's records as written.
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import tempfile
@@ -43,8 +42,8 @@ from pathlib import Path
 
 from ..errors import InputError, LogError
 from .scene import OBJECT_HEIGHT  # the pose convention (io/scene.py), one definition
-from .scene import POSE_AXES as _AXES
 from .scene import quaternion as _quaternion
+from .scene import rotation_vector as _rotvec
 
 __all__ = ["ROS2_TOPICS", "STORAGES", "BagSummary", "check_rosbags", "export_ros2"]
 
@@ -111,17 +110,6 @@ def _log_times(path) -> dict[str, list[int]]:
         except Exception:  # noqa: BLE001 (a log cut short: read_log kept the messages up to here, so do we)
             return times
     return times
-
-
-def _rotvec(axes, pose) -> list[float] | None:
-    """The pose as a rotation vector about palm (x, y, z), degrees; None when a component is missing."""
-    if pose is None or any(v is None or not math.isfinite(float(v)) for v in pose):
-        return None
-    rv = [0.0, 0.0, 0.0]
-    for name, value in zip(axes, pose):
-        if name in _AXES:
-            rv[_AXES[name]] = float(value)
-    return rv
 
 
 class _Messages:
