@@ -136,6 +136,8 @@ def run_specs(
     address: str | None = None,
     store: TrialStore | None = None,
     progress: Callable[[int, int], None] | None = None,
+    runner: Callable[[Sequence[TrialSpec]], list[dict]] = run_chunk,
+    chunk: int | None = None,
 ) -> list[TrialResult]:
     """Run every spec not already in ``store``; return all results in spec order.
 
@@ -148,6 +150,15 @@ def run_specs(
         (otherwise a local Ray instance is started).
     store : TrialStore, optional
         Where finished trials are written as they finish (and read from on resume).
+    runner : callable, optional
+        What runs a chunk of specs sharing a config and returns one JSON-able dict per spec, in order:
+        :func:`~postgrasp.trials.run_chunk` (default), or another module-level function (picklable, for
+        the pool and Ray), e.g. :func:`postgrasp.reach.run_reach_chunk`.  A store holds one runner's dicts:
+        give its specs a ``group`` of their own.
+    chunk : int, optional
+        Trials per chunk, whatever the executor (default: :data:`CHUNK` serially; in parallel
+        :data:`PHYSICS_CHUNK` for physics plants and larger chunks for the table plant).  A chunk is
+        what is saved at once: an interrupted run loses at most the chunks in flight.
     """
     if executor not in EXECUTORS:
         raise InputError("executor", executor, f"must be one of {', '.join(EXECUTORS)}")
@@ -156,7 +167,11 @@ def run_specs(
     done: dict[int, dict] = dict(store.done) if store is not None else {}
     todo = [i for i in range(len(specs)) if i not in done]
     # Larger chunks amortise the per-task cost of a pool or of Ray; chunking never changes a result.
-    if workers == 1 and executor == "local":
+    if isinstance(chunk, bool) or not (chunk is None or isinstance(chunk, int) and chunk >= 1):
+        raise InputError("chunk", chunk, "must be an integer >= 1")
+    if chunk is not None:
+        chunks = chunks_of(specs, todo, chunk)
+    elif workers == 1 and executor == "local":
         chunks = chunks_of(specs, todo, CHUNK)
     else:
         physics = [i for i in todo if specs[i].config.plant.kind != "table"]
@@ -176,21 +191,21 @@ def run_specs(
     if progress is not None and done:
         progress(len(done), total)
     if executor == "ray":
-        _run_ray(specs, chunks, workers, address, finished)
+        _run_ray(specs, chunks, workers, address, finished, runner)
     elif workers == 1 or len(chunks) <= 1:
         for idx in chunks:
-            finished(idx, run_chunk([specs[i] for i in idx]))
+            finished(idx, runner([specs[i] for i in idx]))
     else:
-        _run_pool(specs, chunks, workers, finished)
+        _run_pool(specs, chunks, workers, finished, runner)
     return [TrialResult(specs[i], done[i]) for i in range(len(specs))]
 
 
-def _run_pool(specs, chunks, workers, finished) -> None:
+def _run_pool(specs, chunks, workers, finished, runner=run_chunk) -> None:
     # fork (Linux) needs no importable __main__ and starts at once; spawn elsewhere.
     method = "fork" if sys.platform.startswith("linux") else "spawn"
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context(method))
     try:
-        pending = {pool.submit(run_chunk, [specs[i] for i in idx]): idx for idx in chunks}
+        pending = {pool.submit(runner, [specs[i] for i in idx]): idx for idx in chunks}
         while pending:
             ready, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in ready:
@@ -199,7 +214,7 @@ def _run_pool(specs, chunks, workers, finished) -> None:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _run_ray(specs, chunks, workers, address, finished) -> None:
+def _run_ray(specs, chunks, workers, address, finished, runner=run_chunk) -> None:
     try:
         import ray
     except ModuleNotFoundError:
@@ -213,7 +228,7 @@ def _run_ray(specs, chunks, workers, address, finished) -> None:
             ray.init(num_cpus=workers, **kwargs)
         started = True
     try:
-        remote = ray.remote(num_cpus=1)(run_chunk)
+        remote = ray.remote(num_cpus=1)(runner)
         pending = {remote.remote([specs[i] for i in idx]): idx for idx in chunks}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)

@@ -4,21 +4,38 @@
 :func:`classify` names each outcome (success, slip, limit cycle, out of
 reach), :func:`summarize` makes one row per target, and :func:`reach_png`
 draws the map.  ``postgrasp reach`` is its command.
+
+The trials run on the executors of :mod:`postgrasp.executors` (serially, a
+local process pool or Ray) and can be saved in a
+:class:`~postgrasp.executors.TrialStore` as they finish, so an interrupted
+run resumes; each trial's noise comes from its own seed stream
+(:func:`reach_specs`), so the records do not depend on the executor.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from .episode import run_episode
 from .errors import PlantError
-from .planner import Planner
+from .executors import PHYSICS_CHUNK, TrialStore, run_specs
 from .plants import make_plant
 from .plots import png_bytes, pyplot
+from .trials import TrialSpec, planner_for
 
-__all__ = ["classify", "run_reach", "summarize", "OUTCOME_STYLE", "reach_png"]
+__all__ = [
+    "OUTCOME_STYLE",
+    "REACH_GROUP",
+    "classify",
+    "reach_png",
+    "reach_specs",
+    "run_reach",
+    "run_reach_chunk",
+    "summarize",
+]
 
 
 def classify(ep, palm: bool, lost: bool) -> str:
@@ -43,53 +60,101 @@ def classify(ep, palm: bool, lost: bool) -> str:
     return "out of reach"
 
 
-def run_reach(cfg, targets, trials: int, seed: int, progress=None) -> list[dict]:
-    """Closed-loop trials on ``cfg``'s plant for each target; one record per trial."""
-    planner = Planner(cfg)
-    plant = make_plant(cfg, seed=seed)
-    seeds = np.random.SeedSequence(seed).spawn(len(targets) * trials)
-    out = []
-    total = len(targets) * trials
-    for i, tgt in enumerate(targets):
-        for t in range(trials):
-            s = int(seeds[i * trials + t].generate_state(1)[0])
-            palm = [False]
-            margins: list[float] = []
+#: The group of reach trials' specs (their store is not a study's, and their records are not its metrics).
+REACH_GROUP = "reach"
 
-            def on_step(k, plan, obs):
-                palm[0] = palm[0] or bool(obs.info.get("palm_contact", False))
-                if "margin" in obs.info:
-                    margins.append(float(obs.info["margin"]))
 
-            lost = None
-            t0 = time.perf_counter()
-            try:
-                ep = run_episode(planner, plant, tgt, seed=s, on_step=on_step)
-            except PlantError as exc:
-                lost = str(exc)
-                ep = None
-            wall = time.perf_counter() - t0
-            if ep is None:
-                rec = {"target": list(map(float, tgt)), "trial": t, "outcome": "slip", "success": False,
-                       "steps": None, "final_error": None, "detail": lost, "wall_s": round(wall, 3)}
-            else:
-                outcome = classify(ep, palm[0], False)
-                rec = {
-                    "target": list(map(float, tgt)),
-                    "trial": t,
-                    "outcome": outcome,
-                    "success": bool(ep.success),
-                    "steps": ep.steps,
-                    "final_error": round(float(ep.errors[-1]), 4),
-                    "min_error": round(float(ep.errors.min()), 4),
-                    "final_pose": np.round(ep.poses[-1], 3).tolist(),
-                    "min_margin": round(min(margins), 3) if margins else None,
-                    "wall_s": round(wall, 3),
-                }
-            out.append(rec)
-            if progress is not None:
-                progress(len(out), total)
-    return out
+def reach_specs(cfg, targets, trials: int, seed: int) -> list[TrialSpec]:
+    """The specs of ``trials`` trials towards each target: trial ``t`` of target ``i`` is trial
+    ``k = i * trials + t`` and draws from ``SeedSequence(seed, spawn_key=(k,))``."""
+    return [TrialSpec.of(cfg, tgt, seed, (i * trials + t,), REACH_GROUP)
+            for i, tgt in enumerate(targets) for t in range(trials)]
+
+
+def run_reach_chunk(specs: Sequence[TrialSpec]) -> list[dict]:
+    """Run reach trials sharing a config, one after the other; one record per spec (an executor's runner).
+
+    The plant is made once per chunk and its grasp established before the first trial, so every
+    trial starts the same way (``reset`` with the trial's seed) and its record depends on its spec alone.
+    """
+    if not specs:
+        return []
+    planner = planner_for(specs[0].config)
+    plant = make_plant(planner.cfg)
+    plant.reset()
+    return [_reach_trial(planner, plant, s) for s in specs]
+
+
+def _reach_trial(planner, plant, spec: TrialSpec) -> dict:
+    """One reach trial: its record (without the trial number, which :func:`run_reach` adds)."""
+    seed = int(np.random.SeedSequence(spec.seed, spawn_key=spec.key).generate_state(1)[0])
+    palm = [False]
+    margins: list[float] = []
+
+    def on_step(k, plan, obs):
+        palm[0] = palm[0] or bool(obs.info.get("palm_contact", False))
+        if "margin" in obs.info:
+            margins.append(float(obs.info["margin"]))
+
+    t0 = time.perf_counter()
+    try:
+        ep = run_episode(planner, plant, spec.target, seed=seed, on_step=on_step)
+    except PlantError as exc:
+        return {"target": list(spec.target), "outcome": "slip", "success": False, "steps": None,
+                "final_error": None, "detail": str(exc), "wall_s": round(time.perf_counter() - t0, 3)}
+    wall = time.perf_counter() - t0
+    return {
+        "target": list(spec.target),
+        "outcome": classify(ep, palm[0], False),
+        "success": bool(ep.success),
+        "steps": ep.steps,
+        "final_error": round(float(ep.errors[-1]), 4),
+        "min_error": round(float(ep.errors.min()), 4),
+        "final_pose": np.round(ep.poses[-1], 3).tolist(),
+        "min_margin": round(min(margins), 3) if margins else None,
+        "wall_s": round(wall, 3),
+    }
+
+
+def run_reach(
+    cfg,
+    targets,
+    trials: int,
+    seed: int,
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    workers: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    store: TrialStore | None = None,
+) -> list[dict]:
+    """Closed-loop trials on ``cfg``'s plant for each target; one record per trial, targets in order.
+
+    Parameters
+    ----------
+    cfg : Config
+        The planner and the plant.
+    targets : sequence of array_like
+        s_d, degrees.
+    trials : int
+        Trials per target.
+    seed : int
+        Root seed: trial ``k`` (:func:`reach_specs`) draws from ``SeedSequence(seed, spawn_key=(k,))``,
+        so the records are the same for any executor and number of workers.
+    progress : callable, optional
+        ``progress(done, total)`` as trials finish.
+    workers, executor, address :
+        As :func:`postgrasp.executors.run_specs` (a local process pool or Ray).
+    store : TrialStore, optional
+        Finished trials are saved there as they finish, and those already in it are not run again
+        (build it from :func:`reach_specs` of the same arguments).
+    """
+    specs = reach_specs(cfg, targets, trials, seed)
+    chunk = None if cfg.plant.kind == "table" else PHYSICS_CHUNK
+    results = run_specs(specs, workers=workers, executor=executor, address=address, store=store,
+                        progress=progress, runner=run_reach_chunk, chunk=chunk)
+    return [{"target": r.metrics["target"], "trial": j % trials,
+             **{k: v for k, v in r.metrics.items() if k != "target"}} for j, r in enumerate(results)]
 
 
 def summarize(records: list[dict]) -> list[dict]:
