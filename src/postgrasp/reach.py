@@ -151,6 +151,8 @@ def run_reach(
     """
     specs = reach_specs(cfg, targets, trials, seed)
     chunk = None if cfg.plant.kind == "table" else PHYSICS_CHUNK
+    if progress is not None:  # the bar (and its ETA) from the start, not from the first saved chunk
+        progress(0 if store is None else len(store.done), len(specs))
     results = run_specs(specs, workers=workers, executor=executor, address=address, store=store,
                         progress=progress, runner=run_reach_chunk, chunk=chunk)
     return [{"target": r.metrics["target"], "trial": j % trials,

@@ -64,6 +64,7 @@ def register(sub, parser_class, formatter_class) -> None:
 
 
 def cmd_reach(args) -> int:
+    from ..executors import TrialStore
     from ..reach import reach_png, reach_specs, run_reach, summarize
 
     outputs = Outputs()
@@ -90,12 +91,15 @@ def cmd_reach(args) -> int:
     targets = _targets(args, cfg.n_axes)
     if cfg.plant.kind == "mujoco":
         require_extra("--plant", "mujoco", "mujoco")  # before the trial store is written
-    store = _store(args, outputs, out, reach_specs(cfg, targets, args.trials, args.seed))
+    specs = reach_specs(cfg, targets, args.trials, args.seed)
+    store = _store(args, outputs, out, specs)
     t0 = time.perf_counter()
     try:
         recs = run_reach(cfg, targets, args.trials, args.seed, progress=Progress("reach", not args.quiet),
                          workers=args.workers, executor=args.executor, address=args.address, store=store)
     except KeyboardInterrupt:
+        if store is not None:  # what is on disk (a Ctrl-C in the middle of a save may leave it ahead of store.done)
+            store = TrialStore(store.path, specs)
         print(interrupted_message("reach", store) if store is not None else
               "postgrasp reach: interrupted; no trial was saved (--store DIR or --out FILE keeps them)",
               file=sys.stderr)
