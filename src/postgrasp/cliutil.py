@@ -317,6 +317,15 @@ class Progress:
         if done >= total:
             self.close()
 
+    def write(self, line: str, file=None) -> None:
+        """Print ``line`` to ``file`` (default stdout) above the bar, which is drawn again below it."""
+        file = file if file is not None else sys.stdout
+        if self.bar is None:
+            print(line, file=file, flush=True)
+        else:
+            self.bar.write(line, file=file)
+            file.flush()
+
     def close(self) -> None:
         """End the bar (on its own line)."""
         if self.bar is not None:

@@ -108,9 +108,11 @@ def cmd_calibrate(args) -> int:
         if not (args.margin_bandwidth > 0 and np.isfinite(args.margin_bandwidth)):
             raise ConfigError("--margin-bandwidth", args.margin_bandwidth, "must be a number > 0 (degrees)")
     cfg = load_config_args(args)
+    progress = Progress("calibrate", not args.quiet, unit="start")
+    progress(0, args.starts)  # the bar from the start: the first start's time counts towards the ETA
     try:
         res, new = calibrate_config(cfg, starts=args.starts, walk=args.walk, seed=args.seed, spread=args.spread,
-                                    progress=Progress("calibrate", not args.quiet, unit="start"),
+                                    progress=progress,
                                     margin_key=args.margin_key, margin_min=args.margin_min)
     except ConfigError as exc:
         if exc.field != "margin_min":

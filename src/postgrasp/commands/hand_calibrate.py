@@ -65,7 +65,7 @@ def cmd_hand_calibrate(args) -> int:
     import numpy as np
 
     from ..calibration_config import config_text
-    from ..cliutil import check_output_path, require_extra, write_atomic
+    from ..cliutil import Progress, check_output_path, require_extra, write_atomic
     from ..hardware.config import load_hand_config
     from ..hardware.probing import HandCalibration, ProbePlan, ProbePolicy, check_log, log_home, logged_probes
     from ..hardware.runtime import Runtime, make_io
@@ -112,14 +112,19 @@ def cmd_hand_calibrate(args) -> int:
         sys.stdout.write(plan.describe(done))
         return 0
 
+    progress = Progress("hand calibrate", not args.quiet, unit="probe")  # a bar with an ETA, on a terminal only
+    if progress.enabled:
+        import tqdm  # noqa: F401 (now, not inside a decision: its deadline)
+
     def show(rec) -> None:
         if args.quiet:
             return
         change = " ".join(f"{v:+7.3f}" for v in rec.after - rec.before)
         hyst = float(np.max(np.abs(rec.restored - rec.before)))
         state = "kept" if rec.kept else f"rejected ({rec.reason}: {rec.detail})"
-        print(f"start {rec.start:3d} {names[rec.action]:>4}: change {change}  restored within {hyst:.3f}°  {state}",
-              flush=True)
+        progress.write(f"start {rec.start:3d} {names[rec.action]:>4}: change {change}  restored within {hyst:.3f}°  "
+                       f"{state}")
+        progress(len(policy.records), len(policy.plan.probes))
 
     rt_box: list = []
     if logp is not None:
@@ -141,6 +146,7 @@ def cmd_hand_calibrate(args) -> int:
             rt_box[0].logger = lg
         print(f"# {hand.name}: {len(policy.plan.probes)} probes from {args.starts} start states, "
               f"{len(done)} in the log" + (f" ({logp})" if logp is not None else ""), flush=True)
+        progress(len(done), len(policy.plan.probes))
         return done
 
     policy = ProbePolicy(cfg, args.starts, args.walk, args.seed, home=home, begin=begin,
@@ -149,7 +155,10 @@ def cmd_hand_calibrate(args) -> int:
                  rules=StopRules(None, 10**6, infeasible=True))
     rt_box.append(rt)
     policy.faults = rt.faults
-    res = rt.run()  # a taken pose port is a ConfigError here, before the bus is touched
+    try:
+        res = rt.run()  # a taken pose port is a ConfigError here, before the bus is touched
+    finally:
+        progress.close()
     if not policy.complete:
         print(f"postgrasp hand calibrate: {res.reason}: {res.message}{_log_tail(policy, logp, old)}", file=sys.stderr,
               flush=True)

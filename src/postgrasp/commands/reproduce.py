@@ -95,10 +95,12 @@ def cmd_reproduce(args) -> int:
     if store.restarted or (not args.quiet and store.done):
         print(reuse_message("reproduce", store), file=sys.stderr)
     reused = len(store.done)
+    progress = Progress("reproduce", not args.quiet)
+    progress(reused, store.total)  # the bar and its ETA from the start, not from the first saved chunk
     try:
         results = run_trials(
             everything,
-            progress=Progress("reproduce", not args.quiet),
+            progress=progress,
             workers=args.workers,
             executor=args.executor,
             address=args.address,
@@ -200,8 +202,9 @@ def _reproduce_calibration(args, outputs, out):
     from ..calibration_config import config_text
 
     base = load_config_args(args, kind=args.plant)  # the paper's 2-D preset on the plant, as calibrate builds it
-    res, cfg = calibrate_config(base, starts=args.starts, walk=4, seed=args.seed,
-                                progress=Progress("reproduce: calibrate", not args.quiet, unit="start"))
+    progress = Progress("reproduce: calibrate", not args.quiet, unit="start")
+    progress(0, args.starts)  # the bar from the start: the first start's time counts towards the ETA
+    res, cfg = calibrate_config(base, starts=args.starts, walk=4, seed=args.seed, progress=progress)
     line = f"postgrasp calibrate --plant {args.plant} --starts {args.starts} --walk 4 --seed {args.seed}"
     prov = provenance(args)
     outputs.add(out / "calibrated.toml", config_text(res, cfg, f"{line} (postgrasp {__version__}, source "

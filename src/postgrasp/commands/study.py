@@ -174,9 +174,11 @@ def _run_study(name: str, specs, args, out):
     store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
     if store.restarted or (not args.quiet and store.done):
         print(reuse_message(f"study {name}", store), file=sys.stderr)
+    progress = Progress(f"study {name}", not args.quiet)
+    progress(len(store.done), store.total)  # the bar and its ETA from the start, not from the first saved chunk
     try:
         return run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
-                         progress=Progress(f"study {name}", not args.quiet))
+                         progress=progress)
     except KeyboardInterrupt:
         print(interrupted_message(f"study {name}", store), file=sys.stderr)
         return None

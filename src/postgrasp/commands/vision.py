@@ -376,21 +376,24 @@ def render_frames(args) -> int:
     if args.seed < 0:
         raise ConfigError("--seed", args.seed, "must be >= 0")
     board = BoardSpec.parse(args.board) if args.board is not None else None
-    from ..cliutil import load_config_args
+    from ..cliutil import Progress, load_config_args
     from ..plants.mujoco.render import choose_gl
 
     choose_gl()  # before MuJoCo is imported
     from ..plants.mujoco.markers import BoardScene, MarkerScene, TrackingCamera, board_frames, marker_frames
 
     camera = TrackingCamera()
+    progress = Progress("render", unit="frame")  # a bar with an ETA, on a terminal only
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     t0 = time.perf_counter()
     try:
+        progress(0, args.poses)
         if board is not None:
             scene = BoardScene(board, camera)
-            for name, img in board_frames(scene, args.poses, args.seed):
+            for k, (name, img) in enumerate(board_frames(scene, args.poses, args.seed), 1):
                 cv2.imwrite(str(tmp / name), img)
+                progress(k, args.poses)
             what = f"{args.poses} views of {board}"
         else:
             from ..plants.mujoco.plant import MujocoPlant
@@ -400,8 +403,9 @@ def render_frames(args) -> int:
             plant = MujocoPlant.from_config(cfg.replace(plant=replace(cfg.plant, noise_sd=0.0)), seed=args.seed)
             scene = MarkerScene(plant, DEFAULT_LAYOUT, camera)
             truth = []
-            for name, img, ang in marker_frames(scene, args.poses, args.seed):
+            for k, (name, img, ang) in enumerate(marker_frames(scene, args.poses, args.seed), 1):
                 cv2.imwrite(str(tmp / name), img)
+                progress(k, args.poses)
                 truth.append(json.dumps({"frame": name, "pose": [round(float(v), 6) for v in ang]}) + "\n")
             (tmp / "truth.jsonl").write_text("".join(truth))
             (tmp / "layout.toml").write_text(DEFAULT_LAYOUT.dumps())
