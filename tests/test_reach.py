@@ -80,7 +80,7 @@ def test_on_the_mujoco_hand_records_do_not_depend_on_workers_or_on_which_trial_r
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "examples" / "mujoco-2d-calibrated.toml")
     targets = TARGETS[:2]
-    serial = _no_wall(run_reach(cfg, targets, 4, 0))  # 8 short trials (2-3 steps each), about 0.5 s
+    serial = _no_wall(run_reach(cfg, targets, 4, 0))  # 8 trials towards near targets: short
     assert _no_wall(run_reach(cfg, targets, 4, 0, workers=2)) == serial  # chunks of 2 on two processes
     specs = reach_specs(cfg, targets, 4, 0)
     last_first = [{k: v for k, v in r.items() if k != "wall_s"} for r in run_reach_chunk(specs[::-1])][::-1]
