@@ -66,7 +66,8 @@ REACH_GROUP = "reach"
 
 def reach_specs(cfg, targets, trials: int, seed: int) -> list[TrialSpec]:
     """The specs of ``trials`` trials towards each target: trial ``t`` of target ``i`` is trial
-    ``k = i * trials + t`` and draws from ``SeedSequence(seed, spawn_key=(k,))``."""
+    ``k = i * trials + t`` and draws from ``SeedSequence(seed, spawn_key=(k,))`` (the first word of
+    that stream seeds the plant's reset, as ``SeedSequence(seed).spawn(n)[k]`` did before)."""
     return [TrialSpec.of(cfg, tgt, seed, (i * trials + t,), REACH_GROUP)
             for i, tgt in enumerate(targets) for t in range(trials)]
 
