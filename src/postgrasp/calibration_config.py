@@ -163,8 +163,9 @@ def grasp_floor(res, cfg: Config, minimum: float, relative: float = 0.2) -> Gras
 def check_margin_min(minimum, count: int | None) -> np.ndarray:
     """The minimums of a predictive margin model of ``count`` margin quantities, one per quantity.
 
-    ``count`` is None when the plant reports no margin.  :func:`calibrate` checks ``--margin-min``
-    with it on the plant's first observation, before any probe; :func:`margin_model` on the result.
+    ``count`` is None when the plant reports no margin.  :func:`~postgrasp.calibration.calibrate` checks
+    ``--margin-min`` with it on the plant's first observation, before any probe; :func:`margin_model` on the
+    result.
 
     Raises
     ------

@@ -150,7 +150,7 @@ class ResolvedRate:
     Notes
     -----
     J (D, M) is :func:`~postgrasp.plants.base.motor_jacobian` of δσ and μ.
-    Δm is scaled by one factor so that max_j |Δm_j| ≤ δ (its direction kept),
+    Δm is scaled by one factor so that ``max_j |Δm_j| ≤ δ`` (its direction kept),
     then each reference is kept inside the motor range.
     """
 

@@ -71,8 +71,9 @@ TILT_TARGETS = ((10.0,), (15.0,), (20.0,), (-10.0,), (-15.0,), (-20.0,))
 TWO_DIM_TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0), (-15.0, -10.0), (20.0, 0.0))
 #: The paper's targets inside the default MuJoCo hand's reach (v2, docs/mujoco.md, "Closed loop on the
 #: paper's targets": every single-axis target and three of the five 2-D ones converged in 10 of 10 trials
-#: with the calibrated tables of examples/mujoco-*-calibrated.toml; [-15, -10] slips, [20, 0] is out of reach).
+#: with the calibrated tables of ``examples/mujoco-*-calibrated.toml``; [-15, -10] slips, [20, 0] is out of reach).
 MUJOCO_TILT_TARGETS = TILT_TARGETS
+#: The 2-D targets of the paper inside the default MuJoCo hand's reach (see above).
 MUJOCO_2D_TARGETS = ((10.0, 5.0), (15.0, -8.0), (-10.0, 8.0))
 
 #: Table 2: target -> (final error, average error, steps, action energy).

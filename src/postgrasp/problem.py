@@ -560,7 +560,7 @@ class Config:
     """A complete problem: everything a planner and a plant need.
 
     Construct from a preset (:func:`postgrasp.paper_config`) or a TOML file
-    (:func:`postgrasp.load_config`); change parts with :meth:`replace`.
+    (:func:`postgrasp.io.load_config`); change parts with :meth:`replace`.
     """
 
     actions: ActionSet

@@ -2,8 +2,8 @@
 
 Pip extra ``dynamixel``; ``dynamixel_sdk`` is imported here only.
 
-Per step the runtime does one :class:`GroupSyncWrite` of Goal Position (116) and
-one :class:`GroupSyncRead` of an 11-byte indirect-data block (224..234) that
+Per step the runtime does one :class:`dynamixel_sdk.GroupSyncWrite` of Goal Position (116) and
+one :class:`dynamixel_sdk.GroupSyncRead` of an 11-byte indirect-data block (224..234) that
 maps Hardware Error Status (70), Goal Position (116), Present Current (126) and
 Present Position (132) of every servo, so one transaction returns all a step
 needs.  At :meth:`DynamixelBackend.open` the servos are pinged, and the

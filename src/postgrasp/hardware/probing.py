@@ -194,7 +194,7 @@ class ProbePolicy:
         ``begin(policy) -> probes already done`` at the first decision, once :attr:`plan` is known
         (open the log there: set :attr:`logger`); those probes are not probed again.
     restore_tol : float
-        Largest |restored − before| (degrees, any axis) before the start is established again.
+        Largest ``|restored − before|`` (degrees, any axis) before the start is established again.
     probe_start : str
         ``"walk"`` (every probe from its start walked to again) or ``"restore"`` (from the previous
         probe's restored references); see the module docstring.
@@ -356,7 +356,7 @@ class HandCalibration:
     rejected : dict of str to int
         Rejected probes per reason.
     hysteresis : ndarray, shape (A, D)
-        Median |restored − before| per action and axis (kept probes), degrees.
+        Median ``|restored − before|`` per action and axis (kept probes), degrees.
     hysteresis_max : float
     """
 

@@ -15,7 +15,7 @@ def action_codes(model: Model) -> tuple[np.ndarray, int]:
     Actions are grouped into classes with identical (σ, μ) rows; an action
     whose (σ, μ) is the exact negative of a class joins it with sign −1 (an
     exact opposite), and the zero action has code 0.  A prefix's net count
-    vector n (one integer per class, |n_p| ≤ H) determines its predicted state
+    vector n (one integer per class, ``|n_p| ≤ H``) determines its predicted state
     exactly under a constant table: ŝ = s + Σ_p n_p μ_p, m̂ = m + δ Σ_p n_p σ_p.
     The code of n is Σ_p n_p (2H+1)^p, which is unique.
 

@@ -10,6 +10,7 @@ from .dp import DynamicProgramming
 from .exhaustive import Exhaustive, LevelExhaustive
 from .hybrid import Hybrid
 
+#: The search methods by name (``"auto"`` is not one: :func:`choose` picks one of these).
 METHODS: dict[str, type[SearchMethod]] = {
     "exhaustive": Exhaustive,
     "branch_and_bound": BranchAndBound,

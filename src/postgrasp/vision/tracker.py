@@ -46,6 +46,7 @@ __all__ = ["AXES3", "CONFIRM_FRAMES", "EVENTS", "REASONS", "JumpConfirmation", "
 #: The angles the tracker measures, in the order of :attr:`TrackResult.angles`.
 AXES3 = ("tilt", "rotation", "twist")
 _AXIS = {"tilt": 0, "rotation": 2, "twist": 1}  # palm-frame component of each angle
+#: Why a frame is rejected (:attr:`TrackResult.reason`).
 REASONS = ("unreadable", "marker_missing", "reprojection", "jump")
 #: Events of an accepted frame (:attr:`TrackResult.event`).
 EVENTS = ("reacquired",)

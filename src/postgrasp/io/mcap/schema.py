@@ -1,18 +1,18 @@
 """The channels of a postgrasp MCAP log and their JSON schemas (message encoding ``json``).
 
-======================== ================================================================
-``/postgrasp/meta``      once: planner config, hand config, target, names, σ, version
+========================== ================================================================
+``/postgrasp/meta``        once: planner config, hand config, target, names, σ, version
 ``/postgrasp/observation`` per step k = 0..K: pose, target, error, references m_k,
-                         present positions, currents, servo error bits
-``/postgrasp/plan``      per decision: sequence, first action, cost J and cost per term,
-                         predicted poses
-``/postgrasp/command``   per decision: m_{k+1}, goal ticks, clamped, executed, dry run
-``/postgrasp/timing``    per step: read, pose_wait, plan, command, sleep, log, step, overhead (ms)
-``/postgrasp/fault``     when one happens: kind and message
-``/postgrasp/log``       faults and the stop as ``foxglove.Log`` messages (Foxglove's Log panel)
-``/postgrasp/probe``     hand calibrate, per probe: start, action, poses before/after/restored, kept or why not
-``/postgrasp/stop``      once: reason, message, metrics, held references, torque on exit
-======================== ================================================================
+                           present positions, currents, servo error bits
+``/postgrasp/plan``        per decision: sequence, first action, cost J and cost per term,
+                           predicted poses
+``/postgrasp/command``     per decision: m_{k+1}, goal ticks, clamped, executed, dry run
+``/postgrasp/timing``      per step: read, pose_wait, plan, command, sleep, log, step, overhead (ms)
+``/postgrasp/fault``       when one happens: kind and message
+``/postgrasp/log``         faults and the stop as ``foxglove.Log`` messages (Foxglove's Log panel)
+``/postgrasp/probe``       hand calibrate, per probe: start, action, poses before/after/restored, kept or why not
+``/postgrasp/stop``        once: reason, message, metrics, held references, torque on exit
+========================== ================================================================
 
 The per-term names come from :data:`postgrasp.costs.TERM_NAMES`, the timing
 names from :data:`postgrasp.loop.TIMING_KEYS`: one definition each, shared
