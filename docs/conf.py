@@ -210,7 +210,7 @@ def resolve_python_name(app, env, node, contnode):
 
 
 class FolderLinks(SphinxPostTransform):
-    """A user doc's link to a folder of reports (GitHub lists the folder) links to :doc:`reports` here.
+    """A user doc's link to a folder of reports (GitHub lists the folder) links to :doc:`api/reports` here.
 
     Runs just before MyST resolves its links (priority 9), which would warn about a folder."""
 
@@ -225,7 +225,7 @@ class FolderLinks(SphinxPostTransform):
             folder = (DOCS / node["refdoc"]).parent / target
             if folder.is_dir() and folder.resolve().is_relative_to(DOCS):
                 contnode = node[0].deepcopy()
-                node.replace_self(make_refnode(self.app.builder, node["refdoc"], "reports", "", contnode,
+                node.replace_self(make_refnode(self.app.builder, node["refdoc"], "api/reports", "", contnode,
                                                "Study reports"))
 
 
@@ -253,7 +253,7 @@ class ReportPages(SphinxDirective):
     def run(self) -> list[nodes.Node]:
         """The toctree."""
         pages = sorted(p.relative_to(DOCS) for d in ("mujoco", "results") for p in (DOCS / d).rglob("*.md"))
-        lines = [".. toctree::", "   :maxdepth: 1", ""] + [f"   {p} <{p.with_suffix('')}>" for p in pages]
+        lines = [".. toctree::", "   :maxdepth: 1", ""] + [f"   {p} </{p.with_suffix('')}>" for p in pages]
         container = nodes.container()
         self.state.nested_parse(StringList(lines, source="docs"), self.content_offset, container)
         return container.children
