@@ -75,6 +75,7 @@ STOP_REASONS = {
     "max_steps": "the step limit was reached without success",
     "watchdog_pose": "no valid pose arrived within the watchdog time",
     "watchdog_servo": "no servo status arrived within the watchdog time",
+    "pose_conflict": "a second pose stream was heard: which one is the tracker cannot be told",
     "servo_error": "a servo reported a hardware error",
     "comm_error": "the servo bus failed at start-up",
     "start_out_of_range": "a motor started outside the motor range",
@@ -82,6 +83,9 @@ STOP_REASONS = {
     "infeasible": "no action sequence keeps the motors inside their range",
     "interrupted": "SIGINT (Ctrl-C)",
     "terminated": "SIGTERM",
+    "hangup": "SIGHUP (the terminal or the SSH session closed)",
+    "quit": "SIGQUIT (Ctrl-\\)",
+    "log_error": "the log could not be written (disk full, file-size limit)",
     "error": "a back-end refused a request (e.g. a simulated plant)",
 }
 

@@ -33,6 +33,7 @@ failed its HMAC, came from a second stream, or was a jump, a replay or malformed
 EXAMPLES_LOG = """examples:
   postgrasp log summary run.mcap
   postgrasp log export run.mcap --csv run-csv/
+  postgrasp log export run.mcap --ros2 run-bag/     # a ROS 2 bag (pip install 'postgrasp[ros2]')
   postgrasp log plot run.mcap --out run.png
 """
 
@@ -42,7 +43,8 @@ def register(sub, parser_class, formatter_class) -> None:
         "run",
         help="run the real-time loop on a hand (Dynamixel servos, a pose stream) or its simulation",
         description="Observe, plan, command and wait until the pose reaches the target, with the paper's stop "
-        "rules, a decision deadline, a watchdog, command clamping and clean stops on SIGINT/SIGTERM. "
+        "rules, a decision deadline, a watchdog, command clamping and clean stops on SIGINT, SIGTERM, SIGHUP "
+        "and SIGQUIT. The serial port is locked for the run: a second process on it is refused (exit 2). "
         "The hand config names the motor backend, the pose source, the transmission, limits and rates "
         "(see docs/hardware.md).",
         epilog=EXAMPLES_RUN,
@@ -95,10 +97,14 @@ def register(sub, parser_class, formatter_class) -> None:
     s = lsub.add_parser("summary", help="print the episode, its stop reason, metrics, faults and timing",
                         epilog=EXAMPLES_LOG, formatter_class=formatter_class)
     s.add_argument("file", help=log_help)
-    e = lsub.add_parser("export", help="write steps.csv and faults.csv", epilog=EXAMPLES_LOG,
-                        formatter_class=formatter_class)
+    e = lsub.add_parser("export", help="write steps.csv and faults.csv (--csv) or a ROS 2 bag (--ros2)",
+                        epilog=EXAMPLES_LOG, formatter_class=formatter_class)
     e.add_argument("file", help=log_help)
-    e.add_argument("--csv", required=True, metavar="DIR", help="output folder (created if needed)")
+    e.add_argument("--csv", metavar="DIR", help="write steps.csv and faults.csv in this folder (created if needed)")
+    e.add_argument("--ros2", metavar="DIR", help="write a ROS 2 bag (rosbag2 folder with standard messages: "
+                   "JointState, /tf, PoseStamped, /rosout, String) in this new or empty folder (pip extra 'ros2')")
+    e.add_argument("--ros2-storage", choices=("mcap", "sqlite3"), default="mcap",
+                   help="the bag's storage (default mcap; sqlite3 for ROS 2 Humble without the mcap plugin)")
     p = lsub.add_parser("plot", help="draw the paper-style figure of the logged episode (and the servos' "
                         "commanded and measured positions and currents, when logged)", epilog=EXAMPLES_LOG,
                         formatter_class=formatter_class)
@@ -108,7 +114,7 @@ def register(sub, parser_class, formatter_class) -> None:
 
 
 def cmd_run(args) -> int:
-    from ..cliutil import check_output_path, command_line
+    from ..cliutil import check_output_path
     from ..hardware.config import load_hand_config
     from ..hardware.runtime import Runtime, make_io
     from ..problem import check_pose
@@ -130,33 +136,23 @@ def cmd_run(args) -> int:
 
     def show(rec):
         act = "" if rec.plan is None else f"  {names[rec.plan.first]:>4}  J {rec.plan.cost:8.3f}"
-        print(f"{rec.k:3d}  pose {' '.join(f'{v:8.3f}' for v in rec.pose)}  error {rec.error:6.3f}{act}  "
-              f"refs {' '.join(f'{v:6.2f}' for v in rec.refs)}  {rec.timings.get('step', 0):6.1f} ms", flush=True)
+        say(f"{rec.k:3d}  pose {' '.join(f'{v:8.3f}' for v in rec.pose)}  error {rec.error:6.3f}{act}  "
+            f"refs {' '.join(f'{v:6.2f}' for v in rec.refs)}  {rec.timings.get('step', 0):6.1f} ms")
 
     rt = Runtime(hand, backend, source, target=target, dry_run=args.dry_run, on_step=None if args.quiet else show)
-    from .liveopts import start_live, stop_live
-
-    live = start_live(args, hand.planner.effects.axes, f"postgrasp run {hand.name}")
-    if logp is not None or live is not None:
-        from ..io.mcap import EpisodeLogger
-
-        rt.logger = EpisodeLogger(logp, hand.planner, rt.target, source="run", hand=hand.raw, fsync=args.fsync,
-                                  dry_run=bool(args.dry_run), config_file=str(args.config), max_steps=rt.max_steps,
-                                  command=command_line(args), live=live)
-    if not args.quiet:
-        print(f"# {hand.name}: backend {hand.motors.backend}, pose source {hand.pose_source.kind}, "
-              f"target {[float(v) for v in rt.target]}{' (dry run)' if args.dry_run else ''}", flush=True)
+    rt.claim()  # the serial port's lock, then the pose socket: a refusal (exit 2) before anything is written
     try:
-        res = rt.run()
-    finally:
-        stop_live(live)
+        res = _run(args, hand, rt, logp)
+    except BaseException:
+        rt.release()
+        raise
     stream = sys.stdout if res.success else sys.stderr
     from ..io.mcap.export import stop_text
 
     dry = "dry run, the table's predicted episode (nothing moved): " if args.dry_run else ""
-    print(f"postgrasp run: {dry}{stop_text(res.reason, res.message)}", file=stream, flush=True)
+    say(f"postgrasp run: {dry}{stop_text(res.reason, res.message)}", stream)
     if logp is not None:
-        print(f"# log: {logp}", flush=True)
+        say(f"# log: {logp}")
     if modelp is not None and rt.model is not None:
         from ..cliutil import write_atomic
         from ..io.config import dump_config
@@ -164,8 +160,43 @@ def cmd_run(args) -> int:
         learned = rt.model.learned_config(hand.planner).replace(name=f"{hand.planner.name}-learned")
         write_atomic(modelp, f"# Effect table learned online ({rt.model.name}) by: postgrasp {' '.join(sys.argv[1:])}\n"
                      + dump_config(learned))
-        print(f"# learned table: {modelp}", flush=True)
+        say(f"# learned table: {modelp}")
     return res.exit_code
+
+
+def _run(args, hand, rt, logp):
+    """Start the live view and the log (once every refusal is behind), run the episode."""
+    from ..cliutil import command_line
+    from ..hardware.runtime import file_size_errors
+    from .liveopts import start_live, stop_live
+
+    live = start_live(args, hand.planner.effects.axes, f"postgrasp run {hand.name}")
+    try:
+        with file_size_errors():  # a file-size limit at the header is an error line (exit 2), not SIGXFSZ
+            if logp is not None or live is not None:
+                from ..io.mcap import EpisodeLogger
+
+                rt.logger = EpisodeLogger(logp, hand.planner, rt.target, source="run", hand=hand.raw,
+                                          fsync=args.fsync, dry_run=bool(args.dry_run), config_file=str(args.config),
+                                          max_steps=rt.max_steps, command=command_line(args), live=live)
+            if not args.quiet:
+                say(f"# {hand.name}: backend {hand.motors.backend}, pose source {hand.pose_source.kind}, "
+                    f"target {[float(v) for v in rt.target]}{' (dry run)' if args.dry_run else ''}")
+            return rt.run()
+    finally:
+        stop_live(live)
+
+
+def say(text: str, stream=None) -> None:
+    """Print a line, flushed; a standard stream that is gone (a closed terminal after a hangup, a closed
+    pipe) is silenced instead of ending the run before its clean stop."""
+    stream = sys.stdout if stream is None else stream
+    try:
+        print(text, file=stream, flush=True)
+    except OSError:
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
 
 
 def cmd_hand(args) -> int:
@@ -257,14 +288,21 @@ def _listen(source, hand, seconds: float) -> list[str]:
 
 def cmd_log(args) -> int:
     from ..cliutil import Outputs
-    from ..io.mcap import export_csv, log_episode, read_log, summary_text
+    from ..io.mcap import log_episode, read_log, summary_text
 
     action = getattr(args, "log_action", None)
     if action is None:
         raise ConfigError("log", None, "needs an action: summary, export or plot")
     outputs = Outputs()
     if action == "export":
+        if args.csv is None and args.ros2 is None:
+            raise ConfigError("log export", args.file, "needs an output: --csv DIR and/or --ros2 DIR")
         folder = outputs.folder("--csv", args.csv)
+        bag = outputs.folder("--ros2", args.ros2, empty=True)
+        if bag is not None:
+            from ..io.ros2 import check_rosbags
+
+            check_rosbags("--ros2", args.ros2)  # before reading the log: the one line of a missing extra
     if action == "plot":
         out = outputs.file("--out", args.out, ".png")
     log = read_log(args.file)
@@ -272,14 +310,7 @@ def cmd_log(args) -> int:
         sys.stdout.write(summary_text(log))
         return 0
     if action == "export":
-        import tempfile
-        from pathlib import Path
-
-        with tempfile.TemporaryDirectory() as tmp:  # then all files at once into --csv
-            for f in export_csv(log, tmp):
-                outputs.add(folder / f.name, Path(f).read_bytes())
-        print("wrote " + ", ".join(str(f) for f in outputs.commit()))
-        return 0
+        return _export(log, args, outputs, folder, bag)
     if action == "plot":
         from ..plots import figure_png
 
@@ -291,6 +322,41 @@ def cmd_log(args) -> int:
         print(f"wrote {out}")
         return 0
     raise ConfigError("log", action, "needs an action: summary, export or plot")
+
+
+def _export(log, args, outputs, folder, bag) -> int:
+    """``log export``: the CSV files (staged, then all at once) and/or the ROS 2 bag (temp folder, then renamed)."""
+    import tempfile
+    from pathlib import Path
+
+    from ..io.mcap import export_csv
+
+    summary = None
+    if bag is not None:
+        from ..io.ros2 import export_ros2
+
+        if not log.observations:  # checked before anything is written, --csv included
+            raise ConfigError("--ros2", args.ros2, f"{log.path} has no /postgrasp/observation message: a ROS 2 "
+                              "bag needs at least one")
+    if folder is not None:
+        with tempfile.TemporaryDirectory() as tmp:
+            for f in export_csv(log, tmp):
+                outputs.add(folder / f.name, Path(f).read_bytes())
+    if bag is not None:
+        summary = export_ros2(log, bag, storage=args.ros2_storage)
+    try:
+        written = outputs.commit()
+    except BaseException:
+        if summary is not None:  # all or nothing: no bag without its CSV files
+            import shutil
+
+            shutil.rmtree(summary.path, ignore_errors=True)
+        raise
+    if written:
+        print("wrote " + ", ".join(str(f) for f in written))
+    if summary is not None:
+        print("wrote ROS 2 bag " + summary.text())
+    return 0
 
 
 def servo_series(log) -> dict | None:

@@ -15,6 +15,7 @@ from ..cliutil import (
     check_executor_args,
     interrupted_message,
     provenance,
+    require_extra,
     reuse_message,
     search_help,
 )
@@ -25,8 +26,8 @@ EXAMPLES = """examples:
   postgrasp study horizon --horizons 1 3 6 --repeats 17 --workers 2 --out runs/h
   postgrasp study horizon --executor ray --address auto    # on an existing Ray cluster
 
-Writes DIR/horizon_study.json, .md and .png; finished trials are saved in
-DIR/trials.jsonl as they finish, and rerunning the same command resumes.
+Writes DIR/horizon_study.json, .csv, .md, .png and trials.csv (one row per trial); finished
+trials are saved in DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 """
 
 
@@ -34,7 +35,7 @@ EXAMPLES_BASELINES = """examples:
   postgrasp study baselines --out runs/b                                  # table plant, paper's 2-D targets
   postgrasp study baselines --plant mujoco --config examples/mujoco-2d-calibrated.toml --workers 2
 
-Writes DIR/baselines.json, .md and .png; finished trials are saved in DIR/trials.jsonl
+Writes DIR/baselines.json, .csv, .md, .png and trials.csv; finished trials are saved in DIR/trials.jsonl
 as they finish, and rerunning the same command resumes.
 """
 
@@ -120,7 +121,7 @@ EXAMPLES_ADAPT = """examples:
   postgrasp study adapt --mismatches mirror drift --learners off thompson oracle
   postgrasp study adapt --plant mujoco --trials 5 --out runs/adapt-mujoco
 
-Writes DIR/adapt_study.json, .md and .png; finished trials are saved in
+Writes DIR/adapt_study.json, .csv, .md, .png and trials.csv; finished trials are saved in
 DIR/trials.jsonl as they finish, and rerunning the same command resumes.
 """
 
@@ -147,10 +148,7 @@ def cmd_study_adapt(args) -> int:
         if n not in STUDY_LEARNERS:
             raise ConfigError("--learners", n, f"must be one of {', '.join(STUDY_LEARNERS)}")
     if args.plant == "mujoco":
-        try:
-            import mujoco  # noqa: F401
-        except ModuleNotFoundError:
-            raise ConfigError("--plant", "mujoco", "needs the mujoco extra: pip install 'postgrasp[mujoco]'") from None
+        require_extra("--plant", "mujoco", "mujoco")  # before the trial store is written
     check_executor_args(args)
     outputs = Outputs()
     out = outputs.folder("--out", args.out)
@@ -163,7 +161,7 @@ def cmd_study_adapt(args) -> int:
     doc.update(plant=args.plant, trials=args.trials, seed=args.seed, targets=[list(t) for t in targets],
                provenance=provenance(args, paper_config("2d")))
     md = adapt_study_markdown(doc)
-    return _write_study(outputs, out, "adapt_study", doc, md, adapt_study_png(doc), len(specs), t0)
+    return _write_study(outputs, out, "adapt_study", doc, md, adapt_study_png(doc), results, t0)
 
 
 def _run_study(name: str, specs, args, out):
@@ -174,7 +172,7 @@ def _run_study(name: str, specs, args, out):
     from ..executors import TrialStore, run_specs
 
     store = TrialStore(out / "trials.jsonl", specs, fresh=args.fresh)
-    if not args.quiet and store.done:
+    if store.restarted or (not args.quiet and store.done):
         print(reuse_message(f"study {name}", store), file=sys.stderr)
     try:
         return run_specs(specs, workers=args.workers, executor=args.executor, address=args.address, store=store,
@@ -184,9 +182,15 @@ def _run_study(name: str, specs, args, out):
         return None
 
 
-def _write_study(outputs, out, stem: str, doc: dict, md: str, png: bytes, episodes: int, t0: float) -> int:
-    """Write a study's JSON, Markdown and figure all at once; print the Markdown and a summary line."""
+def _write_study(outputs, out, stem: str, doc: dict, md: str, png: bytes, results, t0: float) -> int:
+    """Write a study's JSON, trial table, Markdown and figure all at once; print the Markdown and a summary line."""
+    from ..io.results import csv_text, summary_rows, trials_csv
+
+    episodes = len(results)
     outputs.add(out / f"{stem}.json", json.dumps(doc, indent=2) + "\n")
+    kind = {"horizon_study": "horizon", "adapt_study": "adapt"}.get(stem, stem)
+    outputs.add(out / f"{stem}.csv", csv_text(summary_rows(kind, doc)))  # the document's rows (docs/results.md)
+    outputs.add(out / "trials.csv", trials_csv(results))  # one row per trial (docs/results.md)
     outputs.add(out / f"{stem}.md", md)
     outputs.add(out / f"{stem}.png", png)
     names = outputs.names
@@ -234,7 +238,7 @@ def cmd_study_horizon(args) -> int:
     doc["provenance"] = provenance(args, {"tilt": paper_trial_config("tilt", horizons[0], args.search),
                                           "2d": paper_trial_config("2d", horizons[0], args.search)})
     md = horizon_study_markdown(doc)
-    return _write_study(outputs, out, "horizon_study", doc, md, horizon_study_png(doc), len(specs), t0)
+    return _write_study(outputs, out, "horizon_study", doc, md, horizon_study_png(doc), results, t0)
 
 
 def cmd_study_baselines(args) -> int:
@@ -250,6 +254,8 @@ def cmd_study_baselines(args) -> int:
     trials = args.trials if args.trials is not None else (3 if mujoco else 20)
     best = BEST_HORIZON if args.best_horizon is None else args.best_horizon
     check_counts(args, positive=("repeats", "trials", "best_horizon"))
+    if mujoco:
+        require_extra("--plant", "mujoco", "mujoco")  # before the trial store is written
     check_executor_args(args)
     outputs = Outputs()
     out = outputs.folder("--out", args.out)
@@ -264,4 +270,4 @@ def cmd_study_baselines(args) -> int:
     doc = baseline_summary(results, contenders, targets, repeats, args.seed, trials, cfg)
     doc["provenance"] = provenance(args, cfg)
     md = baselines_markdown(doc)
-    return _write_study(outputs, out, "baselines", doc, md, baselines_png(doc), len(specs), t0)
+    return _write_study(outputs, out, "baselines", doc, md, baselines_png(doc), results, t0)

@@ -30,6 +30,7 @@ import numpy as np
 from ..errors import ConfigError, InputError
 from ..problem import Config
 from ..io.config import PLANNER_KEYS, config_from_dict, load_config, read_text
+from ..io.config import check_kind  # a planner config given as a hand config: one line, not "unknown section"
 from ..presets import preset
 from ..validation import MAX_STEPS, defaults, document, keys, number, parse_toml, pose, section, string
 
@@ -344,7 +345,9 @@ def load_hand_config(path: str | Path) -> HandConfig:
 
 def loads_hand_config(text: str, source: str = "<string>", base: str | Path = ".") -> HandConfig:
     """Parse and validate a hand config from TOML text; ``base`` resolves ``planner.file``."""
-    return hand_config_from_dict(parse_toml(text, source), source=source, base=base)
+    data = parse_toml(text, source)
+    check_kind(data, "hand", source)
+    return hand_config_from_dict(data, source=source, base=base)
 
 
 def _planner(sec: dict, base: Path) -> Config:
@@ -508,8 +511,8 @@ def _host(host: str, kind: str) -> str:
     if kind != "udp":
         return host
     if host in WILDCARD_HOSTS:
-        print(f"postgrasp: warning: pose_source.host = {host!r} binds the pose port on every network interface: "
-              "any host that can reach it can send poses; bind the tracker's interface (e.g. 127.0.0.1)",
+        print(f"postgrasp: warning: pose_source.host = {host!r} binds the pose port on every network interface "
+              "(only pose_source.senders are heard, default loopback); bind the tracker's interface instead",
               file=sys.stderr)
         return host
     try:

@@ -6,6 +6,17 @@ every step, so a process killed at any moment leaves a log readable up to its
 last completed step (:func:`~.reader.read_log` reads such a log; it only
 lacks the summary section).
 
+The log is a new file: the header is written to a hidden temporary file next to ``path``
+(created exclusively), which then replaces ``path`` by a rename, so an existing file is never
+opened for writing, and a header that cannot be written (disk full, file-size limit) leaves
+``path`` as it was.  The file is locked (``flock``) while it is written: a second logger refuses a
+``path`` another process is writing.  A write that fails later (:class:`LogWriteError`) cuts the file
+back to its last flushed record: it stays readable to the last complete step.
+
+Besides postgrasp's own records the log carries the scene for Foxglove's 3D panel
+(:mod:`postgrasp.io.scene`): ``/postgrasp/scene`` once, after the meta record, and
+``/postgrasp/tf`` with each observation, stamped with the observation's log time.
+
 The runtime records each :class:`~postgrasp.loop.Step` with :meth:`EpisodeLogger.step`;
 wire ``simulate`` to it with :meth:`EpisodeLogger.on_step`::
 
@@ -24,10 +35,90 @@ from pathlib import Path
 import numpy as np
 
 from ...costs import TERM_NAMES
-from ...errors import InputError
+from ...errors import InputError, PostgraspError
+from ...locks import holder, try_lock
+from ..scene import frame_transform, scene_update
 from .schema import TOPICS, num_list, plain
 
-__all__ = ["EpisodeLogger"]
+__all__ = ["EpisodeLogger", "LogWriteError"]
+
+_SCENE_TOPICS = ("/postgrasp/tf", "/postgrasp/scene")
+
+
+class LogWriteError(PostgraspError):
+    """The log could not be written (disk full, file-size limit, I/O error); it is kept up to its last
+    complete record and nothing more is written to it."""
+
+
+class _Output:
+    """The log file as the MCAP writer's stream: records collect in memory and reach the file on
+    :meth:`flush`, whole; a failed write cuts the file back to the end of the last flushed record."""
+
+    def __init__(self, fd: int, fsync: bool):
+        self.fd, self.fsync = fd, fsync
+        self.buf = bytearray()
+        self.size = 0  # bytes in the file, all of them whole records
+
+    def write(self, data) -> int:
+        self.buf += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.size + len(self.buf)
+
+    def flush(self) -> None:
+        data, done = bytes(self.buf), 0
+        self.buf.clear()
+        try:
+            while done < len(data):
+                done += os.write(self.fd, data[done:])
+            if self.fsync:
+                os.fsync(self.fd)
+        except OSError:
+            try:
+                os.ftruncate(self.fd, self.size)
+                os.lseek(self.fd, self.size, os.SEEK_SET)
+            except OSError:
+                pass
+            raise
+        self.size += done
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def _create(path: Path) -> tuple[Path, int]:
+    """A new, locked temporary file next to ``path`` (never an existing file): (its path, its descriptor)."""
+    for i in range(100):
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{i}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+        except FileExistsError:
+            continue
+        try_lock(fd)  # a file nobody else can know yet
+        return tmp, fd
+    raise FileExistsError(f"no free temporary name next to {path}")
+
+
+def _check_free(path: Path) -> None:
+    """Refuse ``path`` when another logger is writing it (its lock is held)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return  # no such file (or not readable: the rename will tell)
+    try:
+        if not try_lock(fd):
+            pid = holder(path)
+            raise InputError("log", str(path), "is being written by " + (f"PID {pid}" if pid else "another process")
+                             + ": choose another log")
+    finally:
+        os.close(fd)  # closing drops the lock just taken
+
+
+def _ns(stamp: float) -> int:
+    """Unix seconds as integer ns, the seconds exact (``int(stamp * 1e9)`` is off by up to 256 ns)."""
+    sec = int(stamp // 1)
+    return sec * 1_000_000_000 + min(round((stamp - sec) * 1e9), 999_999_999)
 
 
 def _mcap():
@@ -65,33 +156,25 @@ class EpisodeLogger:
     def __init__(self, path, cfg, target, source: str = "simulate", hand: dict | None = None, fsync: bool = False,
                  max_steps: int | None = None, live=None, **meta):
         from ... import __version__
+        from ...trials import source_hash
         from ..config import config_to_dict
 
         self.path = None if path is None else Path(path)
         self.cfg = cfg
         self.target = np.asarray(target, dtype=float)
+        self.axes = tuple(cfg.effects.axes)
         self.fsync = fsync
         self.live = live
         self._w = self._fh = None
         self._ch: dict[str, int] = {}
-        if self.path is not None:
-            Writer, CompressionType = _mcap()
-            try:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
-                self._fh = open(self.path, "wb")
-            except OSError as exc:
-                raise InputError("log", str(path), f"cannot be written ({exc.strerror})") from None
-            self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
-            self._w.start(profile="", library=f"postgrasp {__version__}")
-            for topic, schema in TOPICS.items():
-                sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-                self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        self.failed: LogWriteError | None = None
+        self._cut = False  # a write failed once: the summary section is never written
         self._seq = 0
         self._t_last = time.perf_counter()
         self._logged_obs = -1
         self.closed = False
         doc = {
-            "version": __version__,
+            "version": __version__, "source_hash": source_hash(),
             "source": source,
             "name": cfg.name,
             "config": config_to_dict(cfg),
@@ -106,41 +189,104 @@ class EpisodeLogger:
             "started": time.time(),
         }
         doc.update(meta)
-        self.write("/postgrasp/meta", plain(doc))
-        self.flush()
+        if self.path is None:
+            self._header(plain(doc))
+        else:
+            self._start(plain(doc), f"{__version__} source {doc['source_hash']}")
+
+    def _header(self, meta: dict) -> None:
+        """The records every log starts with: postgrasp's channels, the meta record, then Foxglove's scene
+        channels (their schemas are large: a file cut short in them still has its meta) and the scene."""
+        self._register([t for t in TOPICS if t not in _SCENE_TOPICS])
+        t = time.time_ns()
+        self._emit("/postgrasp/meta", meta, t)
+        self._register(_SCENE_TOPICS)
+        self._emit("/postgrasp/scene", scene_update(t), t)
+
+    def _register(self, topics) -> None:
+        if self._w is not None:
+            for topic in topics:
+                schema = TOPICS[topic]
+                sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+                self._ch[topic] = self._w.register_channel(topic, "json", sid)
+
+    def _start(self, meta: dict, version: str) -> None:
+        """Write the header to a new temporary file, then rename it to :attr:`path` (see the module docstring)."""
+        Writer, CompressionType = _mcap()
+        tmp = fd = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            _check_free(self.path)
+            tmp, fd = _create(self.path)
+            self._fh = _Output(fd, self.fsync)
+            self._w = Writer(self._fh, use_chunking=False, compression=CompressionType.NONE)
+            self._w.start(profile="", library=f"postgrasp {version}")
+            self._header(meta)
+            self._fh.flush()
+            os.replace(tmp, self.path)
+        except BaseException as exc:
+            if self._fh is not None:
+                self._fh.close()
+            elif fd is not None:
+                os.close(fd)
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
+            self._w = self._fh = None
+            self.closed = True
+            if isinstance(exc, OSError):
+                raise InputError("log", str(self.path), f"cannot be written ({exc.strerror or exc})") from None
+            raise
 
     # ------------------------------------------------------------------ low level
 
     def write(self, topic: str, payload: dict, stamp: float | None = None) -> None:
-        """Append one message (not yet flushed)."""
-        t = int((time.time() if stamp is None else stamp) * 1e9)
+        """Append one message (not yet flushed), logged at ``stamp`` (Unix s; default now)."""
+        self._emit(topic, payload, time.time_ns() if stamp is None else _ns(stamp))
+
+    def _emit(self, topic: str, payload: dict, t: int) -> None:
         self._seq += 1
         data = json.dumps(payload, allow_nan=False).encode()
-        if self._w is not None:
+        if self._w is not None and self.failed is None:
             self._w.add_message(self._ch[topic], log_time=t, publish_time=t, sequence=self._seq, data=data)
         if self.live is not None:
-            self.live.publish(topic, data, t, payload)
+            self.live.publish(topic, data, t)
 
     def flush(self) -> None:
-        """Push everything written so far to the OS (and to disk with ``fsync``)."""
-        if self._w is None:
+        """Push everything written so far to the OS (and to disk with ``fsync``).
+
+        Raises
+        ------
+        LogWriteError
+            The file could not take it (it is cut back to its last flushed record; later writes
+            go nowhere, a live view still gets them).
+        """
+        if self._w is None or self.failed is not None:
             return
-        if hasattr(self._w, "flush"):  # mcap >= 1.2; unchunked records are already in the stream otherwise
-            self._w.flush()
-        self._fh.flush()
-        if self.fsync:
-            os.fsync(self._fh.fileno())
+        try:
+            self._fh.flush()
+        except OSError as exc:
+            self._cut = True
+            self.failed = LogWriteError(f"{self.path}: {exc.strerror or exc} (errno {exc.errno}); "
+                                        f"kept up to its last complete record, {self._fh.size} bytes")
+            raise self.failed from None
 
     # ------------------------------------------------------------------ records
 
     def observation(self, k: int, pose, refs, present=None, currents=None, servo_errors=None, stamp=None) -> None:
+        """Observation k, and its palm → object transform on ``/postgrasp/tf`` (at the same log time)."""
+        stamp = time.time() if stamp is None else float(stamp)
+        t = _ns(stamp)
         pose = np.asarray(pose, dtype=float)
-        self.write("/postgrasp/observation", {
-            "k": int(k), "stamp": time.time() if stamp is None else float(stamp), "pose": num_list(pose),
+        values = num_list(pose)
+        self._emit("/postgrasp/observation", {
+            "k": int(k), "stamp": stamp, "pose": values,
             "target": num_list(self.target), "error": float(np.linalg.norm(self.target - pose)), "refs": num_list(refs),
             "present": num_list(present), "currents": num_list(currents),
             "servo_errors": None if servo_errors is None else [int(e) for e in servo_errors],
-        }, stamp)
+        }, t)
+        tf = frame_transform(self.axes, values, t)
+        if tf is not None:
+            self._emit("/postgrasp/tf", tf, t)
         self._logged_obs = max(self._logged_obs, int(k))
 
     def plan(self, k: int, plan, terms=None) -> None:
@@ -210,9 +356,15 @@ class EpisodeLogger:
         self.flush()
 
     def finish(self, reason: str, message: str = "", episode=None, extra: dict | None = None) -> None:
-        """Write ``/postgrasp/stop`` (with the metrics of ``episode``) and close the file."""
+        """Write ``/postgrasp/stop`` (with the metrics of ``episode``) and close the file.
+
+        After a failed write (:attr:`failed`) the stop record is tried once more (it is small: it may
+        fit where a step did not; the file is cut back again if not), then the file is closed without
+        its summary section.
+        """
         if self.closed:
             return
+        self.failed = None  # a last try (the file is whole to its last record; _cut remembers the failure)
         metrics = None
         steps = 0
         if episode is not None:
@@ -227,7 +379,10 @@ class EpisodeLogger:
         doc.update(extra or {})
         self.write("/postgrasp/stop", plain(doc))
         self.log_line(2 if reason in ("success", "max_steps") else 4, f"stop: {reason}: {message}")
-        self.close()
+        try:
+            self.flush()  # the stop record is in the file before the summary is tried
+        finally:
+            self.close()
 
     def finish_episode(self, episode) -> None:
         """:meth:`finish` for a simulated episode."""
@@ -237,13 +392,19 @@ class EpisodeLogger:
         self.finish(episode.reason, m, episode)
 
     def close(self) -> None:
+        """Write the summary section and close the file (a log that could not be written is only closed:
+        without its summary, :func:`~.reader.read_log` reads it as a log cut short)."""
         if self.closed:
             return
         self.closed = True
         if self._w is None:
             return
         try:
-            self._w.finish()
+            if not self._cut:
+                self._w.finish()
+                self._fh.flush()
+        except OSError:
+            pass  # the summary is an index: the records are all in the file already
         finally:
             self._fh.close()
 
