@@ -29,9 +29,11 @@ from docutils import nodes
 from docutils.statemachine import StringList
 from sphinx import addnodes
 from sphinx.transforms.post_transforms import SphinxPostTransform
+from sphinx.util import logging
 from sphinx.util.docutils import SphinxDirective
 from sphinx.util.nodes import make_refnode
 
+logger = logging.getLogger("postgrasp.docs")
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 # The tree's own sources, ahead of any installed postgrasp (the reference documents this checkout).
@@ -283,16 +285,31 @@ class ExampleScript(SphinxDirective):
 def title_reports(app, docname: str, source: list[str]) -> None:
     """``source-read``: a report under docs/mujoco or docs/results that does not open with a heading gets its
     path as its title (the reports are written by the studies; many are tables alone)."""
-    if docname.split("/")[0] in ("mujoco", "results"):
+    if "/" in docname and docname.split("/")[0] in ("mujoco", "results"):
         first = next((line for line in source[0].splitlines() if line.strip()), "")
         if not first.startswith("# "):
             source[0] = f"# {docname}.md\n\n{source[0]}"
+
+
+#: Modules that are not part of the reference: the ``python -m postgrasp`` entry, a private hook, a deprecated alias.
+UNDOCUMENTED_MODULES = {"postgrasp.__main__", "postgrasp._gymhook", "postgrasp.io.mcaplog"}
+
+
+def check_every_module(app, env) -> None:
+    """``env-check-consistency``: every module of the package has its section in docs/api (a warning if not)."""
+    import pkgutil
+
+    documented = set(env.get_domain("py").modules)
+    found = {m.name for m in pkgutil.walk_packages(postgrasp.__path__, "postgrasp.")} | {"postgrasp"}
+    for name in sorted(found - documented - UNDOCUMENTED_MODULES):
+        logger.warning("module %s is in no page of docs/api (add an automodule section)", name)
 
 
 def setup(app):
     """Register the resolver and the directives."""
     app.connect("missing-reference", resolve_python_name)
     app.connect("source-read", title_reports)
+    app.connect("env-check-consistency", check_every_module)
     app.add_post_transform(FolderLinks)
     app.add_directive("public-api", PublicApi)
     app.add_directive("example-script", ExampleScript)

@@ -134,7 +134,7 @@ class RecedingHorizon:
         -------
         actions : ndarray of int64
             Shape () for one observation, (n,) for a batch.
-        state
+        state : tuple of ndarray or None
             ``state`` unchanged.
         """
         return np.asarray(self(observation), dtype=np.int64), state

@@ -297,7 +297,7 @@ class ProbePolicy:
 
     @property
     def drift(self) -> float:
-        """Largest |end − start| pose over the axes (degrees) once :attr:`complete`, else (or unknown) NaN."""
+        """Largest ``|end − start|`` pose over the axes (degrees) once :attr:`complete`, else (or unknown) NaN."""
         if self.start_pose is None or self.end_pose is None:
             return float("nan")
         return float(np.max(np.abs(self.end_pose - self.start_pose)))

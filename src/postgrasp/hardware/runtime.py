@@ -83,6 +83,7 @@ STOP_SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated", sign
 #: Exit code of ``postgrasp run`` per stop reason (2 is reserved for bad input): 128 + the signal's number
 #: for a signal, :data:`SAFETY_EXIT` for every other stop.
 EXIT_CODES = {"success": 0, "max_steps": 1, **{r: 128 + int(sig) for sig, r in STOP_SIGNALS.items()}}
+#: Exit code of ``postgrasp run`` for a safety stop (every stop but success, max_steps and a signal).
 SAFETY_EXIT = 3
 
 #: A plan is executed only when it came within the decision deadline plus this (ms): the time to return

@@ -5,23 +5,23 @@
 with `rosbags <https://gitlab.com/ternaris/rosbags>`_ (pure Python, no ROS install), imported here only,
 and the message definitions of its ROS 2 Humble typestore (the same for these types in later distros).
 
-=============================== ================================ ===============================================
-topic                           type                             what
-=============================== ================================ ===============================================
-``/postgrasp/joint_reference``  ``sensor_msgs/msg/JointState``   each observation k: the references m_k (rad)
-``/postgrasp/joint_command``    ``sensor_msgs/msg/JointState``   each decision: the commanded m_{k+1} (rad)
-``/joint_states``               ``sensor_msgs/msg/JointState``   each observation with servo data: the present
-                                                                 positions (rad) and, in ``effort``, the present
-                                                                 currents (A, not a torque)
-``/tf``                         ``tf2_msgs/msg/TFMessage``       each observation with a pose: palm → object
-``/postgrasp/object_pose``      ``geometry_msgs/msg/PoseStamped`` the same pose, in frame ``palm``
-``/postgrasp/target_pose``      ``geometry_msgs/msg/PoseStamped`` once: the target s_d, in frame ``palm``
-``/rosout``                     ``rcl_interfaces/msg/Log``       the log lines (faults as WARN, the stop)
-``/postgrasp/plan``             ``std_msgs/msg/String``          each decision: the plan record (JSON)
-``/postgrasp/fault``            ``std_msgs/msg/String``          each fault: k, kind, message (JSON)
-``/postgrasp/stop``             ``std_msgs/msg/String``          once: the stop record (JSON)
-``/postgrasp/meta``             ``std_msgs/msg/String``          once: the run's meta record (JSON)
-=============================== ================================ ===============================================
+=============================== ================================== ===============================================
+topic                           type                               what
+=============================== ================================== ===============================================
+``/postgrasp/joint_reference``  ``sensor_msgs/msg/JointState``     each observation k: the references m_k (rad)
+``/postgrasp/joint_command``    ``sensor_msgs/msg/JointState``     each decision: the commanded m_{k+1} (rad)
+``/joint_states``               ``sensor_msgs/msg/JointState``     each observation with servo data: the present
+                                                                   positions (rad) and, in ``effort``, the present
+                                                                   currents (A, not a torque)
+``/tf``                         ``tf2_msgs/msg/TFMessage``         each observation with a pose: palm → object
+``/postgrasp/object_pose``      ``geometry_msgs/msg/PoseStamped``  the same pose, in frame ``palm``
+``/postgrasp/target_pose``      ``geometry_msgs/msg/PoseStamped``  once: the target s_d, in frame ``palm``
+``/rosout``                     ``rcl_interfaces/msg/Log``         the log lines (faults as WARN, the stop)
+``/postgrasp/plan``             ``std_msgs/msg/String``            each decision: the plan record (JSON)
+``/postgrasp/fault``            ``std_msgs/msg/String``            each fault: k, kind, message (JSON)
+``/postgrasp/stop``             ``std_msgs/msg/String``            once: the stop record (JSON)
+``/postgrasp/meta``             ``std_msgs/msg/String``            once: the run's meta record (JSON)
+=============================== ================================== ===============================================
 
 Joint names are the planner's motors; postgrasp's references and present positions are degrees and
 are converted to radians (ROS's unit for a revolute joint).  The pose (degrees) is a rotation vector

@@ -32,7 +32,9 @@ __all__ = ["FOXGLOVE_TYPES", "FRAME_TRANSFORM_SCHEMA", "OBJECT_HEIGHT", "OBJECT_
 
 #: Palm and object of the scene (m): the MuJoCo hand's defaults (docs/mujoco.md).
 PALM_SIZE = (0.11, 0.18, 0.02)
+#: The object's box (m), as :data:`PALM_SIZE`.
 OBJECT_SIZE = (0.08, 0.05, 0.04)
+#: How far the object sits above the palm (m).
 OBJECT_HEIGHT = 0.07
 #: Pose axis -> palm axis (0 x, 1 y, 2 z) it turns about.
 POSE_AXES = {"tilt": 0, "twist": 1, "rotation": 2}
@@ -111,7 +113,9 @@ def foxglove_schema(name: str) -> dict:
             "required": [f for f, _ in fields]}
 
 
+#: The JSON schema of ``foxglove.FrameTransform`` (the ``/postgrasp/tf`` channel).
 FRAME_TRANSFORM_SCHEMA = foxglove_schema("foxglove.FrameTransform")
+#: The JSON schema of ``foxglove.SceneUpdate`` (the ``/postgrasp/scene`` channel).
 SCENE_UPDATE_SCHEMA = foxglove_schema("foxglove.SceneUpdate")
 
 
