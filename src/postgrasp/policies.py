@@ -134,7 +134,7 @@ class RecedingHorizon:
         -------
         actions : ndarray of int64
             Shape () for one observation, (n,) for a batch.
-        state
+        state : tuple of ndarray or None
             ``state`` unchanged.
         """
         return np.asarray(self(observation), dtype=np.int64), state
@@ -197,7 +197,7 @@ class ResolvedRate:
     Notes
     -----
     J (D, M) is :func:`~postgrasp.plants.base.motor_jacobian` of δσ and μ.
-    Δm is scaled by one factor so that max_j |Δm_j| ≤ δ (its direction kept),
+    Δm is scaled by one factor so that ``max_j |Δm_j| ≤ δ`` (its direction kept),
     then each reference is kept inside the motor range.
     """
 

@@ -198,7 +198,7 @@ class ProbePolicy:
         ``begin(policy) -> probes already done`` at the first decision, once :attr:`plan` is known
         (open the log there: set :attr:`logger`); those probes are not probed again.
     restore_tol : float
-        Largest |restored − before| (degrees, any axis) before the start is established again.
+        Largest ``|restored − before|`` (degrees, any axis) before the start is established again.
     probe_start : str
         ``"walk"`` (every probe from its start walked to again) or ``"restore"`` (from the previous
         probe's restored references); see the module docstring.
@@ -297,7 +297,7 @@ class ProbePolicy:
 
     @property
     def drift(self) -> float:
-        """Largest |end − start| pose over the axes (degrees) once :attr:`complete`, else (or unknown) NaN."""
+        """Largest ``|end − start|`` pose over the axes (degrees) once :attr:`complete`, else (or unknown) NaN."""
         if self.start_pose is None or self.end_pose is None:
             return float("nan")
         return float(np.max(np.abs(self.end_pose - self.start_pose)))
@@ -387,7 +387,7 @@ class HandCalibration:
     rejected : dict of str to int
         Rejected probes per reason.
     hysteresis : ndarray, shape (A, D)
-        Median |restored − before| per action and axis (kept probes), degrees.
+        Median ``|restored − before|`` per action and axis (kept probes), degrees.
     hysteresis_max : float
     """
 

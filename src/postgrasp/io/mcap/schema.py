@@ -1,20 +1,20 @@
 """The channels of a postgrasp MCAP log and their JSON schemas (message encoding ``json``).
 
-======================== ================================================================
-``/postgrasp/meta``      once: planner config, hand config, target, names, σ, version, source hash
+========================== ================================================================
+``/postgrasp/meta``        once: planner config, hand config, target, names, σ, version, source hash
 ``/postgrasp/observation`` per step k = 0..K: pose, target, error, references m_k,
-                         present positions, currents, servo error bits
-``/postgrasp/plan``      per decision: sequence, first action, cost J and cost per term,
-                         predicted poses
-``/postgrasp/command``   per decision: m_{k+1}, goal ticks, clamped, executed, dry run
-``/postgrasp/timing``    per step: read, pose_wait, plan, command, sleep, log, step, overhead (ms)
-``/postgrasp/fault``     when one happens: kind and message
-``/postgrasp/log``       faults and the stop as ``foxglove.Log`` messages (Foxglove's Log panel)
-``/postgrasp/probe``     hand calibrate, per probe: start, action, poses before/after/restored, kept or why not
-``/postgrasp/stop``      once: reason, message, metrics, held references, torque on exit
-``/postgrasp/tf``        per observation: ``foxglove.FrameTransform`` palm → object (:mod:`postgrasp.io.scene`)
-``/postgrasp/scene``     once: ``foxglove.SceneUpdate``, the palm and the object (Foxglove's 3D panel)
-======================== ================================================================
+                           present positions, currents, servo error bits
+``/postgrasp/plan``        per decision: sequence, first action, cost J and cost per term,
+                           predicted poses
+``/postgrasp/command``     per decision: m_{k+1}, goal ticks, clamped, executed, dry run
+``/postgrasp/timing``      per step: read, pose_wait, plan, command, sleep, log, step, overhead (ms)
+``/postgrasp/fault``       when one happens: kind and message
+``/postgrasp/log``         faults and the stop as ``foxglove.Log`` messages (Foxglove's Log panel)
+``/postgrasp/probe``       hand calibrate, per probe: start, action, poses before/after/restored, kept or why not
+``/postgrasp/stop``        once: reason, message, metrics, held references, torque on exit
+``/postgrasp/tf``          per observation: ``foxglove.FrameTransform`` palm → object (:mod:`postgrasp.io.scene`)
+``/postgrasp/scene``       once: ``foxglove.SceneUpdate``, the palm and the object (Foxglove's 3D panel)
+========================== ================================================================
 
 The per-term names come from :data:`postgrasp.costs.TERM_NAMES`, the timing
 names from :data:`postgrasp.loop.TIMING_KEYS`: one definition each, shared
