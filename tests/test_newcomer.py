@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+import postgrasp
 from postgrasp.cli import EXIT_CODES, build_parser, main
 from postgrasp.cliutil import Outputs, Progress
 from postgrasp.errors import ConfigError
@@ -69,7 +70,8 @@ def test_every_bad_output_path_is_one_line_exit_2_and_nothing_written(tmp_path):
     (tmp_path / "afile").write_text("a file\n")
     before = _listing(tmp_path)
     cases = bad_output_cases(tmp_path)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[1] / "src"),
+    # the postgrasp this test imports (the tree, or the wheel in .ci/run's core lane), not the tree's src/
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(postgrasp.__file__).resolve().parents[1]),
                                                         os.environ.get("PYTHONPATH", "")])}
     root = Path(__file__).parents[1]
     results = []
