@@ -30,8 +30,13 @@ TABLE = "postgrasp/PoseAdjust-v0"
 MUJOCO = "postgrasp/PoseAdjustMujoco-v0"
 ROOT = Path(__file__).resolve().parent.parent
 #: Stable-Baselines3 (the ``rl`` extra): its checker, vector env and evaluate_policy.
-needs_sb3 = pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
-                               reason="needs the rl extra (pip install torch 'postgrasp[rl]')")
+_no_sb3 = pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
+                             reason="needs the rl extra (pip install torch 'postgrasp[rl]')")
+
+
+def needs_sb3(test):
+    """Skip without Stable-Baselines3, and mark ``rl``: the lane of .ci/run that installs it runs ``-m rl``."""
+    return pytest.mark.rl(_no_sb3(test))
 
 
 @pytest.fixture(scope="module")
