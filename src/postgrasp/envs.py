@@ -54,9 +54,14 @@ import dataclasses
 import os
 from typing import Any, Callable
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
+
+try:
+    import gymnasium as gym
+    from gymnasium import spaces
+except ModuleNotFoundError as exc:  # the optional extra: one line that names it
+    raise ModuleNotFoundError(f"postgrasp.envs needs the gym extra: pip install 'postgrasp[gym]' ({exc.name})",
+                              name=exc.name) from None
 
 from .costs import NO_ACTION, TERM_NAMES, build_terms
 from .errors import ConfigError, InputError, PlantError
