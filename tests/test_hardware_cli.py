@@ -48,11 +48,7 @@ def rig(tmp_path):
     def make(**sections):
         data = example_hand_dict(emu.port, udp, **sections)
         hand = hand_config_from_dict(data)
-        for sid, t in start_positions(hand).items():
-            s = emu.servos[sid]
-            s._put(116, 4, t)
-            s.position = float(t)
-            s._sync_present()
+        emu.place(start_positions(hand))
         if not emu._thread.is_alive():
             emu.start()
         state["rig"] = Rig(hand, emu, TablePlant(hand.planner, seed=2), udp).start()

@@ -43,11 +43,7 @@ def emu():
 
 def _hand(emu, **sections):
     hand = hand_config_from_dict(example_hand_dict(emu.port, 9, **sections))
-    for sid, t in start_positions(hand).items():
-        s = emu.servos[sid]
-        s._put(116, 4, t)
-        s.position = float(t)
-        s._sync_present()
+    emu.place(start_positions(hand))
     return hand
 
 

@@ -30,11 +30,7 @@ class Bench:
         self.emu = ServoEmulator(IDS, seed=emu_seed)
         self.data = example_hand_dict(self.emu.port, self.udp, **sections)
         self.hand = hand_config_from_dict(self.data)
-        for sid, t in start_positions(self.hand).items():
-            s = self.emu.servos[sid]
-            s._put(116, 4, t)
-            s.position = float(t)
-            s._sync_present()
+        self.emu.place(start_positions(self.hand))  # the servos at the grasp references
         self.emu.start()
         self.plant = TablePlant(self.hand.planner, seed=seed)
         self.rig = Rig(self.hand, self.emu, self.plant, self.udp).start()

@@ -45,11 +45,7 @@ class TiltTwin:
         self.path = tmp_path / "hand.toml"
         self.path.write_text(toml_dumps(self.data))
         self.hand = hand_config_from_dict(self.data, base=tmp_path)
-        for sid, t in start_positions(self.hand).items():
-            s = self.emu.servos[sid]
-            s._put(116, 4, t)
-            s.position = float(t)
-            s._sync_present()
+        self.emu.place(start_positions(self.hand))  # the servos at the grasp references
         self.emu.start()
         self.twin = Rig(self.hand, self.emu, TablePlant(self.hand.planner, seed=0), self.udp, delay_s=delay_s).start()
         self.true_tilt: list[float] = []

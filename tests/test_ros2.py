@@ -170,11 +170,7 @@ def hw_log(tmp_path_factory):
     udp, emu = free_udp_port(), ServoEmulator([1, 2, 3, 4, 5], seed=5)
     data = example_hand_dict(emu.port, udp)
     hand = hand_config_from_dict(data)
-    for sid, t in start_positions(hand).items():
-        s = emu.servos[sid]
-        s._put(116, 4, t)
-        s.position = float(t)
-        s._sync_present()
+    emu.place(start_positions(hand))
     emu.loss = 0.05
     emu.start()
     rig = Rig(hand, emu, TablePlant(hand.planner, seed=1), udp).start()

@@ -68,11 +68,7 @@ class Twin:
         self.emu = ServoEmulator([1, 2, 3, 4, 5])
         self.data = example_hand_dict(self.emu.port, self.udp, **sections)
         self.hand = hand_config_from_dict(self.data)
-        for sid, t in start_positions(self.hand).items():
-            s = self.emu.servos[sid]
-            s._put(116, 4, t)
-            s.position = float(t)
-            s._sync_present()
+        self.emu.place(start_positions(self.hand))  # the servos at the grasp references
         self.emu.start()
         self.rig = Rig(self.hand, self.emu, TablePlant(self.hand.planner, seed=1), self.udp, period_s=0.002).start()
 
