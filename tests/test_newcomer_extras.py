@@ -34,6 +34,7 @@ CASES = [
     ("ray", ["reproduce", "--trials", "1", "--executor", "ray", "--out", "{d}/r"]),
     ("ray", ["study", "horizon", "--horizons", "1", "--trials", "1", "--executor", "ray", "--out", "{d}/h"]),
     ("mcap", [*SIM, "--log", "{d}/e.mcap"]),
+    ("mcap", [*SIM, "--ros2", "{d}/bag"]),
     ("mcap", ["hand", "calibrate", "--config", HAND, "--out", "{d}/t.toml", "--log", "{d}/c.mcap"]),
     ("mcap", ["log", "summary", "{d}/run.mcap"]),
     ("mcap", ["log", "plot", "{d}/run.mcap", "--out", "{d}/run.png"]),

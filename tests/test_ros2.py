@@ -54,6 +54,31 @@ def read_bag(path):
     return out, kinds
 
 
+def test_simulate_records_a_bag_directly_with_or_without_its_log(tmp_path):
+    """``simulate --ros2 DIR``: the bag of the episode's log; without --log, no log is left behind."""
+    p = cli("simulate", "--preset", "paper-2d", "--target", "10", "5", "--ros2", "bag", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert f"# wrote ROS 2 bag {Path('bag')} (mcap): " in p.stdout
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["bag"]  # no scratch log left
+    direct, kinds = read_bag(tmp_path / "bag")
+    assert kinds == SIM_TOPICS
+    p = cli("simulate", "--preset", "paper-2d", "--target", "10", "5", "--ros2", "bag2", "--log", "ep.mcap",
+            cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    with_log, _ = read_bag(tmp_path / "bag2")
+    exported = cli("log", "export", "ep.mcap", "--ros2", "bag3", cwd=tmp_path)
+    assert exported.returncode == 0, exported.stderr
+    from_export, _ = read_bag(tmp_path / "bag3")
+    assert {t: len(v) for t, v in with_log.items()} == {t: len(v) for t, v in from_export.items()} \
+        == {t: len(v) for t, v in direct.items()}  # the same bag as log export writes, from the same episode
+    for topic in ("/postgrasp/joint_reference", "/postgrasp/object_pose"):
+        assert [t for t, _ in with_log[topic]] == [t for t, _ in from_export[topic]]
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("x")
+    p = cli("simulate", "--preset", "paper-2d", "--target", "10", "5", "--ros2", "full", cwd=tmp_path)
+    assert p.returncode == 2 and "--ros2" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert p.stdout == "" and sorted(f.name for f in (tmp_path / "full").iterdir()) == ["x"]
+
 def _mcap_times(path, topic):
     from mcap.reader import make_reader
 

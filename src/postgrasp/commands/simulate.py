@@ -56,6 +56,8 @@ def register(sub, parser_class, formatter_class) -> None:
     s.add_argument("--out", metavar="JSON", help="write the episode as JSON (with each step's cost terms and plan), and as a table "
                    "next to it, one row per step (the same name, .csv)")
     s.add_argument("--log", metavar="MCAP", help="write every step to an MCAP log as it goes (pip extra mcap)")
+    s.add_argument("--ros2", metavar="DIR", help="also record the episode as a ROS 2 bag in this new or empty "
+                   "folder (from its MCAP log, as log export --ros2 writes it; pip extras mcap and ros2)")
     from .liveopts import add_live_args
 
     add_live_args(s)
@@ -78,6 +80,12 @@ def cmd_simulate(args) -> int:
     logp = outputs.file("--log", args.log, ".mcap")
     if logp is not None:
         require_extra("--log", args.log, "mcap")  # before the episode runs and prints
+    bag = outputs.folder("--ros2", args.ros2, empty=True)
+    if bag is not None:
+        from ..io.ros2 import check_rosbags
+
+        require_extra("--ros2", args.ros2, "mcap")  # the bag is made from the episode's MCAP log
+        check_rosbags("--ros2", args.ros2)
     cfg = load_config_args(args)
     modelp = outputs.file("--save-model", args.save_model, ".toml")
     learner = make_learner(cfg, args.online)
@@ -116,6 +124,13 @@ def cmd_simulate(args) -> int:
 
     print(f"{0:3d}  " + "  ".join(f"{v:9.3f}" for v in s0) + f"  {float(np.linalg.norm(target - s0)):6.3f}")
     logger = None
+    scratch = None  # --ros2 without --log: the log the bag is made from, in a temporary folder
+    if bag is not None and logp is None:
+        import tempfile
+        from pathlib import Path
+
+        scratch = tempfile.TemporaryDirectory(prefix="postgrasp-ros2-")
+        logp = Path(scratch.name) / "episode.mcap"
     if logp is not None or live is not None:
         from ..io.mcap import EpisodeLogger
 
@@ -178,4 +193,11 @@ def cmd_simulate(args) -> int:
         outputs.add(modelp, f"# Effect table learned online ({learner.name}) by: postgrasp {' '.join(sys.argv[1:])}\n"
                     + dump_config(learned))
     outputs.commit()
+    if bag is not None:
+        from ..io.mcap import read_log
+        from ..io.ros2 import export_ros2
+
+        print("# wrote ROS 2 bag " + export_ros2(read_log(logp), bag).text())
+        if scratch is not None:
+            scratch.cleanup()
     return 0 if m.success else 1
