@@ -54,6 +54,7 @@ def twin(tmp_path):
         yield t
 
 
+@pytest.mark.slow
 def test_ten_starts_recover_the_true_table_and_run_converges_with_it(tmp_path, twin):
     out, log = tmp_path / "table.toml", tmp_path / "calib.mcap"
     r = cli("hand", "calibrate", "--config", twin.hand_path, "--starts", "10", "--out", str(out), "--log", str(log),
@@ -248,6 +249,7 @@ def _samples(log_path, starts, A=11, D=2):
     return out
 
 
+@pytest.mark.slow
 def test_on_the_mujoco_hand_every_probe_walked_to_its_start_matches_the_offline_probes(tmp_path, capsys):
     """The MuJoCo hand has friction hysteresis: a probe that follows another probe and its reversal measures
     another effect than one from the start its walk reaches.  With --probe-start walk (the default) the probes

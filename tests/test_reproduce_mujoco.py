@@ -95,6 +95,7 @@ def _doc(folder):
     return doc
 
 
+@pytest.mark.slow
 def test_a_tiny_run_writes_the_table_reproduce_files_and_any_worker_count_gives_the_same(tmp_path, capsys):
     pytest.importorskip("mujoco")
     runs = {}

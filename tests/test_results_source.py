@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import postgrasp
 from postgrasp.trials import source_hash
 
@@ -51,6 +53,7 @@ def _reproduce(src: Path, out: Path):
     return p
 
 
+@pytest.mark.slow
 def test_a_rerun_after_editing_the_planner_starts_over_and_says_why(tmp_path):
     root = _copy(tmp_path)
     out = tmp_path / "r"

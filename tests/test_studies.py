@@ -2,6 +2,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from postgrasp.studies import horizon_specs
 from postgrasp.trials import source_hash
 
@@ -13,6 +15,7 @@ def test_horizons_share_seed_streams():
     assert by_h[1] == by_h[3] == by_h[6]
 
 
+@pytest.mark.slow
 def test_study_horizon_cli(tmp_path):
     out = tmp_path / "h"
     cmd = [sys.executable, "-m", "postgrasp", "study", "horizon", "--horizons", "1", "3", "5", "--trials", "2",

@@ -112,6 +112,7 @@ def test_the_camera_twin_streams_the_trackers_estimate_and_run_converges(tmp_pat
 
 
 @needs.mujoco
+@pytest.mark.slow
 def test_a_camera_pose_source_in_the_hand_config(tmp_path, capsys):
     pytest.importorskip("cv2")
     frames = tmp_path / "frames"
