@@ -15,7 +15,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from .cliutil import extra_message, missing_extra
+from .cliutil import missing_extra
+from .errors import extra_message
 from .errors import ConfigError, InputError, PostgraspError
 
 #: The exit codes of every command (``postgrasp --help`` and the README show this table).

@@ -8,7 +8,7 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from .errors import ConfigError
+from .errors import ConfigError, extra_message
 
 __all__ = [
     "add_source_args",
@@ -237,11 +237,6 @@ def missing_extra(exc: BaseException) -> str | None:
     if not isinstance(exc, ModuleNotFoundError) or not exc.name:
         return None
     return EXTRAS.get(exc.name.split(".")[0])
-
-
-def extra_message(extra: str) -> str:
-    """The one line for a missing extra."""
-    return f"needs the {extra} extra: pip install 'postgrasp[{extra}]'"
 
 
 def require_extra(flag: str, value, extra: str) -> None:

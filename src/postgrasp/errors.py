@@ -13,6 +13,7 @@ names to its flags (``postgrasp.cli.FLAGS``).
 from __future__ import annotations
 
 __all__ = [
+    "extra_message",
     "PostgraspError",
     "ConfigError",
     "InputError",
@@ -75,6 +76,11 @@ class PlantError(PostgraspError):
 
 class LogError(PostgraspError):
     """A log file cannot be read (not a postgrasp log, or no observation in it)."""
+
+
+def extra_message(extra: str) -> str:
+    """The one line for a missing pip extra (every command and library module says it the same way)."""
+    return f"needs the {extra} extra: pip install 'postgrasp[{extra}]'"
 
 
 def _short(value: object, limit: int = 80) -> str:

@@ -32,6 +32,7 @@ from ..problem import Config
 from ..io.config import PLANNER_KEYS, config_from_dict, load_config, read_text
 from ..io.config import check_kind  # a planner config given as a hand config: one line, not "unknown section"
 from ..presets import preset
+from .pose import default_senders, load_key, parse_sender
 from ..validation import MAX_STEPS, defaults, document, keys, number, parse_toml, pose, section, string
 
 __all__ = [
@@ -202,8 +203,6 @@ class PoseSourceSpec:
     @property
     def allowed_senders(self) -> tuple[str, ...]:
         """``senders``, or the default: the listening host (loopback when it is a wildcard)."""
-        from .pose import default_senders
-
         return self.senders or default_senders(self.host)
 
 
@@ -451,8 +450,6 @@ def _servos(raw: Any, cfg: Config) -> tuple[ServoSpec, ...]:
 def _udp_keys(v: _Section, base: Path) -> dict:
     """``senders`` (each resolved to ``"ip"`` / ``"ip:port"``) and ``key_file`` (resolved against ``base``,
     read and checked now) of ``[pose_source]``."""
-    from .pose import load_key, parse_sender
-
     senders = v.value("senders")
     if not isinstance(senders, (list, tuple)) or (not senders and "senders" in v.sec):
         raise ConfigError("pose_source.senders", senders, 'must be a non-empty list of "host" or "host:port"')

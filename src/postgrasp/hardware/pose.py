@@ -41,6 +41,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from ..errors import ConfigError
 from . import PoseRejected
 
 __all__ = ["PoseReading", "PoseValidator", "PoseSource", "UdpPoseSource", "UdpPoseSender", "PlantPoseSource",
@@ -64,8 +65,6 @@ def parse_sender(text: object, field: str = "pose_source.senders") -> str:
     ConfigError
         Not a string, a bad port, or a name that does not resolve.
     """
-    from ..errors import ConfigError
-
     if not isinstance(text, str) or not text.strip():
         raise ConfigError(field, text, 'must be "host" or "host:port"')
     host, sep, port = text.strip().rpartition(":")
@@ -90,8 +89,6 @@ def default_senders(host: str) -> tuple[str, ...]:
 
 def load_key(path: str | Path, field: str = "pose_source.key_file") -> bytes:
     """The shared key in ``path``: its bytes, surrounding whitespace stripped (at least 16 bytes)."""
-    from ..errors import ConfigError
-
     try:
         key = Path(path).read_bytes().strip()
     except OSError as exc:
@@ -281,8 +278,6 @@ class UdpPoseSource:
         self.received = 0
 
     def open(self) -> None:
-        from ..errors import ConfigError
-
         if self.senders is None:
             self.senders = default_senders(self.host)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

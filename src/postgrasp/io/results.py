@@ -11,8 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from ..costs import TERM_NAMES
 from ..experiments import TABLE_METRICS
 from ..presets import PAPER_SWITCHES, PAPER_TABLE2, PAPER_TABLE3
+from ..trials import config_digest
 
 __all__ = ["table2_markdown", "table3_markdown", "horizon_markdown", "horizon_study_markdown", "to_json", "csv_text",
            "trial_rows", "trials_csv", "episode_rows", "reach_rows", "summary_rows",
@@ -243,8 +245,6 @@ def trial_rows(results) -> list[dict]:
     trial's config lacks), then the metrics (``final_error``, ``average_error``, ``steps``,
     ``action_energy``, ``switches``, ``success``, ``motor_min``, ``motor_max``, ``reason``).
     """
-    from ..trials import config_digest
-
     rows = []
     for i, res in enumerate(results):
         s, cfg = res.spec, res.spec.config
@@ -275,9 +275,6 @@ def episode_rows(ep, cfg, seed: int, plans: Sequence[Mapping[str, Any]] | None =
     space-separated), empty on the last row (no decision follows it).  Every row repeats the run's
     ``config``, ``config_digest``, ``seed`` and ``target_<axis>``, so tables of many runs concatenate.
     """
-    from ..costs import TERM_NAMES
-    from ..trials import config_digest
-
     axes, motors, names = cfg.effects.axes, cfg.actions.motors, cfg.actions.names
     head = {"config": cfg.name, "config_digest": config_digest(cfg), "seed": int(seed),
             **_target_columns(axes, ep.target)}

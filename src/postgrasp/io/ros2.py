@@ -40,7 +40,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import InputError, LogError
+from ..errors import InputError, LogError, extra_message
 from .scene import OBJECT_HEIGHT  # the pose convention (io/scene.py), one definition
 from .scene import quaternion as _quaternion
 from .scene import rotation_vector as _rotvec
@@ -86,8 +86,6 @@ class BagSummary:
 def check_rosbags(field_name: str = "ros2", value: object = None) -> None:
     """Raise :class:`~postgrasp.errors.InputError` (the missing-extra line) when ``rosbags`` is not installed."""
     import importlib.util
-
-    from ..cliutil import extra_message
 
     if importlib.util.find_spec("rosbags") is None:
         raise InputError(field_name, value, extra_message("ros2"))

@@ -37,6 +37,7 @@ import numpy as np
 from ...costs import TERM_NAMES
 from ...errors import InputError, PostgraspError
 from ...locks import holder, try_lock
+from ...trials import source_hash
 from ..scene import frame_transform, scene_update
 from .schema import TOPICS, num_list, plain
 
@@ -156,7 +157,6 @@ class EpisodeLogger:
     def __init__(self, path, cfg, target, source: str = "simulate", hand: dict | None = None, fsync: bool = False,
                  max_steps: int | None = None, live=None, **meta):
         from ... import __version__
-        from ...trials import source_hash
         from ..config import config_to_dict
 
         self.path = None if path is None else Path(path)
