@@ -303,12 +303,9 @@ class OriginGate:
         self._conns.append(_Conn(client, peer))
 
     def _handshake(self, c: _Conn) -> None:
-        try:
-            data = c.client.recv(4096)
-        except (BlockingIOError, InterruptedError):
+        data = _recv(c.client, 4096)
+        if data is None:
             return
-        except OSError:
-            data = b""
         if not data:
             c.close()
             return
@@ -399,6 +396,17 @@ def _header(head: bytes, name: bytes) -> str | None:
     return None
 
 
+def _recv(sock: socket.socket, n: int) -> bytes | None:
+    """What a non-blocking socket has (at most ``n`` bytes): None when nothing yet, ``b""`` when it is closed
+    or failed."""
+    try:
+        return sock.recv(n)
+    except (BlockingIOError, InterruptedError):
+        return None
+    except OSError:
+        return b""
+
+
 class _Conn:
     """One client of the gate: its socket, its relay to the SDK once admitted, and bounded buffers."""
 
@@ -425,12 +433,9 @@ class _Conn:
 
     def pump(self, sock: socket.socket) -> None:
         """Read what ``sock`` has into the other side's buffer (EOF or an error closes both)."""
-        try:
-            data = sock.recv(65536)
-        except (BlockingIOError, InterruptedError):
+        data = _recv(sock, 65536)
+        if data is None:
             return
-        except OSError:
-            data = b""
         if not data:
             self.close()
         elif sock is self.client:
